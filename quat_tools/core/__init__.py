@@ -1,0 +1,33 @@
+"""quat_tools.core: the ROS-free attitude mathematics of MATH 2.6 (numpy only).
+
+Conventions, the same in every function:
+
+- A quaternion is an array of shape ``(..., 4)``, scalar-first ``[w, x, y, z]`` =
+  ``[eta, eps1, eps2, eps3]`` (the source's order). ROS messages are ``x, y, z, w``; the
+  reordering happens in ``quat_tools.conversions`` only, never here.
+- A rotation matrix is ``(..., 3, 3)`` with ``A_P = R B_P``: R is the attitude of the body
+  frame {B} in the base frame {A}. Vectors are ``(..., 3)``.
+- Functions accept array-likes, broadcast over leading dimensions, return new float64
+  arrays and never modify their inputs.
+- q and -q are the same rotation (the double cover). Conversions that must pick one
+  (from_matrix) return the canonical sign: ``w > 0``, or when ``w == 0`` the first
+  nonzero of x, y, z positive. Streams (make_continuous, compose, AttitudeTracker) never
+  use the canonical sign: they stay continuous, ``dot(q_k, q_{k-1}) >= 0``.
+- Bad input raises: InvalidQuaternionError / InvalidRotationError (both ValueError), with
+  the measured evidence in the message. Nothing is silently guessed.
+"""
+
+from ._algebra import (canonical, conjugate, inverse, left_matrix, multiply, norm, normalize,
+                       right_matrix)
+from ._convert import (from_axis_angle, from_matrix, from_rpy, rotate, to_axis_angle,
+                       to_matrix, to_rpy)
+from ._errors import InvalidQuaternionError, InvalidRotationError
+from ._streams import compose, continuous_rpy, make_continuous, unwrap
+from ._tracker import AttitudeTracker
+
+__all__ = [
+    'AttitudeTracker', 'InvalidQuaternionError', 'InvalidRotationError', 'canonical',
+    'compose', 'conjugate', 'continuous_rpy', 'from_axis_angle', 'from_matrix', 'from_rpy',
+    'inverse', 'left_matrix', 'make_continuous', 'multiply', 'norm', 'normalize',
+    'right_matrix', 'rotate', 'to_axis_angle', 'to_matrix', 'to_rpy', 'unwrap',
+]

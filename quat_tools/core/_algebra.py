@@ -1,0 +1,197 @@
+"""Quaternion algebra of MATH 2.6.1 and the Grassmann matrices of MATH 2.6.4."""
+
+import numpy as np
+
+from ._errors import InvalidQuaternionError
+from ._kernels import hamilton
+
+
+def as_quaternion(q, name='quaternion'):
+    """Return q as a float64 array of shape (..., 4), or raise InvalidQuaternionError.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4), scalar-first (w, x, y, z)
+    name : str, what to call the argument in the error message
+
+    """
+    try:
+        arr = np.asarray(q, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidQuaternionError(f'{name} is not numeric: {exc}') from None
+    if arr.ndim == 0 or arr.shape[-1] != 4:
+        raise InvalidQuaternionError(f'{name}: expected shape (..., 4), got {arr.shape}')
+    return arr
+
+
+def components(a):
+    """Split an array of shape (..., n) into its n components, each contiguous.
+
+    One transposing copy makes every later elementwise operation run on contiguous memory,
+    which is about three times faster than on the strided views for large batches.
+    """
+    return tuple(np.ascontiguousarray(np.moveaxis(a, -1, 0)))
+
+
+def _where_text(bad):
+    """Describe where a batch check failed, for error messages."""
+    if bad.ndim == 0:
+        return ''
+    first = tuple(int(i) for i in np.argwhere(bad)[0])
+    return f'{int(bad.sum())} of {bad.size} entries, first at index {first}: '
+
+
+def norm(q):
+    """Return the norm |q| = sqrt(w^2 + x^2 + y^2 + z^2) of MATH 2.6.1.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4), scalar-first (w, x, y, z)
+
+    Returns
+    -------
+    ndarray, shape (...)
+
+    """
+    q = as_quaternion(q)
+    return np.sqrt(np.einsum('...i,...i->...', q, q))
+
+
+def _safe_norm(q):
+    """Return |q| without overflow or underflow for finite entries (rescales only where needed)."""
+    n = np.asarray(np.sqrt(np.einsum('...i,...i->...', q, q)))
+    odd = ~(np.isfinite(n) & (n > np.sqrt(np.finfo(np.float64).tiny)))
+    if np.any(odd):
+        scale = np.max(np.abs(q[odd]), axis=-1)
+        with np.errstate(invalid='ignore', divide='ignore'):
+            n[odd] = scale * np.sqrt(np.sum((q[odd] / scale[..., None]) ** 2, axis=-1))
+    return n
+
+
+def normalize(q):
+    """Return q / |q|.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4), scalar-first (w, x, y, z)
+
+    Returns
+    -------
+    ndarray, shape (..., 4), unit norm, same sign as q
+
+    Raises
+    ------
+    InvalidQuaternionError
+        For a wrong shape, and for a zero or non-finite quaternion (no direction to keep).
+
+    """
+    q = as_quaternion(q)
+    n = _safe_norm(q)
+    bad = ~(np.isfinite(n) & (n > 0.0))
+    if np.any(bad):
+        worst = q[bad][0] if q.ndim > 1 else q
+        what = 'zero' if np.all(worst == 0.0) else 'non-finite'
+        raise InvalidQuaternionError(
+            f'cannot normalize a {what} quaternion: {_where_text(bad)}{worst.tolist()}')
+    return q / n[..., None]
+
+
+def conjugate(q):
+    """Return the conjugate (w, -x, -y, -z) of MATH 2.6.1.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4), scalar-first (w, x, y, z)
+
+    """
+    out = np.array(as_quaternion(q), dtype=np.float64, copy=True)
+    out[..., 1:] *= -1.0
+    return out
+
+
+def inverse(q):
+    """Return q^-1 = q* / |q|^2, so that q q^-1 = 1.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4), scalar-first (w, x, y, z); nonzero and finite
+
+    """
+    unit = normalize(q)
+    n = _safe_norm(as_quaternion(q))
+    return conjugate(unit) / n[..., None]
+
+
+def multiply(p, q):
+    """Return the Hamilton product p * q of MATH 2.6.1 (any quaternions, not only unit).
+
+    For unit quaternions ``R(p q) = R(p) R(q)`` (MATH 2.6.3).
+
+    Parameters
+    ----------
+    p, q : array_like, shape (..., 4), scalar-first (w, x, y, z); broadcast together
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+
+    """
+    p = as_quaternion(p, 'p')
+    q = as_quaternion(q, 'q')
+    out = np.empty(np.broadcast_shapes(p.shape, q.shape))
+    for i, c in enumerate(hamilton(components(p), components(q))):
+        out[..., i] = c
+    return out
+
+
+def left_matrix(p):
+    """Return the 4x4 matrix A(p) with ``multiply(p, q) == left_matrix(p) @ q``.
+
+    This is the Grassmann-product matrix A of MATH 2.6.4; for a unit p, A^T A = I.
+
+    Parameters
+    ----------
+    p : array_like, shape (..., 4), scalar-first (w, x, y, z)
+
+    Returns
+    -------
+    ndarray, shape (..., 4, 4)
+
+    """
+    w, x, y, z = components(as_quaternion(p, 'p'))
+    rows = ((w, -x, -y, -z), (x, w, -z, y), (y, z, w, -x), (z, -y, x, w))
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def right_matrix(q):
+    """Return the 4x4 matrix B(q) with ``multiply(p, q) == right_matrix(q) @ p``.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4), scalar-first (w, x, y, z)
+
+    Returns
+    -------
+    ndarray, shape (..., 4, 4)
+
+    """
+    w, x, y, z = components(as_quaternion(q, 'q'))
+    rows = ((w, -x, -y, -z), (x, w, z, -y), (y, -z, w, x), (z, y, -x, w))
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def canonical(q):
+    """Return q or -q, whichever has the canonical sign (the same rotation either way).
+
+    The canonical sign: ``w > 0``, or when ``w == 0`` the first nonzero of x, y, z positive.
+    Use it for one-off conversions only; streams stay continuous instead (make_continuous).
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4), scalar-first (w, x, y, z)
+
+    """
+    q = as_quaternion(q)
+    first = np.argmax(q != 0.0, axis=-1)
+    lead = np.take_along_axis(q, first[..., None], axis=-1)
+    return np.where(lead < 0.0, -q, q)

@@ -1,0 +1,312 @@
+"""Conversions between unit quaternions and rotation matrices, axis-angle and RPY.
+
+MATH 2.6.2 (R(q) and its inverse), 2.6.3 (vector rotation) and 2.6.4 (Euler parameters).
+"""
+
+import numpy as np
+
+from ._algebra import _where_text, as_quaternion, canonical, components, normalize
+from ._errors import InvalidRotationError
+from ._kernels import euler_parameters, hamilton, rotate_vector, rpy_angles
+
+
+def as_matrix(m):
+    """Return m as a float64 array of shape (..., 3, 3), or raise InvalidRotationError."""
+    try:
+        arr = np.asarray(m, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InvalidRotationError(f'rotation matrix is not numeric: {exc}') from None
+    if arr.ndim < 2 or arr.shape[-2:] != (3, 3):
+        raise InvalidRotationError(f'expected shape (..., 3, 3), got {arr.shape}')
+    return arr
+
+
+def as_vector(v, name='vector'):
+    """Return v as a float64 array of shape (..., 3), or raise ValueError."""
+    try:
+        arr = np.asarray(v, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f'{name} is not numeric: {exc}') from None
+    if arr.ndim == 0 or arr.shape[-1] != 3:
+        raise ValueError(f'{name}: expected shape (..., 3), got {arr.shape}')
+    return arr
+
+
+def to_matrix(q):
+    """Return the rotation matrix R(q) of MATH 2.6.2 (normalizes q first).
+
+    For a unit q the source's diagonal ``2(w^2 + x^2) - 1`` equals ``1 - 2(y^2 + z^2)``, the
+    form used here (exact 1 for the identity).
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4), scalar-first (w, x, y, z); nonzero and finite
+
+    Returns
+    -------
+    ndarray, shape (..., 3, 3), with ``A_P = R B_P`` (R is the attitude of {B} in {A})
+
+    """
+    w, x, y, z = components(normalize(q))
+    out = np.empty(w.shape + (3, 3))
+    out[..., 0, 0] = 1.0 - 2.0 * (y * y + z * z)
+    out[..., 0, 1] = 2.0 * (x * y - w * z)
+    out[..., 0, 2] = 2.0 * (x * z + w * y)
+    out[..., 1, 0] = 2.0 * (x * y + w * z)
+    out[..., 1, 1] = 1.0 - 2.0 * (x * x + z * z)
+    out[..., 1, 2] = 2.0 * (y * z - w * x)
+    out[..., 2, 0] = 2.0 * (x * z - w * y)
+    out[..., 2, 1] = 2.0 * (y * z + w * x)
+    out[..., 2, 2] = 1.0 - 2.0 * (x * x + y * y)
+    return out
+
+
+def _k_weights():
+    """Weights W (16, 9) with K.flat = W @ R.flat + I.flat, where K = 4 q q^T.
+
+    Row k of K is ``4 q_k q``; its diagonal holds 4 w^2, 4 x^2, 4 y^2, 4 z^2 = the four
+    ``1 +- r11 +- r22 +- r33`` of MATH 2.6.2, and the off-diagonal terms are the sums and
+    differences of r_ij used by the source's sgn() rules.
+    """
+    def r(i, j):
+        return 3 * (i - 1) + (j - 1)
+    terms = {
+        (0, 0): ((1, 1, 1), (2, 2, 1), (3, 3, 1)),
+        (1, 1): ((1, 1, 1), (2, 2, -1), (3, 3, -1)),
+        (2, 2): ((1, 1, -1), (2, 2, 1), (3, 3, -1)),
+        (3, 3): ((1, 1, -1), (2, 2, -1), (3, 3, 1)),
+        (0, 1): ((3, 2, 1), (2, 3, -1)),
+        (0, 2): ((1, 3, 1), (3, 1, -1)),
+        (0, 3): ((2, 1, 1), (1, 2, -1)),
+        (1, 2): ((1, 2, 1), (2, 1, 1)),
+        (1, 3): ((1, 3, 1), (3, 1, 1)),
+        (2, 3): ((2, 3, 1), (3, 2, 1)),
+    }
+    weights = np.zeros((16, 9))
+    for (a, b), entries in terms.items():
+        for i, j, sign in entries:
+            weights[4 * a + b, r(i, j)] += sign
+            if a != b:
+                weights[4 * b + a, r(i, j)] += sign
+    return weights
+
+
+_K_WEIGHTS = _k_weights()
+# The same plus the nine entries of R itself, to get them contiguous in the same pass.
+_K_WEIGHTS_AND_ENTRIES = np.vstack([_K_WEIGHTS, np.eye(9)])
+
+
+def _check_rotation(entries, shape, atol):
+    """Raise InvalidRotationError unless every matrix is finite, orthonormal and proper.
+
+    entries : the nine components r11, r12, ..., r33, each of shape (n,)
+    """
+    finite = np.logical_and.reduce([np.isfinite(e) for e in entries])
+    err = np.zeros_like(entries[0])
+    for j, k in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)):
+        g = entries[j] * entries[k] + entries[3 + j] * entries[3 + k]
+        g += entries[6 + j] * entries[6 + k]
+        if j == k:
+            g -= 1.0
+        np.maximum(err, np.abs(g), out=err)
+    r11, r12, r13, r21, r22, r23, r31, r32, r33 = entries
+    det = (r11 * (r22 * r33 - r23 * r32) - r12 * (r21 * r33 - r23 * r31)
+           + r13 * (r21 * r32 - r22 * r31))
+
+    def fail(bad, text):
+        bad = bad.reshape(shape)
+        i = np.argwhere(bad)[0] if bad.ndim else ()
+        raise InvalidRotationError(f'{_where_text(bad)}{text(tuple(i))}')
+
+    if not finite.all():
+        fail(~finite, lambda i: 'rotation matrix has non-finite entries (NaN or Inf)')
+    if not (err <= atol).all():
+        e = err.reshape(shape)
+        fail(~(err <= atol), lambda i: (
+            f'matrix is not orthonormal: max |R^T R - I| = {e[i]:.1e} > atol {atol:g}'))
+    if not (det > 0.0).all():
+        d = det.reshape(shape)
+        fail(~(det > 0.0), lambda i: (
+            f'matrix is not a proper rotation: det R = {d[i]:.6g} <= 0 (a reflection)'))
+
+
+def from_matrix(m, *, atol=1e-6, assume_valid=False):
+    """Return the canonical unit quaternion of a rotation matrix (MATH 2.6.2, R to q).
+
+    Every case of the source is covered, including trace = -1 (rotations by pi) and its
+    neighbourhood, with Shepperd's method (the numerical note of MATH 2.6.2): with
+    ``K = 4 q q^T`` built from sums and differences of the entries of R, the row of K with
+    the largest diagonal entry is ``4 q_k q`` for the largest |q_k|, so normalizing that row
+    gives q to a few ulp, without the cancellation of the sgn(r32 - r23) form near pi.
+
+    Parameters
+    ----------
+    m : array_like, shape (..., 3, 3), with ``A_P = R B_P``
+    atol : float, the tolerance on ``max |R^T R - I|``
+    assume_valid : bool, skip the finiteness, orthonormality and determinant checks
+
+    Returns
+    -------
+    ndarray, shape (..., 4), scalar-first (w, x, y, z), unit norm, canonical sign
+    (w > 0; when w == 0 the first nonzero of x, y, z positive)
+
+    Raises
+    ------
+    InvalidRotationError
+        Wrong shape; unless assume_valid: non-finite entries, ``max |R^T R - I| > atol``,
+        ``det R <= 0``. The message carries the measured value.
+
+    """
+    m = as_matrix(m)
+    batch = m.shape[:-2]
+    flat = m.reshape(-1, 9)
+    n = flat.shape[0]
+    weights = _K_WEIGHTS if assume_valid else _K_WEIGHTS_AND_ENTRIES
+    with np.errstate(invalid='ignore', over='ignore'):   # NaN/Inf input is reported below
+        k_flat = weights @ flat.T        # (16 [+ 9], n), each row contiguous
+    if not assume_valid:
+        _check_rotation(k_flat[16:], batch, atol)
+    k_flat = k_flat[:16]
+    for d in (0, 5, 10, 15):
+        k_flat[d] += 1.0
+    d0, d1, d2, d3 = k_flat[0], k_flat[5], k_flat[10], k_flat[15]
+    pivot = (d1 > d0).astype(np.intp)
+    best = np.maximum(d0, d1)
+    pivot[d2 > best] = 2
+    np.maximum(best, d2, out=best)
+    pivot[d3 > best] = 3
+    start = pivot * (4 * n) + np.arange(n)
+    row = [np.take(k_flat, start + j * n) for j in range(4)]
+    w, x, y, z = row
+    scale = np.sqrt(w * w + x * x + y * y + z * z)
+    np.divide(np.where(w < 0.0, -1.0, 1.0), scale, out=scale)
+    out = np.empty((n, 4))
+    for j in range(4):
+        np.multiply(row[j], scale, out=out[:, j])
+    zero_w = out[:, 0] == 0.0
+    if zero_w.any():
+        out[zero_w] = canonical(out[zero_w])
+    return out.reshape(batch + (4,))
+
+
+def from_axis_angle(axis, angle):
+    """Return the Euler parameters ``(cos(t/2), k sin(t/2))`` (MATH 2.6.2, 2.6.4).
+
+    Any real angle is kept as given (multi-turn): ``angle + 2 pi`` gives ``-q``; the sign is
+    not canonicalized, so a continuous angle gives a continuous quaternion.
+
+    Parameters
+    ----------
+    axis : array_like, shape (..., 3); normalized here; zero or non-finite is an error
+    angle : array_like, shape (...), rad; broadcast with the axis batch shape
+
+    Returns
+    -------
+    ndarray, shape (..., 4), scalar-first (w, x, y, z), unit norm
+
+    """
+    axis = as_vector(axis, 'axis')
+    angle = np.asarray(angle, dtype=np.float64)
+    length = np.linalg.norm(axis, axis=-1)
+    bad = ~(np.isfinite(length) & (length > 0.0))
+    if np.any(bad):
+        raise InvalidRotationError(
+            f'{_where_text(bad)}rotation axis must be finite and nonzero, '
+            f'got norm {float(np.atleast_1d(length[bad])[0]):g}')
+    if not np.all(np.isfinite(angle)):
+        raise InvalidRotationError('rotation angle must be finite')
+    params = euler_parameters(components(axis), length, angle, np.sin, np.cos)
+    return np.stack(np.broadcast_arrays(*params), axis=-1)
+
+
+def to_axis_angle(q):
+    """Return ``(axis, angle)`` with angle = 2 atan2(|e|, w) in [0, 2 pi] (MATH 2.6.2).
+
+    ``from_axis_angle(*to_axis_angle(q))`` gives back the normalized q with its sign. The
+    axis is (1, 0, 0) when e = 0.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4), scalar-first (w, x, y, z); nonzero and finite
+
+    Returns
+    -------
+    axis : ndarray, shape (..., 3), unit
+    angle : ndarray, shape (...), rad, in [0, 2 pi]
+
+    """
+    q = normalize(q)
+    vec = q[..., 1:]
+    s = np.linalg.norm(vec, axis=-1)
+    angle = 2.0 * np.arctan2(s, q[..., 0])
+    safe = np.where(s > 0.0, s, 1.0)
+    axis = np.where((s > 0.0)[..., None], vec / safe[..., None], [1.0, 0.0, 0.0])
+    return axis, angle
+
+
+def to_rpy(q):
+    """Return ROS roll, pitch, yaw (REP 103: fixed axes X, Y, Z, ``R = Rz Ry Rx``).
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4), scalar-first (w, x, y, z); nonzero and finite
+
+    Returns
+    -------
+    ndarray, shape (..., 3) = [roll, pitch, yaw] in rad; roll and yaw in (-pi, pi], pitch
+    in [-pi/2, pi/2]. At gimbal lock (pitch = +-pi/2) roll is 0 and yaw takes the rest.
+
+    """
+    angles = rpy_angles(components(normalize(q)), np.arctan2, np.hypot, np.where)
+    return np.stack(np.broadcast_arrays(*angles), axis=-1)
+
+
+def from_rpy(rpy):
+    """Return ``qz(yaw) qy(pitch) qx(roll)``, the quaternion of ``R = Rz Ry Rx`` (REP 103).
+
+    Like from_axis_angle, the sign follows the angles (not canonicalized): a continuous,
+    multi-turn RPY stream gives a continuous quaternion stream.
+
+    Parameters
+    ----------
+    rpy : array_like, shape (..., 3) = [roll, pitch, yaw] in rad, any real values
+
+    Returns
+    -------
+    ndarray, shape (..., 4), scalar-first (w, x, y, z), unit norm
+
+    """
+    rpy = as_vector(rpy, 'rpy')
+    if not np.all(np.isfinite(rpy)):
+        raise InvalidRotationError('roll, pitch and yaw must be finite')
+    roll, pitch, yaw = components(rpy)
+    zero = np.zeros_like(roll)
+    one = np.ones_like(roll)
+    qx = euler_parameters((one, zero, zero), one, roll, np.sin, np.cos)
+    qy = euler_parameters((zero, one, zero), one, pitch, np.sin, np.cos)
+    qz = euler_parameters((zero, zero, one), one, yaw, np.sin, np.cos)
+    return np.stack(hamilton(hamilton(qz, qy), qx), axis=-1)
+
+
+def rotate(q, v):
+    """Return ``q (0, v) q*`` (MATH 2.6.3), equal to ``to_matrix(q) @ v``; normalizes q.
+
+    Parameters
+    ----------
+    q : array_like, shape (..., 4), scalar-first (w, x, y, z); nonzero and finite
+    v : array_like, shape (..., 3), in the body frame {B}; broadcast with q
+
+    Returns
+    -------
+    ndarray, shape (..., 3), the same vector in the base frame {A}
+
+    """
+    q = normalize(q)
+    v = as_vector(v)
+    if not np.all(np.isfinite(v)):
+        raise ValueError('vector has non-finite entries (NaN or Inf)')
+    batch = np.broadcast_shapes(q.shape[:-1], v.shape[:-1])
+    q = np.broadcast_to(q, batch + (4,))
+    v = np.broadcast_to(v, batch + (3,))
+    return np.stack(rotate_vector(components(q), components(v)), axis=-1)
+
