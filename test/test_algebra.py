@@ -6,9 +6,9 @@ import pytest
 from quat_tools import core
 
 ONE = np.array([1.0, 0.0, 0.0, 0.0])
-I = np.array([0.0, 1.0, 0.0, 0.0])
-J = np.array([0.0, 0.0, 1.0, 0.0])
-K = np.array([0.0, 0.0, 0.0, 1.0])
+UNIT_I = np.array([0.0, 1.0, 0.0, 0.0])
+UNIT_J = np.array([0.0, 0.0, 1.0, 0.0])
+UNIT_K = np.array([0.0, 0.0, 0.0, 1.0])
 
 
 def random_quaternions(rng, n, unit=True):
@@ -18,15 +18,15 @@ def random_quaternions(rng, n, unit=True):
 
 def test_seed_identities_of_the_imaginary_units():
     m = core.multiply
-    for unit in (I, J, K):
+    for unit in (UNIT_I, UNIT_J, UNIT_K):
         np.testing.assert_array_equal(m(unit, unit), -ONE)
-    np.testing.assert_array_equal(m(m(I, J), K), -ONE)
-    np.testing.assert_array_equal(m(I, J), K)
-    np.testing.assert_array_equal(m(J, I), -K)
-    np.testing.assert_array_equal(m(J, K), I)
-    np.testing.assert_array_equal(m(K, J), -I)
-    np.testing.assert_array_equal(m(K, I), J)
-    np.testing.assert_array_equal(m(I, K), -J)
+    np.testing.assert_array_equal(m(m(UNIT_I, UNIT_J), UNIT_K), -ONE)
+    np.testing.assert_array_equal(m(UNIT_I, UNIT_J), UNIT_K)
+    np.testing.assert_array_equal(m(UNIT_J, UNIT_I), -UNIT_K)
+    np.testing.assert_array_equal(m(UNIT_J, UNIT_K), UNIT_I)
+    np.testing.assert_array_equal(m(UNIT_K, UNIT_J), -UNIT_I)
+    np.testing.assert_array_equal(m(UNIT_K, UNIT_I), UNIT_J)
+    np.testing.assert_array_equal(m(UNIT_I, UNIT_K), -UNIT_J)
 
 
 def test_product_matches_the_source_formula_written_out():
@@ -112,7 +112,8 @@ def test_normalize_rejects_zero_and_non_finite(bad, match):
 def test_batch_errors_say_how_many_and_where():
     batch = np.tile(ONE, (5, 1))
     batch[3] = 0.0
-    with pytest.raises(core.InvalidQuaternionError, match=r'1 of 5 entries, first at index \(3,\)'):
+    match = r'1 of 5 entries, first at index \(3,\)'
+    with pytest.raises(core.InvalidQuaternionError, match=match):
         core.normalize(batch)
 
 

@@ -2,13 +2,12 @@
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
-
 from quat_tools import core
+from scipy.spatial.transform import Rotation
 
 
 def scipy_quat(q):
-    """scipy is scalar-last: [x, y, z, w]."""
+    """Reorder to scipy, which is scalar-last: [x, y, z, w]."""
     return np.asarray(q)[..., [1, 2, 3, 0]]
 
 
@@ -39,7 +38,7 @@ def seed_matrix(q):
 
 
 def seed_from_matrix(r):
-    """q from R with the source's sgn() cases of MATH 2.6.2 (with its typos corrected)."""
+    """Return q from R with the source's sgn() cases of MATH 2.6.2 (with its typos corrected)."""
     r11, r22, r33 = r[0, 0], r[1, 1], r[2, 2]
     tr = r11 + r22 + r33
     root = np.sqrt(np.maximum(0.0, np.array([

@@ -1,4 +1,5 @@
-"""quat_tools.core: the ROS-free attitude mathematics of MATH 2.6 (numpy only).
+"""
+quat_tools.core: the ROS-free attitude mathematics of MATH 2.6 (numpy only).
 
 Conventions, the same in every function:
 

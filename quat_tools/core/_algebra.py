@@ -7,12 +7,15 @@ from ._kernels import hamilton
 
 
 def as_quaternion(q, name='quaternion'):
-    """Return q as a float64 array of shape (..., 4), or raise InvalidQuaternionError.
+    """
+    Return q as a float64 array of shape (..., 4), or raise InvalidQuaternionError.
 
     Parameters
     ----------
-    q : array_like, shape (..., 4), scalar-first (w, x, y, z)
-    name : str, what to call the argument in the error message
+    q : array_like
+        Shape (..., 4), scalar-first (w, x, y, z).
+    name : str
+        What to call the argument in the error message.
 
     """
     try:
@@ -25,7 +28,8 @@ def as_quaternion(q, name='quaternion'):
 
 
 def components(a):
-    """Split an array of shape (..., n) into its n components, each contiguous.
+    """
+    Split an array of shape (..., n) into its n components, each contiguous.
 
     One transposing copy makes every later elementwise operation run on contiguous memory,
     which is about three times faster than on the strided views for large batches.
@@ -42,11 +46,13 @@ def _where_text(bad):
 
 
 def norm(q):
-    """Return the norm |q| = sqrt(w^2 + x^2 + y^2 + z^2) of MATH 2.6.1.
+    """
+    Return the norm |q| = sqrt(w^2 + x^2 + y^2 + z^2) of MATH 2.6.1.
 
     Parameters
     ----------
-    q : array_like, shape (..., 4), scalar-first (w, x, y, z)
+    q : array_like
+        Shape (..., 4), scalar-first (w, x, y, z).
 
     Returns
     -------
@@ -69,11 +75,13 @@ def _safe_norm(q):
 
 
 def normalize(q):
-    """Return q / |q|.
+    """
+    Return q / |q|.
 
     Parameters
     ----------
-    q : array_like, shape (..., 4), scalar-first (w, x, y, z)
+    q : array_like
+        Shape (..., 4), scalar-first (w, x, y, z).
 
     Returns
     -------
@@ -97,11 +105,13 @@ def normalize(q):
 
 
 def conjugate(q):
-    """Return the conjugate (w, -x, -y, -z) of MATH 2.6.1.
+    """
+    Return q* = (w, -x, -y, -z), the quaternion conjugate of MATH 2.6.1.
 
     Parameters
     ----------
-    q : array_like, shape (..., 4), scalar-first (w, x, y, z)
+    q : array_like
+        Shape (..., 4), scalar-first (w, x, y, z).
 
     """
     out = np.array(as_quaternion(q), dtype=np.float64, copy=True)
@@ -110,11 +120,13 @@ def conjugate(q):
 
 
 def inverse(q):
-    """Return q^-1 = q* / |q|^2, so that q q^-1 = 1.
+    """
+    Return q^-1 = q* / |q|^2, so that q q^-1 = 1.
 
     Parameters
     ----------
-    q : array_like, shape (..., 4), scalar-first (w, x, y, z); nonzero and finite
+    q : array_like
+        Shape (..., 4), scalar-first (w, x, y, z); nonzero and finite.
 
     """
     unit = normalize(q)
@@ -123,13 +135,17 @@ def inverse(q):
 
 
 def multiply(p, q):
-    """Return the Hamilton product p * q of MATH 2.6.1 (any quaternions, not only unit).
+    """
+    Return the Hamilton product of p and q, MATH 2.6.1 (any quaternions, not only unit).
 
     For unit quaternions ``R(p q) = R(p) R(q)`` (MATH 2.6.3).
 
     Parameters
     ----------
-    p, q : array_like, shape (..., 4), scalar-first (w, x, y, z); broadcast together
+    p : array_like
+        Shape (..., 4), scalar-first (w, x, y, z); broadcast together.
+    q : array_like
+        Shape (..., 4), scalar-first (w, x, y, z); broadcast together.
 
     Returns
     -------
@@ -145,13 +161,15 @@ def multiply(p, q):
 
 
 def left_matrix(p):
-    """Return the 4x4 matrix A(p) with ``multiply(p, q) == left_matrix(p) @ q``.
+    """
+    Return the 4x4 matrix A(p) such that ``multiply(p, q) == A(p) @ q``.
 
     This is the Grassmann-product matrix A of MATH 2.6.4; for a unit p, A^T A = I.
 
     Parameters
     ----------
-    p : array_like, shape (..., 4), scalar-first (w, x, y, z)
+    p : array_like
+        Shape (..., 4), scalar-first (w, x, y, z).
 
     Returns
     -------
@@ -164,11 +182,13 @@ def left_matrix(p):
 
 
 def right_matrix(q):
-    """Return the 4x4 matrix B(q) with ``multiply(p, q) == right_matrix(q) @ p``.
+    """
+    Return the 4x4 matrix B(q) such that ``multiply(p, q) == B(q) @ p``.
 
     Parameters
     ----------
-    q : array_like, shape (..., 4), scalar-first (w, x, y, z)
+    q : array_like
+        Shape (..., 4), scalar-first (w, x, y, z).
 
     Returns
     -------
@@ -181,14 +201,16 @@ def right_matrix(q):
 
 
 def canonical(q):
-    """Return q or -q, whichever has the canonical sign (the same rotation either way).
+    """
+    Return q or -q, whichever has the canonical sign (the same rotation either way).
 
     The canonical sign: ``w > 0``, or when ``w == 0`` the first nonzero of x, y, z positive.
     Use it for one-off conversions only; streams stay continuous instead (make_continuous).
 
     Parameters
     ----------
-    q : array_like, shape (..., 4), scalar-first (w, x, y, z)
+    q : array_like
+        Shape (..., 4), scalar-first (w, x, y, z).
 
     """
     q = as_quaternion(q)

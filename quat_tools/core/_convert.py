@@ -1,11 +1,12 @@
-"""Conversions between unit quaternions and rotation matrices, axis-angle and RPY.
+"""
+Conversions between unit quaternions and rotation matrices, axis-angle and RPY.
 
 MATH 2.6.2 (R(q) and its inverse), 2.6.3 (vector rotation) and 2.6.4 (Euler parameters).
 """
 
 import numpy as np
 
-from ._algebra import _where_text, as_quaternion, canonical, components, normalize
+from ._algebra import _where_text, canonical, components, normalize
 from ._errors import InvalidRotationError
 from ._kernels import euler_parameters, hamilton, rotate_vector, rpy_angles
 
@@ -33,14 +34,16 @@ def as_vector(v, name='vector'):
 
 
 def to_matrix(q):
-    """Return the rotation matrix R(q) of MATH 2.6.2 (normalizes q first).
+    """
+    Return the rotation matrix R(q) of MATH 2.6.2 (normalizes q first).
 
     For a unit q the source's diagonal ``2(w^2 + x^2) - 1`` equals ``1 - 2(y^2 + z^2)``, the
     form used here (exact 1 for the identity).
 
     Parameters
     ----------
-    q : array_like, shape (..., 4), scalar-first (w, x, y, z); nonzero and finite
+    q : array_like
+        Shape (..., 4), scalar-first (w, x, y, z); nonzero and finite.
 
     Returns
     -------
@@ -62,7 +65,8 @@ def to_matrix(q):
 
 
 def _k_weights():
-    """Weights W (16, 9) with K.flat = W @ R.flat + I.flat, where K = 4 q q^T.
+    """
+    Weights W (16, 9) with K.flat = W @ R.flat + I.flat, where K = 4 q q^T.
 
     Row k of K is ``4 q_k q``; its diagonal holds 4 w^2, 4 x^2, 4 y^2, 4 z^2 = the four
     ``1 +- r11 +- r22 +- r33`` of MATH 2.6.2, and the off-diagonal terms are the sums and
@@ -97,7 +101,8 @@ _K_WEIGHTS_AND_ENTRIES = np.vstack([_K_WEIGHTS, np.eye(9)])
 
 
 def _check_rotation(entries, shape, atol):
-    """Raise InvalidRotationError unless every matrix is finite, orthonormal and proper.
+    """
+    Raise InvalidRotationError unless every matrix is finite, orthonormal and proper.
 
     entries : the nine components r11, r12, ..., r33, each of shape (n,)
     """
@@ -131,7 +136,8 @@ def _check_rotation(entries, shape, atol):
 
 
 def from_matrix(m, *, atol=1e-6, assume_valid=False):
-    """Return the canonical unit quaternion of a rotation matrix (MATH 2.6.2, R to q).
+    """
+    Return the canonical unit quaternion of a rotation matrix (MATH 2.6.2, R to q).
 
     Every case of the source is covered, including trace = -1 (rotations by pi) and its
     neighbourhood, with Shepperd's method (the numerical note of MATH 2.6.2): with
@@ -141,9 +147,12 @@ def from_matrix(m, *, atol=1e-6, assume_valid=False):
 
     Parameters
     ----------
-    m : array_like, shape (..., 3, 3), with ``A_P = R B_P``
-    atol : float, the tolerance on ``max |R^T R - I|``
-    assume_valid : bool, skip the finiteness, orthonormality and determinant checks
+    m : array_like
+        Shape (..., 3, 3), with ``A_P = R B_P``.
+    atol : float
+        The tolerance on ``max |R^T R - I|``.
+    assume_valid : bool
+        Skip the finiteness, orthonormality and determinant checks.
 
     Returns
     -------
@@ -190,15 +199,18 @@ def from_matrix(m, *, atol=1e-6, assume_valid=False):
 
 
 def from_axis_angle(axis, angle):
-    """Return the Euler parameters ``(cos(t/2), k sin(t/2))`` (MATH 2.6.2, 2.6.4).
+    """
+    Return the Euler parameters ``(cos(t/2), k sin(t/2))`` (MATH 2.6.2, 2.6.4).
 
     Any real angle is kept as given (multi-turn): ``angle + 2 pi`` gives ``-q``; the sign is
     not canonicalized, so a continuous angle gives a continuous quaternion.
 
     Parameters
     ----------
-    axis : array_like, shape (..., 3); normalized here; zero or non-finite is an error
-    angle : array_like, shape (...), rad; broadcast with the axis batch shape
+    axis : array_like
+        Shape (..., 3); normalized here; zero or non-finite is an error.
+    angle : array_like
+        Shape (...), rad; broadcast with the axis batch shape.
 
     Returns
     -------
@@ -220,14 +232,16 @@ def from_axis_angle(axis, angle):
 
 
 def to_axis_angle(q):
-    """Return ``(axis, angle)`` with angle = 2 atan2(|e|, w) in [0, 2 pi] (MATH 2.6.2).
+    """
+    Return ``(axis, angle)`` with angle = 2 atan2(|e|, w) in [0, 2 pi] (MATH 2.6.2).
 
     ``from_axis_angle(*to_axis_angle(q))`` gives back the normalized q with its sign. The
     axis is (1, 0, 0) when e = 0.
 
     Parameters
     ----------
-    q : array_like, shape (..., 4), scalar-first (w, x, y, z); nonzero and finite
+    q : array_like
+        Shape (..., 4), scalar-first (w, x, y, z); nonzero and finite.
 
     Returns
     -------
@@ -245,11 +259,13 @@ def to_axis_angle(q):
 
 
 def to_rpy(q):
-    """Return ROS roll, pitch, yaw (REP 103: fixed axes X, Y, Z, ``R = Rz Ry Rx``).
+    """
+    Return ROS roll, pitch, yaw (REP 103: fixed axes X, Y, Z, ``R = Rz Ry Rx``).
 
     Parameters
     ----------
-    q : array_like, shape (..., 4), scalar-first (w, x, y, z); nonzero and finite
+    q : array_like
+        Shape (..., 4), scalar-first (w, x, y, z); nonzero and finite.
 
     Returns
     -------
@@ -262,14 +278,16 @@ def to_rpy(q):
 
 
 def from_rpy(rpy):
-    """Return ``qz(yaw) qy(pitch) qx(roll)``, the quaternion of ``R = Rz Ry Rx`` (REP 103).
+    """
+    Return ``qz(yaw) qy(pitch) qx(roll)``, the quaternion of ``R = Rz Ry Rx`` (REP 103).
 
     Like from_axis_angle, the sign follows the angles (not canonicalized): a continuous,
     multi-turn RPY stream gives a continuous quaternion stream.
 
     Parameters
     ----------
-    rpy : array_like, shape (..., 3) = [roll, pitch, yaw] in rad, any real values
+    rpy : array_like
+        Shape (..., 3) = [roll, pitch, yaw] in rad, any real values.
 
     Returns
     -------
@@ -289,12 +307,15 @@ def from_rpy(rpy):
 
 
 def rotate(q, v):
-    """Return ``q (0, v) q*`` (MATH 2.6.3), equal to ``to_matrix(q) @ v``; normalizes q.
+    """
+    Return ``q (0, v) q*`` (MATH 2.6.3), equal to ``to_matrix(q) @ v``; normalizes q.
 
     Parameters
     ----------
-    q : array_like, shape (..., 4), scalar-first (w, x, y, z); nonzero and finite
-    v : array_like, shape (..., 3), in the body frame {B}; broadcast with q
+    q : array_like
+        Shape (..., 4), scalar-first (w, x, y, z); nonzero and finite.
+    v : array_like
+        Shape (..., 3), in the body frame {B}; broadcast with q.
 
     Returns
     -------
@@ -309,4 +330,3 @@ def rotate(q, v):
     q = np.broadcast_to(q, batch + (4,))
     v = np.broadcast_to(v, batch + (3,))
     return np.stack(rotate_vector(components(q), components(v)), axis=-1)
-

@@ -1,4 +1,5 @@
-"""Component formulas shared by the vectorized API and the scalar tracker.
+"""
+Component formulas shared by the vectorized API and the scalar tracker.
 
 Each kernel takes its operands as sequences of components (Python floats or numpy
 arrays of one shape) and returns a tuple of components, so the same expression serves a
@@ -10,11 +11,15 @@ from math import pi
 
 
 def hamilton(p, q):
-    """Return the Hamilton product p * q componentwise (MATH 2.6.1, product).
+    """
+    Return the Hamilton product p * q componentwise (MATH 2.6.1, product).
 
     Parameters
     ----------
-    p, q : sequence of 4 floats or arrays, scalar-first (w, x, y, z)
+    p : sequence of 4 floats or arrays
+        Scalar-first (w, x, y, z).
+    q : sequence of 4 floats or arrays
+        Scalar-first (w, x, y, z).
 
     """
     w1, x1, y1, z1 = p
@@ -28,14 +33,17 @@ def hamilton(p, q):
 
 
 def rotate_vector(q, v):
-    """Return q (0, v) q* for a unit quaternion q (MATH 2.6.3, vector transformation).
+    """
+    Return q (0, v) q* for a unit quaternion q (MATH 2.6.3, vector transformation).
 
     Expanded as ``v + w t + e x t`` with ``t = 2 (e x v)``, which equals ``R(q) v``.
 
     Parameters
     ----------
-    q : sequence of 4 floats or arrays, scalar-first (w, x, y, z), unit norm
-    v : sequence of 3 floats or arrays (x, y, z)
+    q : sequence of 4 floats or arrays
+        Scalar-first (w, x, y, z), unit norm.
+    v : sequence of 3 floats or arrays (x
+        Y, z).
 
     """
     w, x, y, z = q
@@ -51,14 +59,21 @@ def rotate_vector(q, v):
 
 
 def euler_parameters(axis, norm, angle, sin, cos):
-    """Return the Euler parameters (cos(t/2), k sin(t/2)) of MATH 2.6.2 / 2.6.4.
+    """
+    Return the Euler parameters (cos(t/2), k sin(t/2)) of MATH 2.6.2 / 2.6.4.
 
     Parameters
     ----------
-    axis : sequence of 3 floats or arrays, the (not necessarily unit) axis
-    norm : float or array, the length of ``axis`` (nonzero)
-    angle : float or array, the rotation angle in rad, any real value
-    sin, cos : the sine and cosine to use (``math`` for floats, ``numpy`` for arrays)
+    axis : sequence of 3 floats or arrays
+        The (not necessarily unit) axis.
+    norm : float or array
+        The length of ``axis`` (nonzero).
+    angle : float or array
+        The rotation angle in rad, any real value.
+    sin : the sine and cosine to use (``math`` for floats
+        ``numpy`` for arrays).
+    cos : the sine and cosine to use (``math`` for floats
+        ``numpy`` for arrays).
 
     """
     half = 0.5 * angle
@@ -68,7 +83,8 @@ def euler_parameters(axis, norm, angle, sin, cos):
 
 
 def rpy_angles(q, atan2, hypot, where):
-    """Return (roll, pitch, yaw) of a unit quaternion, ROS fixed-axis X-Y-Z (REP 103).
+    """
+    Return (roll, pitch, yaw) of a unit quaternion, ROS fixed-axis X-Y-Z (REP 103).
 
     ``R = Rz(yaw) Ry(pitch) Rx(roll)``, so ``q = qz qy qx`` with the Euler parameters of
     MATH 2.6.2. Expanding that product gives, with half angles,
@@ -81,9 +97,14 @@ def rpy_angles(q, atan2, hypot, where):
 
     Parameters
     ----------
-    q : sequence of 4 floats or arrays, scalar-first (w, x, y, z), unit norm
-    atan2, hypot : the functions to use (``math`` or ``numpy``)
-    where : ``where(cond, a, b)`` selecting a where cond holds
+    q : sequence of 4 floats or arrays
+        Scalar-first (w, x, y, z), unit norm.
+    atan2 : the
+        The functions to use (``math`` or ``numpy``).
+    hypot : the
+        The functions to use (``math`` or ``numpy``).
+    where : ``where(cond
+        A, b)`` selecting a where cond holds.
 
     """
     w, x, y, z = q

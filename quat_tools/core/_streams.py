@@ -1,4 +1,5 @@
-"""Streams: sign continuity, composition of increments and multi-turn angles.
+"""
+Streams: sign continuity, composition of increments and multi-turn angles.
 
 MATH 2.6.1 (last point: angles of a tumbling body must run on, not be restricted) and
 MATH 2.6.3 (right-multiply for body-frame increments, left-multiply for base-frame ones).
@@ -17,7 +18,8 @@ IDENTITY = (1.0, 0.0, 0.0, 0.0)
 
 
 def wrap_difference(a, b, rint):
-    """Return ``a - b`` folded into [-pi, pi] (floats with ``round``, arrays with ``np.rint``).
+    """
+    Return ``a - b`` folded into [-pi, pi] (floats with ``round``, arrays with ``np.rint``).
 
     Both rounding functions round half to even, so the scalar tracker and the vectorized
     functions fold exactly alike.
@@ -37,16 +39,18 @@ def rpy_distance(triple, reference, rint):
 
 
 def make_continuous(qs, previous=None):
-    """Return each row of qs or its negative, so that consecutive rows agree in sign.
+    """
+    Return each row of qs or its negative, so that consecutive rows agree in sign.
 
     q and -q are the same rotation; a continuous stream keeps ``dot(q_k, q_{k-1}) >= 0``
     instead of forcing w >= 0 (which flips the sign at 180 degrees).
 
     Parameters
     ----------
-    qs : array_like, shape (N, 4), scalar-first (w, x, y, z)
-    previous : array_like, shape (4,), optional; the last output before qs, that row 0
-        must agree with
+    qs : array_like
+        Shape (N, 4), scalar-first (w, x, y, z).
+    previous : array_like
+        Shape (4,), optional; the last output before qs, that row 0 must agree with.
 
     Returns
     -------
@@ -68,7 +72,8 @@ def make_continuous(qs, previous=None):
 
 
 def _scan(c, mul):
-    """Inclusive prefix products of the quaternion sequence c under the associative mul.
+    """
+    Inclusive prefix products of the quaternion sequence c under the associative mul.
 
     Work-efficient parallel prefix: multiply neighbours pairwise, scan the half-length
     sequence, then fill in the even positions; about 2 N products in 2 log2(N) vector steps.
@@ -91,7 +96,8 @@ def _scan(c, mul):
 
 
 def compose(increments, start=None, frame='body'):
-    """Return the cumulative attitudes of a sequence of incremental rotations (MATH 2.6.3).
+    """
+    Return the cumulative attitudes of a sequence of incremental rotations (MATH 2.6.3).
 
     ``frame='body'``: each increment is about the current body frame, ``q_k = q_{k-1} D_k``
     (right-multiply); ``frame='base'``: about the base frame, ``q_k = D_k q_{k-1}``
@@ -99,10 +105,12 @@ def compose(increments, start=None, frame='body'):
 
     Parameters
     ----------
-    increments : array_like, shape (N, 4), scalar-first (w, x, y, z); normalized here
-    start : array_like, shape (4,), optional; the attitude before the first increment
-        (default: identity)
-    frame : 'body' or 'base'
+    increments : array_like
+        Shape (N, 4), scalar-first (w, x, y, z); normalized here.
+    start : array_like
+        Shape (4,), optional; the attitude before the first increment (default: identity).
+    frame : 'body'
+        'body' or 'base'.
 
     Returns
     -------
@@ -131,15 +139,17 @@ def compose(increments, start=None, frame='body'):
 
 
 def unwrap(angles, previous=None):
-    """Return angle streams that run on through any number of turns (period 2 pi).
+    """
+    Return angle streams that run on through any number of turns (period 2 pi).
 
     Each step between consecutive rows is taken as the equivalent one in [-pi, pi].
 
     Parameters
     ----------
-    angles : array_like, shape (N, ...), rad; unwrapped along axis 0
-    previous : array_like, shape (...), optional; the last output before angles, that
-        row 0 is unwrapped against
+    angles : array_like
+        Shape (N, ...), rad; unwrapped along axis 0.
+    previous : array_like
+        Shape (...), optional; the last output before angles, that row 0 is unwrapped against.
 
     Returns
     -------
@@ -162,7 +172,8 @@ def unwrap(angles, previous=None):
 
 
 def continuous_rpy(rpy, previous=None):
-    """Return RPY streams that run on continuously through turns about any axis (MATH 2.6.1).
+    """
+    Return RPY streams that run on continuously through turns about any axis (MATH 2.6.1).
 
     Each row is replaced by the equivalent triple, among ``(r + 2 pi a, p + 2 pi b,
     y + 2 pi c)`` and ``(r + pi + 2 pi a, pi - p + 2 pi b, y + pi + 2 pi c)``, closest to
@@ -174,8 +185,10 @@ def continuous_rpy(rpy, previous=None):
 
     Parameters
     ----------
-    rpy : array_like, shape (N, 3) = [roll, pitch, yaw] rows, rad
-    previous : array_like, shape (3,), optional; the last output before rpy
+    rpy : array_like
+        Shape (N, 3) = [roll, pitch, yaw] rows, rad.
+    previous : array_like
+        Shape (3,), optional; the last output before rpy.
 
     Returns
     -------

@@ -1,4 +1,5 @@
-"""AttitudeTracker: one attitude, updated one sample at a time, published as a continuous stream.
+"""
+AttitudeTracker: one attitude, updated one sample at a time, published as a continuous stream.
 
 The per-sample paths work on Python floats with the shared kernels (no array overhead),
 so a live node and an offline tool that both feed a tracker get identical results.
@@ -11,7 +12,7 @@ import numpy as np
 from ._convert import from_matrix, to_rpy
 from ._errors import InvalidQuaternionError
 from ._kernels import euler_parameters, hamilton, rotate_vector, rpy_angles
-from ._streams import (IDENTITY, continuous_rpy, rpy_alternative, rpy_distance,
+from ._streams import (continuous_rpy, IDENTITY, rpy_alternative, rpy_distance,
                        wrap_difference)
 
 _FLUSH = 4096  # pending RPY samples resolved in one vectorized step at the most
@@ -41,7 +42,8 @@ def _scalar_rpy(q):
 
 
 class AttitudeTracker:
-    """The attitude of the body {B} in the base {A}, one stream, whatever moves it.
+    """
+    The attitude of the body {B} in the base {A}, one stream, whatever moves it.
 
     Absolute measurements (``set_attitude``, ``set_matrix``) replace the state; increments
     (``apply_increment``, ``integrate_angular_velocity``) compose onto it: right-multiply
@@ -52,11 +54,15 @@ class AttitudeTracker:
 
     Parameters
     ----------
-    increment_frame : 'body' or 'base'
-    initial : array_like, shape (4,), scalar-first (w, x, y, z), optional (identity)
-    norm_tolerance : float, optional; input quaternions with ``| |q| - 1 |`` above it are
-        rejected (default None: any nonzero finite norm is normalized)
-    matrix_atol : float, the tolerance of ``set_matrix`` on ``max |R^T R - I|``
+    increment_frame : 'body'
+        'body' or 'base'.
+    initial : array_like
+        Shape (4,), scalar-first (w, x, y, z), optional (identity).
+    norm_tolerance : float
+        Optional; input quaternions with ``| |q| - 1 |`` above it are rejected (default None:
+        any nonzero finite norm is normalized).
+    matrix_atol : float
+        The tolerance of ``set_matrix`` on ``max |R^T R - I|``.
 
     """
 
@@ -75,17 +81,18 @@ class AttitudeTracker:
 
     @property
     def increment_frame(self):
-        """The frame increments are expressed in: 'body' or 'base'."""
+        """Return the frame increments are expressed in: 'body' or 'base'."""
         return 'body' if self._body else 'base'
 
     @property
     def attitude(self):
-        """The current attitude, ndarray (4,), scalar-first (w, x, y, z), unit norm."""
+        """Return the current attitude, ndarray (4,), scalar-first (w, x, y, z), unit norm."""
         return np.array(self._q)
 
     @property
     def rpy(self):
-        """Continuous multi-turn roll, pitch, yaw of the output stream, ndarray (3,), rad.
+        """
+        Continuous multi-turn roll, pitch, yaw of the output stream, ndarray (3,), rad.
 
         Every output since the last reset counts, whether rpy was read in between or not.
         """
@@ -98,7 +105,8 @@ class AttitudeTracker:
         return np.array(self._rpy)
 
     def reset(self, q=None):
-        """Go back to the initial attitude (or to q), clearing all continuity state.
+        """
+        Go back to the initial attitude (or to q), clearing all continuity state.
 
         Returns the new attitude, ndarray (4,).
         """
@@ -113,7 +121,8 @@ class AttitudeTracker:
         return self._emit(self._unit(q, 'attitude'))
 
     def set_matrix(self, m):
-        """Replace the state by the attitude of a rotation matrix, shape (3, 3), A_P = R B_P.
+        """
+        Replace the state by the attitude of a rotation matrix, shape (3, 3), A_P = R B_P.
 
         Raises InvalidRotationError for a bad matrix (see core.from_matrix).
         """
@@ -124,7 +133,8 @@ class AttitudeTracker:
         return self._compose(self._unit(dq, 'increment'))
 
     def integrate_angular_velocity(self, omega, dt):
-        """Integrate an angular velocity omega (rad/s, shape (3,), increment frame) over dt.
+        """
+        Integrate an angular velocity omega (rad/s, shape (3,), increment frame) over dt.
 
         Exact for omega constant over dt: the increment is
         ``from_axis_angle(omega / |omega|, |omega| dt)``; dt must be finite and > 0.

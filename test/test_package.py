@@ -1,0 +1,67 @@
+"""The package itself: metadata agree, the core stays ROS-free, the layout is ament_python."""
+
+import ast
+from pathlib import Path
+import subprocess
+import sys
+import xml.etree.ElementTree as ElementTree
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def setup_keywords():
+    tree = ast.parse((ROOT / 'setup.py').read_text())
+    names = {n.targets[0].id: n.value for n in tree.body
+             if isinstance(n, ast.Assign) and isinstance(n.targets[0], ast.Name)}
+    call = next(n.value for n in tree.body
+                if isinstance(n, ast.Expr) and getattr(n.value.func, 'id', '') == 'setup')
+    out = {}
+    for kw in call.keywords:
+        value = kw.value
+        if isinstance(value, ast.Name):
+            value = names[value.id]
+        try:
+            out[kw.arg] = ast.literal_eval(value)
+        except ValueError:
+            pass
+    return out
+
+
+def test_package_xml_and_setup_py_agree():
+    xml = ElementTree.parse(ROOT / 'package.xml').getroot()
+    assert xml.get('format') == '3'
+    kw = setup_keywords()
+    assert kw['name'] == xml.findtext('name') == 'quat_tools'
+    assert kw['version'] == xml.findtext('version')
+    assert kw['description'] == xml.findtext('description')
+    assert kw['license'] == xml.findtext('license')
+    maintainer = xml.find('maintainer')
+    assert kw['maintainer'] == maintainer.text
+    assert kw['maintainer_email'] == maintainer.get('email')
+    assert kw['install_requires'] == ['numpy']
+    depends = {d.text for d in xml.findall('exec_depend')}
+    assert {'rclpy', 'geometry_msgs', 'sensor_msgs', 'std_msgs', 'std_srvs',
+            'diagnostic_msgs', 'python3-numpy'} <= depends
+    assert xml.find('export/build_type').text == 'ament_python'
+
+
+def test_version_of_the_module_matches():
+    import quat_tools
+    assert quat_tools.__version__ == setup_keywords()['version']
+
+
+def test_ament_python_layout():
+    assert (ROOT / 'resource' / 'quat_tools').is_file()
+    assert not (ROOT / 'test' / '__init__.py').exists()
+    cfg = (ROOT / 'setup.cfg').read_text()
+    assert 'install_scripts=$base/lib/quat_tools' in cfg
+
+
+def test_importing_the_core_loads_numpy_only():
+    code = ('import sys; from quat_tools import core; '
+            "bad = [m for m in sys.modules if m.split('.')[0] in "
+            "('rclpy', 'scipy', 'geometry_msgs', 'std_msgs', 'sensor_msgs', 'rosbags')]; "
+            'print(bad)')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                         check=True, timeout=60)
+    assert out.stdout.strip().splitlines()[-1] == '[]'

@@ -1,0 +1,164 @@
+"""Sign continuity, composition and multi-turn angles (MATH 2.6.1 last point, 2.6.3)."""
+
+import numpy as np
+import pytest
+from quat_tools import core
+from scipy.spatial.transform import Rotation
+
+
+def random_unit(rng, n):
+    q = rng.normal(size=(n, 4))
+    return q / np.linalg.norm(q, axis=1)[:, None]
+
+
+def assert_continuous(qs, previous=None):
+    if previous is not None:
+        qs = np.vstack([previous, qs])
+    dots = np.einsum('ij,ij->i', qs[1:], qs[:-1])
+    assert np.all(dots >= 0.0), f'sign flip at row {int(np.argmin(dots))}'
+
+
+def test_make_continuous_removes_injected_flips():
+    rng = np.random.default_rng(20)
+    smooth = core.from_axis_angle([0.2, 0.5, -1.0], np.linspace(0, 30, 3000))
+    signs = rng.choice([-1.0, 1.0], size=len(smooth))
+    flipped = smooth * signs[:, None]
+    before = flipped.copy()
+    out = core.make_continuous(flipped)
+    np.testing.assert_array_equal(flipped, before)
+    np.testing.assert_array_equal(out, smooth * signs[0])
+    prev = -smooth[0]
+    np.testing.assert_array_equal(core.make_continuous(flipped, previous=prev), -smooth)
+
+
+def test_make_continuous_edge_cases():
+    assert core.make_continuous(np.empty((0, 4))).shape == (0, 4)
+    with pytest.raises(ValueError, match=r'expected shape \(N, 4\)'):
+        core.make_continuous(np.ones((2, 2, 4)))
+
+
+def sequential(increments, start, frame):
+    q = start
+    out = []
+    for d in increments:
+        q = core.multiply(q, d) if frame == 'body' else core.multiply(d, q)
+        q = q / np.linalg.norm(q)
+        if np.dot(q, out[-1] if out else start) < 0:
+            q = -q
+        out.append(q)
+    return np.array(out)
+
+
+@pytest.mark.parametrize('frame', ['body', 'base'])
+@pytest.mark.parametrize('n', [1, 2, 3, 7, 64, 1001])
+def test_compose_equals_a_sequential_loop(frame, n):
+    rng = np.random.default_rng(n)
+    inc = random_unit(rng, n)
+    start = random_unit(rng, 1)[0]
+    out = core.compose(inc, start=start, frame=frame)
+    np.testing.assert_allclose(out, sequential(inc, start, frame), atol=1e-13)
+    assert_continuous(out, start)
+    np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1.0, atol=1e-15)
+
+
+def test_compose_body_and_base_differ_as_the_rule_says():
+    # A 90 degree yaw, then a 90 degree roll: about the new body x (body frame: R = Rz Rx,
+    # body y ends up on base z) or about the fixed base x (base frame: R = Rx Rz, body x,
+    # first turned onto base y, ends up on base z).
+    inc = np.array([core.from_axis_angle([0, 0, 1], np.pi / 2),
+                    core.from_axis_angle([1, 0, 0], np.pi / 2)])
+    body = core.compose(inc, frame='body')[-1]
+    base = core.compose(inc, frame='base')[-1]
+    r = Rotation.from_euler('z', 90, degrees=True)
+    np.testing.assert_allclose(core.rotate(body, [0, 1, 0]), [0, 0, 1], atol=1e-15)
+    np.testing.assert_allclose(core.rotate(base, [1, 0, 0]), [0, 0, 1], atol=1e-15)
+    np.testing.assert_allclose(core.to_matrix(body),
+                               (r * Rotation.from_euler('x', 90, degrees=True)).as_matrix(),
+                               atol=1e-15)
+    np.testing.assert_allclose(core.to_matrix(base),
+                               (Rotation.from_euler('x', 90, degrees=True) * r).as_matrix(),
+                               atol=1e-15)
+
+
+def test_compose_a_million_tiny_increments_without_drift():
+    n = 10**6
+    step = 2e-5
+    inc = np.tile(core.from_axis_angle([1.0, -2.0, 0.5], step), (n, 1))
+    out = core.compose(inc)
+    expected = core.from_axis_angle([1.0, -2.0, 0.5], step * np.arange(1, n + 1))
+    np.testing.assert_allclose(out, expected, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1.0, atol=1e-15)
+
+
+def test_compose_default_start_and_rejections():
+    inc = core.from_axis_angle([[0, 0, 1]] * 4, np.pi / 2)
+    np.testing.assert_allclose(core.compose(inc)[-1], [-1, 0, 0, 0], atol=1e-15)
+    assert core.compose(np.empty((0, 4))).shape == (0, 4)
+    with pytest.raises(ValueError, match="'body' or 'base'"):
+        core.compose(inc, frame='world')
+    bad = inc.copy()
+    bad[2] = 0.0
+    with pytest.raises(core.InvalidQuaternionError, match='zero'):
+        core.compose(bad)
+
+
+def test_unwrap_multi_turn_and_previous():
+    truth = np.linspace(-40.0, 55.0, 5000)
+    wrapped = np.angle(np.exp(1j * truth))
+    np.testing.assert_allclose(core.unwrap(wrapped) - wrapped[0] + truth[0], truth, atol=1e-9)
+    np.testing.assert_allclose(core.unwrap(wrapped, previous=truth[0] - 0.01), truth,
+                               atol=1e-9)
+    two = np.stack([wrapped, -wrapped], axis=1)
+    out = core.unwrap(two, previous=[truth[0], -truth[0]])
+    np.testing.assert_allclose(out, np.stack([truth, -truth], axis=1), atol=1e-9)
+    np.testing.assert_allclose(core.unwrap(wrapped), np.unwrap(wrapped), atol=1e-9)
+
+
+def rpy_stream_is_continuous(rpy, max_step):
+    assert np.abs(np.diff(rpy, axis=0)).max() < max_step
+
+
+@pytest.mark.parametrize('axis, column', [([0, 0, 1], 2), ([1, 0, 0], 0), ([0, 1, 0], 1)])
+def test_continuous_rpy_runs_on_through_turns_about_each_axis(axis, column):
+    angle = np.linspace(0.0, 6 * 2 * np.pi, 6000)     # six turns
+    q = core.from_axis_angle(axis, angle)
+    folded = core.to_rpy(q)
+    assert np.abs(np.diff(folded, axis=0)).max() > 3.0    # the folded angles jump
+    rpy = core.continuous_rpy(folded)
+    rpy_stream_is_continuous(rpy, 0.01)
+    np.testing.assert_allclose(rpy[:, column], angle, atol=1e-9)
+    others = [c for c in range(3) if c != column]
+    np.testing.assert_allclose(rpy[:, others], 0.0, atol=1e-9)
+    np.testing.assert_allclose(core.to_matrix(core.from_rpy(rpy)), core.to_matrix(q),
+                               atol=1e-12)
+
+
+def test_continuous_rpy_tumble_about_a_skew_axis_and_previous():
+    angle = np.linspace(0.0, 40.0, 20000)
+    q = core.from_axis_angle([0.3, 1.0, -0.4], angle)
+    rpy = core.continuous_rpy(core.to_rpy(q))
+    rpy_stream_is_continuous(rpy, 0.05)
+    np.testing.assert_allclose(core.to_matrix(core.from_rpy(rpy)), core.to_matrix(q),
+                               atol=1e-12)
+    # splitting the stream with `previous` gives the same result as one call
+    first = core.continuous_rpy(core.to_rpy(q[:7000]))
+    second = core.continuous_rpy(core.to_rpy(q[7000:]), previous=first[-1])
+    np.testing.assert_allclose(np.vstack([first, second]), rpy, atol=1e-9)
+
+
+def test_continuous_rpy_matches_a_sequential_reference():
+    rng = np.random.default_rng(21)
+    q = core.compose(core.from_axis_angle(rng.normal(size=(3000, 3)), 0.3))
+    folded = core.to_rpy(q)
+
+    def wrap(d):
+        return d - 2 * np.pi * np.round(d / (2 * np.pi))
+
+    out = [folded[0]]
+    for r, p, y in folded[1:]:
+        prev = out[-1]
+        cands = [np.array([r, p, y]), np.array([r + np.pi, np.pi - p, y + np.pi])]
+        dist = [np.sum(wrap(c - prev) ** 2) for c in cands]
+        best = cands[1] if dist[1] < dist[0] else cands[0]
+        out.append(prev + wrap(best - prev))
+    np.testing.assert_allclose(core.continuous_rpy(folded), np.array(out), atol=1e-9)

@@ -1,0 +1,152 @@
+"""AttitudeTracker: the stateful stream the node and the offline tools both use."""
+
+import numpy as np
+import pytest
+from quat_tools import core
+from scipy.spatial.transform import Rotation
+
+
+def test_body_and_base_increments_follow_the_rule():
+    rng = np.random.default_rng(30)
+    inc = core.from_axis_angle(rng.normal(size=(200, 3)), rng.uniform(0, 6, 200))
+    start = core.from_axis_angle([1.0, 1.0, 0.0], 0.4)
+    for frame in ('body', 'base'):
+        t = core.AttitudeTracker(increment_frame=frame, initial=start)
+        out = np.array([t.apply_increment(d) for d in inc])
+        np.testing.assert_allclose(out, core.compose(inc, start=start, frame=frame),
+                                   atol=1e-13)
+        assert t.increment_frame == frame
+
+
+def test_through_180_degrees_the_stream_stays_continuous():
+    t = core.AttitudeTracker()
+    step = core.from_axis_angle([0.0, 0.0, 1.0], 0.05)
+    out = np.array([t.apply_increment(step) for _ in range(400)])     # 20 rad, > 3 turns
+    dots = np.einsum('ij,ij->i', out[1:], out[:-1])
+    assert np.all(dots > 0.99)
+    assert out[:, 0].min() < -0.99          # w went negative: not forced to w >= 0
+    assert t.rpy[2] == pytest.approx(20.0, abs=1e-9)
+
+
+def test_absolute_measurements_of_random_sign_are_made_continuous():
+    rng = np.random.default_rng(31)
+    angles = np.linspace(0, 10, 500)
+    truth = core.from_axis_angle([0.2, -1.0, 0.3], angles)
+    t = core.AttitudeTracker()
+    out = []
+    for i, q in enumerate(truth):
+        sign = rng.choice([-1.0, 1.0])
+        if i % 3 == 0:
+            out.append(t.set_matrix(core.to_matrix(q)))
+        else:
+            out.append(t.set_attitude(sign * q))
+    out = np.array(out)
+    np.testing.assert_allclose(out, truth * np.sign(out[:, :1] * truth[:, :1] + 1e-300),
+                               atol=1e-14)
+    assert np.all(np.einsum('ij,ij->i', out[1:], out[:-1]) > 0)
+
+
+def test_rpy_counts_every_output_whether_read_or_not():
+    step = core.from_axis_angle([0.0, 1.0, 0.0], 0.01)
+    read_always = core.AttitudeTracker()
+    read_once = core.AttitudeTracker()
+    for _ in range(10000):                 # 100 rad of pitch, crosses the flush size
+        read_always.apply_increment(step)
+        read_always.rpy
+        read_once.apply_increment(step)
+    np.testing.assert_allclose(read_once.rpy, [0.0, 100.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(read_always.rpy, read_once.rpy, atol=1e-9)
+
+
+def test_gyro_integration_is_exact_for_constant_rate():
+    t = core.AttitudeTracker()
+    omega = np.array([0.3, -0.2, 1.1])
+    dt = 0.001
+    for _ in range(5000):
+        t.integrate_angular_velocity(omega, dt)
+    expected = core.from_axis_angle(omega, np.linalg.norm(omega) * 5.0)
+    np.testing.assert_allclose(t.attitude, expected, atol=1e-12)
+    before = t.attitude
+    np.testing.assert_array_equal(t.integrate_angular_velocity([0, 0, 0], 0.1), before)
+
+
+def test_gyro_in_base_frame_against_scipy():
+    start = core.from_axis_angle([1.0, 0.0, 0.0], 1.0)
+    t = core.AttitudeTracker('base', initial=start)
+    t.integrate_angular_velocity([0.0, 0.0, 2.0], 0.5)
+    ref = Rotation.from_rotvec([0, 0, 1.0]) * Rotation.from_rotvec([1.0, 0, 0])
+    np.testing.assert_allclose(core.to_matrix(t.attitude), ref.as_matrix(), atol=1e-15)
+
+
+def test_rotate_uses_the_current_attitude():
+    t = core.AttitudeTracker(initial=core.from_axis_angle([0, 0, 1], np.pi / 2))
+    np.testing.assert_allclose(t.rotate([1.0, 0.0, 0.0]), [0.0, 1.0, 0.0], atol=1e-15)
+    np.testing.assert_allclose(t.rotate(np.array([0.0, 0.0, 2.0])), [0.0, 0.0, 2.0],
+                               atol=1e-15)
+
+
+def test_reset_returns_to_initial_and_clears_continuity():
+    start = core.from_axis_angle([0, 0, 1], 0.3)
+    t = core.AttitudeTracker(initial=start)
+    for _ in range(700):
+        t.integrate_angular_velocity([0, 0, 1.0], 0.01)
+    assert t.rpy[2] == pytest.approx(7.3, abs=1e-9)
+    np.testing.assert_allclose(t.reset(), start, atol=1e-16)
+    np.testing.assert_allclose(t.rpy, [0.0, 0.0, 0.3], atol=1e-15)
+    t.reset([0.0, 0.0, 0.0, 2.0])
+    np.testing.assert_allclose(t.attitude, [0, 0, 0, 1.0])
+
+
+@pytest.mark.parametrize('call, args, error, match', [
+    ('set_attitude', ([0, 0, 0, 0],), core.InvalidQuaternionError, 'zero quaternion'),
+    ('set_attitude', ([np.nan, 0, 0, 1],), core.InvalidQuaternionError, 'non-finite'),
+    ('set_attitude', ([np.inf, 0, 0, 1],), core.InvalidQuaternionError, 'non-finite'),
+    ('set_attitude', ([1, 0, 0],), core.InvalidQuaternionError, r'expected shape \(4,\)'),
+    ('set_attitude', (np.ones((2, 4)),), core.InvalidQuaternionError, 'expected shape'),
+    ('set_attitude', (['a', 0, 0, 1],), core.InvalidQuaternionError, 'not numeric'),
+    ('apply_increment', ([0, 0, 0, 0],), core.InvalidQuaternionError, 'zero quaternion'),
+    ('set_matrix', (np.diag([1, 1, -1.0]),), core.InvalidRotationError, 'det R'),
+    ('set_matrix', (np.ones((3, 3)),), core.InvalidRotationError, 'not orthonormal'),
+    ('set_matrix', (np.full((3, 3), np.nan),), core.InvalidRotationError, 'non-finite'),
+    ('integrate_angular_velocity', ([0, np.nan, 0], 0.1), ValueError, 'finite'),
+    ('integrate_angular_velocity', ([0, 1e308, 1e308], 1e10), ValueError, 'finite'),
+    ('integrate_angular_velocity', ([0, 1, 0], 0.0), ValueError, 'dt must be'),
+    ('integrate_angular_velocity', ([0, 1, 0], -0.1), ValueError, 'dt must be'),
+    ('integrate_angular_velocity', ([0, 1, 0], np.nan), ValueError, 'dt must be'),
+    ('integrate_angular_velocity', ([0, 1, 0], np.inf), ValueError, 'dt must be'),
+    ('rotate', ([np.nan, 0, 0],), ValueError, 'non-finite'),
+])
+def test_bad_input_raises_and_leaves_the_state_untouched(call, args, error, match):
+    t = core.AttitudeTracker(initial=core.from_axis_angle([1, 2, 3], 1.0))
+    t.apply_increment(core.from_axis_angle([0, 1, 0], 0.2))
+    before, rpy_before = t.attitude, t.rpy
+    with pytest.raises(error, match=match):
+        getattr(t, call)(*args)
+    np.testing.assert_array_equal(t.attitude, before)
+    np.testing.assert_array_equal(t.rpy, rpy_before)
+
+
+def test_norm_tolerance():
+    t = core.AttitudeTracker(norm_tolerance=0.01)
+    t.set_attitude([1.005, 0, 0, 0])
+    np.testing.assert_array_equal(t.attitude, [1.0, 0, 0, 0])
+    with pytest.raises(core.InvalidQuaternionError, match=r'norm 1\.02, off unit by more'):
+        t.set_attitude([0, 1.02, 0, 0])
+    loose = core.AttitudeTracker()
+    np.testing.assert_array_equal(loose.set_attitude([0, 0, 7.0, 0]), [0, 0, 1.0, 0])
+
+
+def test_constructor_rejections():
+    with pytest.raises(ValueError, match="'body' or 'base'"):
+        core.AttitudeTracker('world')
+    with pytest.raises(core.InvalidQuaternionError, match='initial'):
+        core.AttitudeTracker(initial=[0, 0, 0, 0])
+    with pytest.raises(ValueError, match='norm_tolerance'):
+        core.AttitudeTracker(norm_tolerance=-1.0)
+
+
+def test_returned_arrays_are_copies():
+    t = core.AttitudeTracker()
+    q = t.attitude
+    q[0] = 5.0
+    np.testing.assert_array_equal(t.attitude, [1.0, 0, 0, 0])
