@@ -14,7 +14,8 @@ def setup_keywords():
     names = {n.targets[0].id: n.value for n in tree.body
              if isinstance(n, ast.Assign) and isinstance(n.targets[0], ast.Name)}
     call = next(n.value for n in tree.body
-                if isinstance(n, ast.Expr) and getattr(n.value.func, 'id', '') == 'setup')
+                if isinstance(n, ast.Expr) and isinstance(n.value, ast.Call)
+                and getattr(n.value.func, 'id', '') == 'setup')
     out = {}
     for kw in call.keywords:
         value = kw.value
