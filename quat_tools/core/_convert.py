@@ -6,7 +6,7 @@ MATH 2.6.2 (R(q) and its inverse), 2.6.3 (vector rotation) and 2.6.4 (Euler para
 
 import numpy as np
 
-from ._algebra import _where_text, canonical, components, normalize
+from ._algebra import _BLOCK, _where_text, canonical, components, normalize
 from ._errors import InvalidRotationError
 from ._kernels import euler_parameters, hamilton, rotate_vector, rpy_angles
 
@@ -100,28 +100,38 @@ _K_WEIGHTS = _k_weights()
 _K_WEIGHTS_AND_ENTRIES = np.vstack([_K_WEIGHTS, np.eye(9)])
 
 
-def _check_rotation(entries, shape, atol):
+def _measure_rotation(entries, finite, err, det):
     """
-    Raise InvalidRotationError unless every matrix is finite, orthonormal and proper.
+    Fill finite, err = max |R^T R - I| and det R for one block of matrices.
 
-    entries : the nine components r11, r12, ..., r33, each of shape (n,)
+    Parameters
+    ----------
+    entries : ndarray
+        Shape (9, n), the entries r11, r12, ..., r33, each row contiguous.
+    finite, err, det : ndarray
+        Shape (n,), written in place.
+
     """
-    finite = np.logical_and.reduce([np.isfinite(e) for e in entries])
-    err = np.zeros_like(entries[0])
+    np.logical_and.reduce(np.isfinite(entries), axis=0, out=finite)
+    err[:] = 0.0
     for j, k in ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)):
-        g = entries[j] * entries[k] + entries[3 + j] * entries[3 + k]
+        g = entries[j] * entries[k]
+        g += entries[3 + j] * entries[3 + k]
         g += entries[6 + j] * entries[6 + k]
         if j == k:
             g -= 1.0
-        np.maximum(err, np.abs(g), out=err)
+        np.maximum(err, np.abs(g, out=g), out=err)
     r11, r12, r13, r21, r22, r23, r31, r32, r33 = entries
-    det = (r11 * (r22 * r33 - r23 * r32) - r12 * (r21 * r33 - r23 * r31)
-           + r13 * (r21 * r32 - r22 * r31))
+    det[:] = (r11 * (r22 * r33 - r23 * r32) - r12 * (r21 * r33 - r23 * r31)
+              + r13 * (r21 * r32 - r22 * r31))
 
+
+def _raise_if_invalid(finite, err, det, shape, atol):
+    """Raise InvalidRotationError, with the evidence, for the first failing check."""
     def fail(bad, text):
         bad = bad.reshape(shape)
-        i = np.argwhere(bad)[0] if bad.ndim else ()
-        raise InvalidRotationError(f'{_where_text(bad)}{text(tuple(i))}')
+        i = tuple(np.argwhere(bad)[0]) if bad.ndim else ()
+        raise InvalidRotationError(f'{_where_text(bad)}{text(i)}')
 
     if not finite.all():
         fail(~finite, lambda i: 'rotation matrix has non-finite entries (NaN or Inf)')
@@ -133,6 +143,43 @@ def _check_rotation(entries, shape, atol):
         d = det.reshape(shape)
         fail(~(det > 0.0), lambda i: (
             f'matrix is not a proper rotation: det R = {d[i]:.6g} <= 0 (a reflection)'))
+
+
+def _pivot_rows(k_flat, out):
+    """
+    Write the normalized pivot row of K = 4 q q^T for one block (Shepperd's method).
+
+    Parameters
+    ----------
+    k_flat : ndarray
+        Shape (16, n), the entries of K without the identity, each row contiguous.
+    out : ndarray
+        Shape (n, 4), written in place: unit, pivot component (hence w if it is nonzero
+        and large) positive; the sign is made canonical by the caller.
+
+    """
+    n = k_flat.shape[1]
+    for i in (0, 5, 10, 15):
+        k_flat[i] += 1.0
+    d0, d1, d2, d3 = k_flat[0], k_flat[5], k_flat[10], k_flat[15]
+    pivot = (d1 > d0).astype(np.intp)
+    best = np.maximum(d0, d1)
+    pivot[d2 > best] = 2
+    np.maximum(best, d2, out=best)
+    pivot[d3 > best] = 3
+    pivot *= 4 * n
+    pivot += np.arange(n)
+    w, x, y, z = row = np.take(k_flat, pivot + _COMPONENT_OFFSETS[:, :1] * n)
+    scale = w * w
+    scale += x * x
+    scale += y * y
+    scale += z * z
+    np.sqrt(scale, out=scale)
+    np.divide(np.where(w < 0.0, -1.0, 1.0), scale, out=scale)
+    np.multiply(row.T, scale[:, None], out=out)
+
+
+_COMPONENT_OFFSETS = np.arange(4)[:, None]
 
 
 def from_matrix(m, *, atol=1e-6, assume_valid=False):
@@ -170,28 +217,19 @@ def from_matrix(m, *, atol=1e-6, assume_valid=False):
     batch = m.shape[:-2]
     flat = m.reshape(-1, 9)
     n = flat.shape[0]
-    weights = _K_WEIGHTS if assume_valid else _K_WEIGHTS_AND_ENTRIES
-    with np.errstate(invalid='ignore', over='ignore'):   # NaN/Inf input is reported below
-        k_flat = weights @ flat.T        # (16 [+ 9], n), each row contiguous
-    if not assume_valid:
-        _check_rotation(k_flat[16:], batch, atol)
-    k_flat = k_flat[:16]
-    for d in (0, 5, 10, 15):
-        k_flat[d] += 1.0
-    d0, d1, d2, d3 = k_flat[0], k_flat[5], k_flat[10], k_flat[15]
-    pivot = (d1 > d0).astype(np.intp)
-    best = np.maximum(d0, d1)
-    pivot[d2 > best] = 2
-    np.maximum(best, d2, out=best)
-    pivot[d3 > best] = 3
-    start = pivot * (4 * n) + np.arange(n)
-    row = [np.take(k_flat, start + j * n) for j in range(4)]
-    w, x, y, z = row
-    scale = np.sqrt(w * w + x * x + y * y + z * z)
-    np.divide(np.where(w < 0.0, -1.0, 1.0), scale, out=scale)
     out = np.empty((n, 4))
-    for j in range(4):
-        np.multiply(row[j], scale, out=out[:, j])
+    weights = _K_WEIGHTS if assume_valid else _K_WEIGHTS_AND_ENTRIES
+    if not assume_valid:
+        finite, err, det = np.empty(n, dtype=bool), np.empty(n), np.empty(n)
+    with np.errstate(all='ignore'):          # NaN / Inf input is reported after the loop
+        for lo in range(0, n, _BLOCK):
+            hi = min(lo + _BLOCK, n)
+            k_flat = weights @ flat[lo:hi].T     # (16 [+ 9], block), rows contiguous
+            if not assume_valid:
+                _measure_rotation(k_flat[16:], finite[lo:hi], err[lo:hi], det[lo:hi])
+            _pivot_rows(k_flat[:16], out[lo:hi])
+    if not assume_valid:
+        _raise_if_invalid(finite, err, det, batch, atol)
     zero_w = out[:, 0] == 0.0
     if zero_w.any():
         out[zero_w] = canonical(out[zero_w])

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from ._algebra import _safe_norm, as_quaternion, components, normalize
+from ._algebra import _BLOCK, as_quaternion, components, normalize
 from ._convert import as_vector
 from ._kernels import hamilton
 
@@ -60,39 +60,84 @@ def make_continuous(qs, previous=None):
     qs = as_quaternion(qs, 'qs')
     if qs.ndim != 2:
         raise ValueError(f'qs: expected shape (N, 4), got {qs.shape}')
-    if len(qs) == 0:
-        return qs.copy()
-    dots = np.einsum('ij,ij->i', qs[1:], qs[:-1])
-    flips = np.empty(len(qs), dtype=bool)
-    flips[1:] = dots < 0.0
-    flips[0] = previous is not None and float(
-        np.dot(qs[0], as_quaternion(previous, 'previous'))) < 0.0
-    negate = (np.cumsum(flips) & 1).astype(bool)
-    return np.where(negate[:, None], -qs, qs)
+    if previous is not None:
+        previous = tuple(as_quaternion(previous, 'previous').tolist())
+    return np.stack(_continuous(components(qs), previous), axis=-1).reshape(qs.shape)
 
 
-def _scan(c, mul):
+def _continuous(c, previous=None, scale=None):
     """
-    Inclusive prefix products of the quaternion sequence c under the associative mul.
+    Return the components of a sign-continuous stream (see make_continuous).
 
-    Work-efficient parallel prefix: multiply neighbours pairwise, scan the half-length
-    sequence, then fill in the even positions; about 2 N products in 2 log2(N) vector steps.
+    Parameters
+    ----------
+    c : tuple of 4 ndarray
+        Shape (n,) each, the components w, x, y, z.
+    previous : tuple of 4 float, optional
+        The last output before the stream.
+    scale : ndarray, optional
+        Shape (n,), a positive factor applied to every row on the way (a normalization).
 
-    c : tuple of 4 arrays of shape (n,), components w, x, y, z
     """
     n = len(c[0])
-    if n <= 1:
-        return c
-    m = n // 2
-    pairs = mul(tuple(x[0:2 * m:2] for x in c), tuple(x[1:2 * m:2] for x in c))
-    sp = _scan(tuple(np.ascontiguousarray(p) for p in pairs), mul)
-    out = tuple(np.empty(n) for _ in range(4))
-    rest = mul(tuple(s[:(n - 1) // 2] for s in sp), tuple(x[2::2] for x in c))
-    for o, x, s, r in zip(out, c, sp, rest):
-        o[0] = x[0]
-        o[1:2 * m:2] = s
-        o[2::2] = r
-    return out
+    w, x, y, z = c
+    flips = np.empty(n, dtype=np.int8)
+    if n:
+        flips[0] = previous is not None and (
+            w[0] * previous[0] + x[0] * previous[1] + y[0] * previous[2]
+            + z[0] * previous[3]) < 0.0
+    dots = w[1:] * w[:-1]
+    dots += x[1:] * x[:-1]
+    dots += y[1:] * y[:-1]
+    dots += z[1:] * z[:-1]
+    np.less(dots, 0.0, out=flips[1:])
+    sign = 1.0 - 2.0 * (np.cumsum(flips, dtype=np.int64) & 1)
+    if scale is not None:
+        sign *= scale
+    return tuple(v * sign for v in c)
+
+
+def _prefix(c, mul):
+    """
+    Return the inclusive prefix products of a quaternion sequence under an associative mul.
+
+    The sequence is cut into L lanes of B consecutive elements (L about 8 sqrt(N)); the B
+    steps within the lanes run as one loop vectorized across all lanes, the L lane totals
+    are prefixed the same way (recursively), and each lane is then multiplied by the total
+    of the lanes before it: about 2 N products, in O(sqrt(N)) vector steps.
+
+    Parameters
+    ----------
+    c : tuple of 4 ndarray
+        Shape (n,) each, the components w, x, y, z.
+    mul : callable
+        ``mul(a, b)`` for component tuples: the product of a followed by b.
+
+    """
+    n = len(c[0])
+    if n <= 1024:
+        rows = list(zip(*(x.tolist() for x in c)))
+        for i in range(1, n):
+            rows[i] = mul(rows[i - 1], rows[i])
+        return tuple(np.array(x, dtype=np.float64).reshape(n) for x in zip(*rows))
+    lanes = int(8 * math.sqrt(n))
+    steps = -(-n // lanes)
+    pad = lanes * steps - n
+    grid = []
+    for x, one in zip(c, IDENTITY):
+        padded = np.concatenate([x, np.full(pad, one)]) if pad else x
+        grid.append(np.ascontiguousarray(padded.reshape(lanes, steps).T))   # (steps, lanes)
+    for t in range(1, steps):
+        for g, v in zip(grid, mul(tuple(g[t - 1] for g in grid), tuple(g[t] for g in grid))):
+            g[t] = v
+    totals = _prefix(tuple(g[-1] for g in grid), mul)
+    offsets = tuple(tot[:-1] for tot in totals)
+    rows = max(1, _BLOCK // lanes)
+    for lo in range(0, steps, rows):          # lane 0 has nothing before it
+        block = tuple(g[lo:lo + rows, 1:] for g in grid)
+        for g, v in zip(block, mul(offsets, block)):
+            g[...] = v
+    return tuple(g.T.reshape(-1)[:n] for g in grid)
 
 
 def compose(increments, start=None, frame='body'):
@@ -101,7 +146,7 @@ def compose(increments, start=None, frame='body'):
 
     ``frame='body'``: each increment is about the current body frame, ``q_k = q_{k-1} D_k``
     (right-multiply); ``frame='base'``: about the base frame, ``q_k = D_k q_{k-1}``
-    (left-multiply). Vectorized with a parallel prefix product, no Python loop over N.
+    (left-multiply). Vectorized with a lane-parallel prefix product, no Python loop over N.
 
     Parameters
     ----------
@@ -119,23 +164,25 @@ def compose(increments, start=None, frame='body'):
     """
     if frame not in ('body', 'base'):
         raise ValueError(f"frame must be 'body' or 'base', got {frame!r}")
-    inc = normalize(increments)
+    inc = as_quaternion(increments, 'increments')
     if inc.ndim != 2:
         raise ValueError(f'increments: expected shape (N, 4), got {inc.shape}')
-    q0 = np.array(IDENTITY) if start is None else normalize(start)
-    if q0.shape != (4,):
-        raise ValueError(f'start: expected shape (4,), got {q0.shape}')
-    if len(inc) == 0:
-        return np.empty((0, 4))
-    if frame == 'body':
-        prefix = _scan(components(inc), hamilton)
-        total = hamilton(tuple(q0), prefix)
-    else:
-        prefix = _scan(components(inc), lambda a, b: hamilton(b, a))
-        total = hamilton(prefix, tuple(q0))
-    out = np.stack(np.broadcast_arrays(*total), axis=-1)
-    out /= _safe_norm(out)[:, None]
-    return make_continuous(out, previous=q0)
+    q0 = IDENTITY if start is None else tuple(normalize(start).tolist())
+    if len(q0) != 4:
+        raise ValueError(f'start: expected shape (4,), got {np.shape(start)}')
+    c = components(inc)
+    n2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + c[3] * c[3]
+    if not np.all((n2 > 0.0) & (n2 < np.inf)):
+        c = components(normalize(inc))       # rescales huge / tiny rows, raises for bad ones
+    # The start is the first element of the sequence: its prefix products are the attitudes.
+    c = tuple(np.concatenate([[s], x]) for s, x in zip(q0, c))
+    mul = hamilton if frame == 'body' else (lambda a, b: hamilton(b, a))
+    prefix = tuple(x[1:] for x in _prefix(c, mul))
+    w, x, y, z = prefix
+    inv_norm = w * w + x * x + y * y + z * z
+    np.sqrt(inv_norm, out=inv_norm)
+    np.divide(1.0, inv_norm, out=inv_norm)
+    return np.stack(_continuous(prefix, q0, inv_norm), axis=-1)
 
 
 def unwrap(angles, previous=None):
