@@ -56,7 +56,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'quat_tools_demo = quat_tools.demo:main',
+            'quat_tools_demo = quat_tools.demo_core:main',
         ],
     },
 )
