@@ -22,12 +22,14 @@ from ._algebra import (canonical, conjugate, inverse, left_matrix, multiply, nor
                        right_matrix)
 from ._convert import (from_axis_angle, from_matrix, from_rpy, rotate, to_axis_angle,
                        to_matrix, to_rpy)
-from ._errors import InvalidQuaternionError, InvalidRotationError
+from ._errors import (InvalidInputError, InvalidQuaternionError, InvalidRotationError,
+                      QuatToolsError)
 from ._streams import compose, continuous_rpy, make_continuous, unwrap
 from ._tracker import AttitudeTracker
 
 __all__ = [
-    'AttitudeTracker', 'InvalidQuaternionError', 'InvalidRotationError', 'canonical',
+    'AttitudeTracker', 'InvalidInputError', 'InvalidQuaternionError', 'InvalidRotationError',
+    'QuatToolsError', 'canonical',
     'compose', 'conjugate', 'continuous_rpy', 'from_axis_angle', 'from_matrix', 'from_rpy',
     'inverse', 'left_matrix', 'make_continuous', 'multiply', 'norm', 'normalize',
     'right_matrix', 'rotate', 'to_axis_angle', 'to_matrix', 'to_rpy', 'unwrap',

@@ -26,9 +26,10 @@ def as_quaternion(q, name='quaternion'):
     try:
         arr = np.asarray(q, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise InvalidQuaternionError(f'{name} is not numeric: {exc}') from None
+        raise InvalidQuaternionError(f'{name} is not numeric: {exc}', 'not_numeric') from None
     if arr.ndim == 0 or arr.shape[-1] != 4:
-        raise InvalidQuaternionError(f'{name}: expected shape (..., 4), got {arr.shape}')
+        raise InvalidQuaternionError(f'{name}: expected shape (..., 4), got {arr.shape}',
+                                     'wrong_shape')
     return arr
 
 
@@ -105,7 +106,8 @@ def normalize(q):
         worst = q[bad][0] if q.ndim > 1 else q
         what = 'zero' if np.all(worst == 0.0) else 'non-finite'
         raise InvalidQuaternionError(
-            f'cannot normalize a {what} quaternion: {_where_text(bad)}{worst.tolist()}')
+            f'cannot normalize a {what} quaternion: {_where_text(bad)}{worst.tolist()}',
+            'zero_norm' if what == 'zero' else 'non_finite')
     return q / n[..., None]
 
 

@@ -7,7 +7,7 @@ MATH 2.6.2 (R(q) and its inverse), 2.6.3 (vector rotation) and 2.6.4 (Euler para
 import numpy as np
 
 from ._algebra import _BLOCK, _where_text, canonical, components, normalize
-from ._errors import InvalidRotationError
+from ._errors import InvalidInputError, InvalidRotationError
 from ._kernels import euler_parameters, hamilton, rotate_vector, rpy_angles
 
 
@@ -16,20 +16,22 @@ def as_matrix(m):
     try:
         arr = np.asarray(m, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise InvalidRotationError(f'rotation matrix is not numeric: {exc}') from None
+        raise InvalidRotationError(f'rotation matrix is not numeric: {exc}',
+                                   'not_numeric') from None
     if arr.ndim < 2 or arr.shape[-2:] != (3, 3):
-        raise InvalidRotationError(f'expected shape (..., 3, 3), got {arr.shape}')
+        raise InvalidRotationError(f'expected shape (..., 3, 3), got {arr.shape}', 'wrong_shape')
     return arr
 
 
 def as_vector(v, name='vector'):
-    """Return v as a float64 array of shape (..., 3), or raise ValueError."""
+    """Return v as a float64 array of shape (..., 3), or raise InvalidInputError."""
     try:
         arr = np.asarray(v, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise ValueError(f'{name} is not numeric: {exc}') from None
+        raise InvalidInputError(f'{name} is not numeric: {exc}', 'not_numeric') from None
     if arr.ndim == 0 or arr.shape[-1] != 3:
-        raise ValueError(f'{name}: expected shape (..., 3), got {arr.shape}')
+        raise InvalidInputError(f'{name}: expected shape (..., 3), got {arr.shape}',
+                                'wrong_shape')
     return arr
 
 
@@ -128,20 +130,21 @@ def _measure_rotation(entries, finite, err, det):
 
 def _raise_if_invalid(finite, err, det, shape, atol):
     """Raise InvalidRotationError, with the evidence, for the first failing check."""
-    def fail(bad, text):
+    def fail(bad, reason, text):
         bad = bad.reshape(shape)
         i = tuple(np.argwhere(bad)[0]) if bad.ndim else ()
-        raise InvalidRotationError(f'{_where_text(bad)}{text(i)}')
+        raise InvalidRotationError(f'{_where_text(bad)}{text(i)}', reason)
 
     if not finite.all():
-        fail(~finite, lambda i: 'rotation matrix has non-finite entries (NaN or Inf)')
+        fail(~finite, 'non_finite',
+             lambda i: 'rotation matrix has non-finite entries (NaN or Inf)')
     if not (err <= atol).all():
         e = err.reshape(shape)
-        fail(~(err <= atol), lambda i: (
+        fail(~(err <= atol), 'not_orthonormal', lambda i: (
             f'matrix is not orthonormal: max |R^T R - I| = {e[i]:.1e} > atol {atol:g}'))
     if not (det > 0.0).all():
         d = det.reshape(shape)
-        fail(~(det > 0.0), lambda i: (
+        fail(~(det > 0.0), 'reflection', lambda i: (
             f'matrix is not a proper rotation: det R = {d[i]:.6g} <= 0 (a reflection)'))
 
 
@@ -262,9 +265,9 @@ def from_axis_angle(axis, angle):
     if np.any(bad):
         raise InvalidRotationError(
             f'{_where_text(bad)}rotation axis must be finite and nonzero, '
-            f'got norm {float(np.atleast_1d(length[bad])[0]):g}')
+            f'got norm {float(np.atleast_1d(length[bad])[0]):g}', 'bad_axis')
     if not np.all(np.isfinite(angle)):
-        raise InvalidRotationError('rotation angle must be finite')
+        raise InvalidRotationError('rotation angle must be finite', 'non_finite')
     params = euler_parameters(components(axis), length, angle, np.sin, np.cos)
     return np.stack(np.broadcast_arrays(*params), axis=-1)
 
@@ -334,7 +337,7 @@ def from_rpy(rpy):
     """
     rpy = as_vector(rpy, 'rpy')
     if not np.all(np.isfinite(rpy)):
-        raise InvalidRotationError('roll, pitch and yaw must be finite')
+        raise InvalidRotationError('roll, pitch and yaw must be finite', 'non_finite')
     roll, pitch, yaw = components(rpy)
     zero = np.zeros_like(roll)
     one = np.ones_like(roll)
@@ -363,7 +366,7 @@ def rotate(q, v):
     q = normalize(q)
     v = as_vector(v)
     if not np.all(np.isfinite(v)):
-        raise ValueError('vector has non-finite entries (NaN or Inf)')
+        raise InvalidInputError('vector has non-finite entries (NaN or Inf)', 'non_finite')
     batch = np.broadcast_shapes(q.shape[:-1], v.shape[:-1])
     q = np.broadcast_to(q, batch + (4,))
     v = np.broadcast_to(v, batch + (3,))

@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from ._convert import from_matrix, to_rpy
-from ._errors import InvalidQuaternionError
+from ._errors import InvalidInputError, InvalidQuaternionError
 from ._kernels import euler_parameters, hamilton, rotate_vector, rpy_angles
 from ._streams import (continuous_rpy, IDENTITY, rpy_alternative, rpy_distance,
                        wrap_difference)
@@ -22,15 +22,30 @@ def _floats(value, size, what, error):
     """Return value as a tuple of `size` Python floats, or raise `error`."""
     if isinstance(value, np.ndarray):
         if value.shape != (size,):
-            raise error(f'{what}: expected shape ({size},), got {value.shape}')
+            raise error(f'{what}: expected shape ({size},), got {value.shape}', 'wrong_shape')
         value = value.tolist()
     try:
         out = tuple(float(c) for c in value)
     except (TypeError, ValueError) as exc:
-        raise error(f'{what} is not numeric: {exc}') from None
+        raise error(f'{what} is not numeric: {exc}', 'not_numeric') from None
     if len(out) != size:
-        raise error(f'{what}: expected shape ({size},), got ({len(out)},)')
+        raise error(f'{what}: expected shape ({size},), got ({len(out)},)', 'wrong_shape')
     return out
+
+
+def _unit(q, what, tol):
+    """Validate and normalize an input quaternion; a tuple of 4 floats."""
+    w, x, y, z = _floats(q, 4, what, InvalidQuaternionError)
+    n = math.hypot(w, x, y, z)
+    if not (0.0 < n < math.inf):
+        kind = 'zero' if n == 0.0 else 'non-finite'
+        raise InvalidQuaternionError(f'{what} is a {kind} quaternion: {[w, x, y, z]}',
+                                     'zero_norm' if n == 0.0 else 'non_finite')
+    if tol is not None and abs(n - 1.0) > tol:
+        raise InvalidQuaternionError(
+            f'{what} has norm {n:.6g}, off unit by more than the tolerance {tol:g}',
+            'norm_out_of_tolerance')
+    return (w / n, x / n, y / n, z / n)
 
 
 def _scalar_where(cond, a, b):
@@ -68,16 +83,30 @@ class AttitudeTracker:
 
     def __init__(self, increment_frame='body', initial=None, *, norm_tolerance=None,
                  matrix_atol=1e-6):
+        self.configure(increment_frame, initial, norm_tolerance=norm_tolerance,
+                       matrix_atol=matrix_atol)
+        self.reset()
+
+    def configure(self, increment_frame='body', initial=None, *, norm_tolerance=None,
+                  matrix_atol=1e-6):
+        """
+        Change the settings (the constructor's parameters) and keep the current state.
+
+        Invalid settings raise ValueError and change nothing.
+        """
         if increment_frame not in ('body', 'base'):
             raise ValueError(
                 f"increment_frame must be 'body' or 'base', got {increment_frame!r}")
         if norm_tolerance is not None and not norm_tolerance >= 0.0:
             raise ValueError(f'norm_tolerance must be >= 0, got {norm_tolerance!r}')
+        if not matrix_atol >= 0.0:
+            raise ValueError(f'matrix_atol must be >= 0, got {matrix_atol!r}')
+        # the initial attitude is normalized, never refused for its norm
+        start = IDENTITY if initial is None else _unit(initial, 'initial', None)
         self._body = increment_frame == 'body'
         self._norm_tolerance = norm_tolerance
         self._matrix_atol = matrix_atol
-        self._initial = IDENTITY if initial is None else self._unit(initial, 'initial')
-        self.reset()
+        self._initial = start
 
     @property
     def increment_frame(self):
@@ -110,7 +139,7 @@ class AttitudeTracker:
 
         Returns the new attitude, ndarray (4,).
         """
-        start = self._initial if q is None else self._unit(q, 'reset attitude')
+        start = self._initial if q is None else _unit(q, 'reset attitude', None)
         self._q = start
         self._rpy = None
         self._pending = [start]
@@ -118,7 +147,7 @@ class AttitudeTracker:
 
     def set_attitude(self, q):
         """Replace the state by an absolute attitude q, shape (4,), (w, x, y, z)."""
-        return self._emit(self._unit(q, 'attitude'))
+        return self._emit(_unit(q, 'attitude', self._norm_tolerance))
 
     def set_matrix(self, m):
         """
@@ -130,7 +159,7 @@ class AttitudeTracker:
 
     def apply_increment(self, dq):
         """Compose an incremental rotation dq, shape (4,), in the increment frame."""
-        return self._compose(self._unit(dq, 'increment'))
+        return self._compose(_unit(dq, 'increment', self._norm_tolerance))
 
     def integrate_angular_velocity(self, omega, dt):
         """
@@ -139,39 +168,38 @@ class AttitudeTracker:
         Exact for omega constant over dt: the increment is
         ``from_axis_angle(omega / |omega|, |omega| dt)``; dt must be finite and > 0.
         """
-        w = _floats(omega, 3, 'angular velocity', ValueError)
-        dt = float(dt)
+        w = _floats(omega, 3, 'angular velocity', InvalidInputError)
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            raise InvalidInputError(f'dt is not a number: {dt!r}', 'bad_dt') from None
         if not (0.0 < dt < math.inf):
-            raise ValueError(f'dt must be finite and > 0, got {dt!r}')
+            raise InvalidInputError(f'dt must be finite and > 0, got {dt!r}', 'bad_dt')
         rate = math.hypot(*w)
         angle = rate * dt
         if not math.isfinite(angle):
-            raise ValueError(f'angular velocity must be finite, got {list(w)}')
+            raise InvalidInputError(f'angular velocity must be finite, got {list(w)}',
+                                    'non_finite')
         if rate == 0.0:
             return self._emit(self._q)
         return self._compose(euler_parameters(w, rate, angle, math.sin, math.cos))
 
     def rotate(self, v):
         """Rotate a body-frame vector v, shape (3,), into the base frame: A_P = R B_P."""
-        vec = _floats(v, 3, 'vector', ValueError)
+        vec = _floats(v, 3, 'vector', InvalidInputError)
         if not all(map(math.isfinite, vec)):
-            raise ValueError(f'vector has non-finite entries: {list(vec)}')
+            raise InvalidInputError(f'vector has non-finite entries: {list(vec)}', 'non_finite')
         return np.array(rotate_vector(self._q, vec))
 
-    # -- internals -----------------------------------------------------------------------
+    def unit_quaternion(self, q, what='quaternion'):
+        """
+        Return q validated as set_attitude would take it: a tuple of 4 floats, unit norm.
 
-    def _unit(self, q, what):
-        """Validate and normalize an input quaternion; a tuple of 4 floats."""
-        w, x, y, z = _floats(q, 4, what, InvalidQuaternionError)
-        n = math.hypot(w, x, y, z)
-        if not (0.0 < n < math.inf):
-            kind = 'zero' if n == 0.0 else 'non-finite'
-            raise InvalidQuaternionError(f'{what} is a {kind} quaternion: {[w, x, y, z]}')
-        tol = self._norm_tolerance
-        if tol is not None and abs(n - 1.0) > tol:
-            raise InvalidQuaternionError(
-                f'{what} has norm {n:.6g}, off unit by more than the tolerance {tol:g}')
-        return (w / n, x / n, y / n, z / n)
+        Raises InvalidQuaternionError (with ``reason``) exactly where set_attitude would.
+        """
+        return _unit(q, what, self._norm_tolerance)
+
+    # -- internals -----------------------------------------------------------------------
 
     def _compose(self, dq):
         q = hamilton(self._q, dq) if self._body else hamilton(dq, self._q)

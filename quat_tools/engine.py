@@ -1,0 +1,326 @@
+"""
+The input rules of attitude_node, free of ROS: validation, time handling, counting.
+
+The node and the offline bag tools feed the same ``AttitudeEngine`` with plain values
+(stamps in integer nanoseconds, quaternions scalar-first ``(w, x, y, z)``), so a live run
+and an offline run of the same messages give the same stream, the same rejections and
+the same counts. The mathematics is ``quat_tools.core.AttitudeTracker``; this module only
+decides what gets to it.
+
+Rules (the node's README section says the same):
+
+- A message is validated completely before anything changes; a bad one raises
+  ``Rejected`` (with a ``reason`` key and the evidence) and leaves the state untouched.
+- Per input topic, a stamp earlier than the last accepted stamp of that topic by more
+  than ``time_jump_threshold`` means the source restarted (a bag loop, a new replay): the
+  engine resets (as the ``~/reset`` service does), counts a time jump, then processes
+  the message. A stamp earlier by less is stale and rejected. Zero stamps skip these
+  checks.
+- IMU angular velocity is integrated over dt between consecutive IMU stamps (the node
+  clock for zero stamps); the first IMU message after start or reset only sets the time
+  reference. ``dt <= 0`` is rejected; ``dt > imu_max_dt`` is rejected and restarts the
+  time reference at that message, so integration resumes after a gap.
+"""
+
+from collections import Counter
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+
+from . import core
+
+INPUTS = ('orientation', 'rotation_matrix', 'increment', 'imu', 'vector')
+FRAMES = ('body', 'base')
+MATRIX_ORDERS = ('row_major', 'column_major')
+IMU_MODES = ('angular_velocity', 'orientation')
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The engine's parameters; the same names and defaults as the node's parameters."""
+
+    base_frame: str = 'world'
+    body_frame: str = 'base_link'
+    increment_frame: str = 'body'
+    initial_attitude: tuple = (1.0, 0.0, 0.0, 0.0)
+    norm_tolerance: float = 0.01
+    matrix_tolerance: float = 1e-5
+    matrix_order: str = 'row_major'
+    imu_mode: str = 'angular_velocity'
+    imu_max_dt: float = 1.0
+    time_jump_threshold: float = 1.0
+
+    def problem(self):
+        """Return why these settings are invalid, or None when they are valid."""
+        for name, choices in (('increment_frame', FRAMES), ('matrix_order', MATRIX_ORDERS),
+                              ('imu_mode', IMU_MODES)):
+            if getattr(self, name) not in choices:
+                return f'{name} must be one of {list(choices)}, got {getattr(self, name)!r}'
+        for name in ('norm_tolerance', 'matrix_tolerance'):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                return f'{name} must be in [0, 1], got {getattr(self, name)!r}'
+        for name in ('imu_max_dt', 'time_jump_threshold'):
+            if not 0.0 < getattr(self, name) < float('inf'):
+                return f'{name} must be finite and > 0, got {getattr(self, name)!r}'
+        for name in ('base_frame', 'body_frame'):
+            if not isinstance(getattr(self, name), str):
+                return f'{name} must be a string'
+        q = self.initial_attitude
+        try:
+            core.AttitudeTracker(initial=q)
+        except (core.QuatToolsError, TypeError) as exc:
+            return f'initial_attitude must be 4 finite numbers [w, x, y, z], not all zero: {exc}'
+        return None
+
+    @classmethod
+    def names(cls):
+        """Return the names of all settings."""
+        return tuple(f.name for f in fields(cls))
+
+
+class Rejected(Exception):
+    """A message the engine refused; nothing changed. ``reason`` is a stable count key."""
+
+    def __init__(self, topic, reason, detail):
+        super().__init__(f'{topic}: {reason}: {detail}')
+        self.topic = topic
+        self.reason = reason
+        self.detail = detail
+
+
+@dataclass
+class InputStats:
+    """Counts of one input topic: received = accepted + rejected."""
+
+    received: int = 0
+    accepted: int = 0
+    rejected: int = 0
+    time_jumps: int = 0
+    by_reason: Counter = field(default_factory=Counter)
+    last_rejection: str = ''
+
+
+@dataclass(frozen=True)
+class Output:
+    """What one accepted message produced: the new attitude, or a rotated vector."""
+
+    topic: str
+    stamp_ns: int
+    attitude: np.ndarray
+    vector: np.ndarray = None
+    time_jump: bool = False
+
+
+class AttitudeEngine:
+    """
+    Validate, order and apply attitude inputs to one AttitudeTracker.
+
+    Parameters
+    ----------
+    settings : Settings
+        The parameters; invalid settings raise ValueError.
+
+    """
+
+    def __init__(self, settings=None):
+        self.stats = {topic: InputStats() for topic in INPUTS}
+        self.time_jumps = 0
+        self.configure(settings or Settings())
+
+    # -- configuration ---------------------------------------------------------------
+
+    def configure(self, settings):
+        """Apply new settings at run time; the attitude and continuity are kept."""
+        problem = settings.problem()
+        if problem:
+            raise ValueError(problem)
+        options = {'norm_tolerance': settings.norm_tolerance,
+                   'matrix_atol': settings.matrix_tolerance}
+        if getattr(self, 'tracker', None) is None:
+            self.tracker = core.AttitudeTracker(settings.increment_frame,
+                                                settings.initial_attitude, **options)
+            self._clear_time()
+        else:
+            self.tracker.configure(settings.increment_frame, settings.initial_attitude,
+                                   **options)
+        self.settings = settings
+
+    def update(self, **changes):
+        """Apply some settings by name (see Settings); raises ValueError when invalid."""
+        self.configure(replace(self.settings, **changes))
+
+    # -- state -----------------------------------------------------------------------
+
+    @property
+    def attitude(self):
+        """Return the current attitude, ndarray (4,), scalar-first (w, x, y, z)."""
+        return self.tracker.attitude
+
+    @property
+    def rpy(self):
+        """Return the continuous multi-turn roll, pitch, yaw of the output stream."""
+        return self.tracker.rpy
+
+    def reset(self):
+        """Return to initial_attitude; clear continuity and all time references."""
+        self.tracker.reset()
+        self._clear_time()
+        return self.tracker.attitude
+
+    def clock_jumped_back(self):
+        """Reset because the clock (sim time) jumped back; counted as a time jump."""
+        self.time_jumps += 1
+        return self.reset()
+
+    def _clear_time(self):
+        self._last_stamp = {}
+        self._imu_reference = None
+
+    # -- inputs ----------------------------------------------------------------------
+
+    def orientation(self, stamp_ns, q):
+        """Apply an absolute attitude q = (w, x, y, z)."""
+        return self._process('orientation', stamp_ns, lambda: self._quaternion(q),
+                             self.tracker.set_attitude)
+
+    def rotation_matrix(self, stamp_ns, data, dims=(), data_offset=0):
+        """
+        Apply an absolute attitude given as the 9 values of a Float64MultiArray.
+
+        Parameters
+        ----------
+        stamp_ns : int
+            The stamp to use (the node clock or the bag time: the message has no header).
+        data : sequence of float
+            The 9 entries of R, in ``matrix_order``.
+        dims : sequence of (size, stride)
+            ``layout.dim``: empty, or two dims of size 3 and 3.
+        data_offset : int
+            ``layout.data_offset``; must be 0.
+
+        """
+        return self._process('rotation_matrix', stamp_ns,
+                             lambda: self._matrix(data, dims, data_offset),
+                             self.tracker.set_attitude)
+
+    def increment(self, stamp_ns, dq):
+        """Compose an incremental rotation dq = (w, x, y, z) in ``increment_frame``."""
+        return self._process('increment', stamp_ns, lambda: self._quaternion(dq),
+                             self.tracker.apply_increment)
+
+    def imu(self, stamp_ns, now_ns, orientation, orientation_covariance0, angular_velocity):
+        """
+        Apply a sensor_msgs/Imu, by ``imu_mode``.
+
+        Parameters
+        ----------
+        stamp_ns : int
+            The header stamp.
+        now_ns : int
+            The clock to use for dt when the stamp is zero.
+        orientation : sequence of 4 float
+            (w, x, y, z), used in ``orientation`` mode.
+        orientation_covariance0 : float
+            ``orientation_covariance[0]``; -1 means "no orientation" (REP 145).
+        angular_velocity : sequence of 3 float
+            rad/s in the increment frame, used in ``angular_velocity`` mode.
+
+        """
+        if self.settings.imu_mode == 'orientation':
+            def parse():
+                if orientation_covariance0 == -1.0:
+                    raise Rejected('imu', 'no_orientation',
+                                   'orientation_covariance[0] == -1: the IMU gives no '
+                                   'orientation (REP 145); use imu_mode angular_velocity')
+                return self._quaternion(orientation)
+            return self._process('imu', stamp_ns, parse, self.tracker.set_attitude)
+
+        def parse():
+            omega = tuple(float(c) for c in angular_velocity)
+            if not all(np.isfinite(omega)):
+                raise Rejected('imu', 'non_finite',
+                               f'angular velocity has non-finite entries: {list(omega)}')
+            return omega
+
+        def apply(omega):
+            t = stamp_ns if stamp_ns else now_ns
+            ref, self._imu_reference = self._imu_reference, t
+            if ref is None:
+                return self.tracker.attitude
+            dt = (t - ref) * 1e-9
+            if not 0.0 < dt <= self.settings.imu_max_dt:
+                if dt <= 0.0:
+                    self._imu_reference = ref
+                raise Rejected('imu', 'bad_dt', f'dt = {dt:.6g} s is not in '
+                               f'(0, imu_max_dt = {self.settings.imu_max_dt:g}]')
+            return self.tracker.integrate_angular_velocity(omega, dt)
+        return self._process('imu', stamp_ns, parse, apply)
+
+    def vector(self, stamp_ns, frame_id, v):
+        """Rotate a body-frame vector v = (x, y, z) into the base frame."""
+        def parse():
+            if frame_id and frame_id != self.settings.body_frame:
+                raise Rejected('vector', 'foreign_frame',
+                               f'frame_id {frame_id!r} is not body_frame '
+                               f'{self.settings.body_frame!r}')
+            vec = tuple(float(c) for c in v)
+            if not all(np.isfinite(vec)):
+                raise Rejected('vector', 'non_finite', f'vector has non-finite entries: '
+                               f'{list(vec)}')
+            return vec
+        return self._process('vector', stamp_ns, parse, self.tracker.rotate)
+
+    # -- internals -------------------------------------------------------------------
+
+    def _quaternion(self, q):
+        return self.tracker.unit_quaternion(q)
+
+    def _matrix(self, data, dims, data_offset):
+        values = np.asarray(data, dtype=np.float64)
+        if values.shape != (9,):
+            raise Rejected('rotation_matrix', 'wrong_size',
+                           f'expected 9 values of a 3x3 matrix, got {values.size}')
+        sizes = [int(size) for size, _ in dims]
+        if (sizes and sizes != [3, 3]) or data_offset != 0:
+            raise Rejected('rotation_matrix', 'wrong_layout',
+                           f'layout must be empty or 3x3 with data_offset 0, got dims '
+                           f'{sizes} and data_offset {data_offset}')
+        m = values.reshape(3, 3)
+        if self.settings.matrix_order == 'column_major':
+            m = m.T
+        return core.from_matrix(m, atol=self.settings.matrix_tolerance)
+
+    def _process(self, topic, stamp_ns, parse, apply):
+        stats = self.stats[topic]
+        stats.received += 1
+        try:
+            value = parse()
+            jumped = self._check_order(topic, stamp_ns)
+            result = apply(value)
+        except (Rejected, core.QuatToolsError) as exc:
+            rejection = exc if isinstance(exc, Rejected) else Rejected(topic, exc.reason,
+                                                                       str(exc))
+            stats.rejected += 1
+            stats.by_reason[rejection.reason] += 1
+            stats.last_rejection = f'{rejection.reason}: {rejection.detail}'
+            raise rejection from None
+        stats.accepted += 1
+        if stamp_ns:
+            self._last_stamp[topic] = stamp_ns
+        if topic == 'vector':
+            return Output(topic, stamp_ns, self.tracker.attitude, result, jumped)
+        return Output(topic, stamp_ns, result, None, jumped)
+
+    def _check_order(self, topic, stamp_ns):
+        """Return True after resetting for a time jump; raise Rejected for a stale stamp."""
+        last = self._last_stamp.get(topic)
+        if not stamp_ns or last is None or stamp_ns >= last:
+            return False
+        back = (last - stamp_ns) * 1e-9
+        if back > self.settings.time_jump_threshold:
+            self.time_jumps += 1
+            self.stats[topic].time_jumps += 1
+            self.reset()
+            return True
+        raise Rejected(topic, 'stale', f'stamp is {back:.6g} s older than the last accepted '
+                       f'one (time_jump_threshold {self.settings.time_jump_threshold:g} s)')
