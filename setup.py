@@ -56,6 +56,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
+            'attitude_node = quat_tools.attitude_node:main',
             'quat_tools_demo = quat_tools.demo_core:main',
         ],
     },

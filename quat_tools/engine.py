@@ -161,6 +161,11 @@ class AttitudeEngine:
         """Return the continuous multi-turn roll, pitch, yaw of the output stream."""
         return self.tracker.rpy
 
+    @property
+    def matrix(self):
+        """Return R of the current attitude, ndarray (3, 3), with A_P = R B_P."""
+        return core.to_matrix(self.tracker.attitude)
+
     def reset(self):
         """Return to initial_attitude; clear continuity and all time references."""
         self.tracker.reset()

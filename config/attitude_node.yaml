@@ -1,0 +1,19 @@
+# Defaults of attitude_node; use with: --ros-args --params-file attitude_node.yaml
+# ('/**' matches the node under any name or namespace.)
+/**:
+  ros__parameters:
+    base_frame: world              # frame_id of the outputs, the base frame {A}
+    body_frame: base_link          # the body frame {B}
+    increment_frame: body          # body: q <- q * dq (right-multiply); base: q <- dq * q
+    initial_attitude: [1.0, 0.0, 0.0, 0.0]   # [w, x, y, z], at start and after ~/reset
+    norm_tolerance: 0.01           # reject input quaternions with | |q| - 1 | above this
+    matrix_tolerance: 1.0e-5       # reject matrices with max |R^T R - I| above this
+    matrix_order: row_major        # or column_major (many camera drivers)
+    imu_mode: angular_velocity     # or orientation (Imu.orientation as absolute attitude)
+    imu_max_dt: 1.0                # s; a longer gyro gap is rejected and restarts dt
+    time_jump_threshold: 1.0       # s; a larger jump back in a topic's stamps resets
+    publish_rpy: true
+    publish_matrix: true
+    qos_reliability: reliable      # or best_effort (read-only)
+    qos_history: keep_all          # or keep_last (read-only)
+    qos_depth: 1000                # (read-only)
