@@ -1,0 +1,54 @@
+"""Fixtures: one rclpy context per test session; nodes and clients cleaned up by fixtures."""
+
+import os
+
+import pytest
+
+# Every ROS process of the suite stays on loopback, in the run's own domain.
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('ROS_DOMAIN_ID', '73')
+
+
+@pytest.fixture(scope='session')
+def ros_context():
+    """Return an initialized rclpy context for the test process."""
+    import rclpy
+    from rclpy.context import Context
+    context = Context()
+    rclpy.init(context=context)
+    yield context
+    rclpy.try_shutdown(context=context)
+
+
+@pytest.fixture
+def start_node():
+    """Return a factory starting attitude_node processes; all are stopped afterwards."""
+    from ros_harness import NodeProcess, unique_namespace
+    started = []
+
+    def start(params=None, extra_args=(), namespace=None, ready=True, executable=None):
+        node = NodeProcess(namespace or unique_namespace(), params, extra_args, executable)
+        started.append(node)
+        if ready:
+            node.wait_for_log('ready:')
+        return node
+
+    yield start
+    for node in started:
+        node.kill()
+
+
+@pytest.fixture
+def make_client(ros_context):
+    """Return a factory of test clients (rclpy nodes in this process), destroyed afterwards."""
+    from ros_harness import Client
+    made = []
+
+    def make(namespace, **kwargs):
+        client = Client(ros_context, namespace, **kwargs)
+        made.append(client)
+        return client
+
+    yield make
+    for client in made:
+        client.destroy()
