@@ -57,8 +57,8 @@ def test_orientation_in_continuous_attitude_rpy_and_matrix_out(node_and_client):
     np.testing.assert_allclose(np.array([rpy_of(m) for m in rpy]), ref, atol=1e-9)
     # matrices, row-major with a 3x3 layout, equal to scipy's
     m = mats[-1]
-    assert [(d.label, d.size, d.stride) for d in m.layout.dim] == [('rows', 3, 9),
-                                                                     ('cols', 3, 3)]
+    layout = [(d.label, d.size, d.stride) for d in m.layout.dim]
+    assert layout == [('rows', 3, 9), ('cols', 3, 3)]
     np.testing.assert_allclose(np.reshape(m.data, (3, 3)),
                                Rotation.from_quat(out[-1][[1, 2, 3, 0]]).as_matrix(),
                                atol=1e-15)
@@ -244,8 +244,7 @@ def test_every_bad_input_class_is_rejected_counted_and_survived(node_and_client)
         assert received == accepted + rejected
         assert rejected == sum(n for (t, _), n in expected.items() if t == topic)
     assert status.level == status.WARN
-    assert 'rejected' in values['rotation_matrix last rejection'] or values[
-        'rotation_matrix last rejection']
+    assert values['rotation_matrix last rejection'].startswith('wrong_layout: ')
     assert len(c.received['attitude']) == 4 and len(c.received['vector_rotated']) == 1
     log = node.log
     assert "rejected a message on 'rotation_matrix': not_orthonormal" in log
