@@ -1,0 +1,128 @@
+"""attitude_node parameters at run time, and the colcon / ``ros2 run`` install contract."""
+
+import os
+from pathlib import Path
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from quat_tools import core
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+from rcl_interfaces.srv import DescribeParameters, SetParameters
+from ros_harness import BIN, q_of, quaternion_msg, ros_env, ROOT
+
+pytestmark = pytest.mark.ros
+SEC = 10**9
+
+
+def call(client, service_type, name, request):
+    cli = client.node.create_client(service_type, name)
+    client.spin_until(cli.service_is_ready, what=name)
+    future = cli.call_async(request)
+    client.spin_until(future.done, what=f'{name} response')
+    return future.result()
+
+
+def set_params(client, node, **values):
+    request = SetParameters.Request()
+    for name, value in values.items():
+        v = ParameterValue()
+        if isinstance(value, bool):
+            v.type, v.bool_value = ParameterType.PARAMETER_BOOL, value
+        elif isinstance(value, float):
+            v.type, v.double_value = ParameterType.PARAMETER_DOUBLE, value
+        elif isinstance(value, list):
+            v.type, v.double_array_value = ParameterType.PARAMETER_DOUBLE_ARRAY, value
+        else:
+            v.type, v.string_value = ParameterType.PARAMETER_STRING, value
+        request.parameters.append(Parameter(name=name, value=v))
+    return call(client, SetParameters, f'{node.namespace}/attitude_node/set_parameters',
+                request).results
+
+
+def test_invalid_values_are_refused_with_a_reason_valid_ones_take_effect(start_node,
+                                                                       make_client):
+    node = start_node()
+    c = make_client(node.namespace)
+    c.wait_for_node()
+    refused = {
+        'increment_frame': 'sideways',
+        'matrix_order': 'diagonal',
+        'imu_mode': 'magic',
+        'norm_tolerance': 3.0,
+        'imu_max_dt': -1.0,
+        'initial_attitude': [0.0, 0.0, 0.0, 0.0],
+        'qos_reliability': 'best_effort',
+    }
+    reasons = {}
+    for name, value in refused.items():
+        (result,) = set_params(c, node, **{name: value})
+        assert not result.successful, name
+        reasons[name] = result.reason
+    assert 'increment_frame must be one of' in reasons['increment_frame']
+    assert 'initial_attitude must be' in reasons['initial_attitude']
+    assert 'read-only' in reasons['qos_reliability'] or 'read only' in reasons[
+        'qos_reliability'].lower()
+    # valid changes take effect without a restart
+    step = core.from_axis_angle([1, 0, 0], np.pi / 2)
+    yaw = core.from_axis_angle([0, 0, 1], np.pi / 2)
+    c.pub['orientation'].publish(quaternion_msg(yaw, ns=SEC))
+    c.wait_for('attitude', 1)
+    assert all(r.successful for r in set_params(c, node, increment_frame='base',
+                                                base_frame='odom', publish_rpy=False))
+    c.pub['increment'].publish(quaternion_msg(step, ns=2 * SEC))
+    out = c.wait_for('attitude', 2)
+    np.testing.assert_allclose(q_of(out[-1]), core.multiply(step, yaw), atol=1e-15)
+    assert out[-1].header.frame_id == 'odom'
+    # publish_rpy false: the rpy count stays at one while attitude goes on
+    c.pub['increment'].publish(quaternion_msg([1, 0, 0, 0], ns=3 * SEC))
+    c.wait_for('attitude', 3)
+    c.wait_for('attitude_matrix', 3)
+    assert len(c.received['rpy']) == 1
+    assert node.stop() == 0
+
+
+def test_parameters_have_descriptors(start_node, make_client):
+    node = start_node()
+    c = make_client(node.namespace, inputs=[], outputs=[])
+    names = ['norm_tolerance', 'qos_depth', 'qos_history', 'increment_frame']
+    result = call(c, DescribeParameters, f'{node.namespace}/attitude_node/describe_parameters',
+                  DescribeParameters.Request(names=names))
+    d = {x.name: x for x in result.descriptors}
+    assert d['norm_tolerance'].description
+    assert d['norm_tolerance'].floating_point_range[0].to_value == 1.0
+    assert d['qos_depth'].read_only and d['qos_history'].read_only
+    assert not d['increment_frame'].read_only
+    assert "['body', 'base']" in d['increment_frame'].additional_constraints
+    assert node.stop() == 0
+
+
+def test_colcon_build_gives_what_ros2_run_finds(tmp_path, start_node):
+    colcon = BIN / 'colcon'
+    src = tmp_path / 'ws' / 'src' / 'quat_tools'
+    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(
+        '.venv', '.git', 'build', 'install', 'log', '__pycache__', '*.egg-info', '.pytest*',
+        '.hypothesis'))
+    env = ros_env()
+    env['PATH'] = f'{BIN}{os.pathsep}{env["PATH"]}'
+    build = subprocess.run([str(colcon), 'build', '--packages-select', 'quat_tools'],
+                           cwd=tmp_path / 'ws', env=env, capture_output=True, text=True,
+                           timeout=600)
+    assert build.returncode == 0, build.stdout + build.stderr
+    install = tmp_path / 'ws' / 'install'
+    exe = install / 'quat_tools' / 'lib' / 'quat_tools' / 'attitude_node'
+    assert exe.is_file() and os.access(exe, os.X_OK)
+    assert (install / 'quat_tools' / 'share' / 'quat_tools' / 'config' /
+            'attitude_node.yaml').is_file()
+    # exactly what `ros2 run quat_tools attitude_node` resolves, through the ament index
+    env['AMENT_PREFIX_PATH'] = str(install / 'quat_tools')
+    find = subprocess.run(
+        [sys.executable, '-c', 'from ament_index_python.packages import get_package_prefix;'
+         "print(get_package_prefix('quat_tools'))"], env=env, capture_output=True, text=True,
+        timeout=60, check=True)
+    prefix = Path(find.stdout.strip())
+    assert prefix == install / 'quat_tools'
+    node = start_node(executable=prefix / 'lib' / 'quat_tools' / 'attitude_node')
+    assert node.stop() == 0
