@@ -11,7 +11,7 @@ import pytest
 from quat_tools import core
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import DescribeParameters, SetParameters
-from ros_harness import BIN, q_of, quaternion_msg, ros_env, ROOT
+from ros_harness import BIN, q_of, quaternion_msg, ROOT, ros_env
 
 pytestmark = pytest.mark.ros
 SEC = 10**9
@@ -42,8 +42,7 @@ def set_params(client, node, **values):
                 request).results
 
 
-def test_invalid_values_are_refused_with_a_reason_valid_ones_take_effect(start_node,
-                                                                       make_client):
+def test_invalid_values_are_refused_and_valid_ones_take_effect(start_node, make_client):
     node = start_node()
     c = make_client(node.namespace)
     c.wait_for_node()
