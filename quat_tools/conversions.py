@@ -6,6 +6,8 @@ touches a message field of a quaternion. The functions read and write attributes
 so they serve rclpy messages and rosbags' message objects alike, and import no ROS.
 """
 
+import numpy as np
+
 NS_PER_S = 1_000_000_000
 
 
@@ -64,5 +66,5 @@ def matrix_to_multiarray(m, msg, make_dimension):
     if not msg.layout.dim:
         msg.layout.dim = [make_dimension('rows', 3, 9), make_dimension('cols', 3, 3)]
         msg.layout.data_offset = 0
-    msg.data = [float(v) for row in m for v in row]
+    msg.data = np.asarray(m, dtype=np.float64).ravel().tolist()
     return msg

@@ -164,7 +164,7 @@ class AttitudeEngine:
     @property
     def matrix(self):
         """Return R of the current attitude, ndarray (3, 3), with A_P = R B_P."""
-        return core.to_matrix(self.tracker.attitude)
+        return self.tracker.matrix
 
     def reset(self):
         """Return to initial_attitude; clear continuity and all time references."""

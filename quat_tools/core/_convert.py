@@ -8,7 +8,7 @@ import numpy as np
 
 from ._algebra import _BLOCK, _where_text, canonical, components, normalize
 from ._errors import InvalidInputError, InvalidRotationError
-from ._kernels import euler_parameters, hamilton, rotate_vector, rpy_angles
+from ._kernels import euler_parameters, hamilton, rotate_vector, rotation_matrix, rpy_angles
 
 
 def as_matrix(m):
@@ -39,8 +39,7 @@ def to_matrix(q):
     """
     Return the rotation matrix R(q) of MATH 2.6.2 (normalizes q first).
 
-    For a unit q the source's diagonal ``2(w^2 + x^2) - 1`` equals ``1 - 2(y^2 + z^2)``, the
-    form used here (exact 1 for the identity).
+    The entries are those of MATH 2.6.2 (see ``_kernels.rotation_matrix``).
 
     Parameters
     ----------
@@ -52,18 +51,11 @@ def to_matrix(q):
     ndarray, shape (..., 3, 3), with ``A_P = R B_P`` (R is the attitude of {B} in {A})
 
     """
-    w, x, y, z = components(normalize(q))
-    out = np.empty(w.shape + (3, 3))
-    out[..., 0, 0] = 1.0 - 2.0 * (y * y + z * z)
-    out[..., 0, 1] = 2.0 * (x * y - w * z)
-    out[..., 0, 2] = 2.0 * (x * z + w * y)
-    out[..., 1, 0] = 2.0 * (x * y + w * z)
-    out[..., 1, 1] = 1.0 - 2.0 * (x * x + z * z)
-    out[..., 1, 2] = 2.0 * (y * z - w * x)
-    out[..., 2, 0] = 2.0 * (x * z - w * y)
-    out[..., 2, 1] = 2.0 * (y * z + w * x)
-    out[..., 2, 2] = 1.0 - 2.0 * (x * x + y * y)
-    return out
+    c = components(normalize(q))
+    out = np.empty(c[0].shape + (9,))
+    for i, entry in enumerate(rotation_matrix(c)):
+        out[..., i] = entry
+    return out.reshape(c[0].shape + (3, 3))
 
 
 def _k_weights():

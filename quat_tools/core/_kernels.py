@@ -32,6 +32,27 @@ def hamilton(p, q):
     )
 
 
+def rotation_matrix(q):
+    """
+    Return the nine entries r11, r12, ..., r33 of R(q), row-major (MATH 2.6.2).
+
+    For a unit q the source's diagonal ``2(w^2 + x^2) - 1`` equals ``1 - 2(y^2 + z^2)``,
+    the form used here (exact 1 for the identity).
+
+    Parameters
+    ----------
+    q : sequence of 4 floats or arrays
+        Scalar-first (w, x, y, z), unit norm.
+
+    """
+    w, x, y, z = q
+    return (
+        1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
+        2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
+        2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y),
+    )
+
+
 def rotate_vector(q, v):
     """
     Return q (0, v) q* for a unit quaternion q (MATH 2.6.3, vector transformation).

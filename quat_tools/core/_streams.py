@@ -35,7 +35,10 @@ def rpy_alternative(roll, pitch, yaw):
 
 def rpy_distance(triple, reference, rint):
     """Return the squared distance of an RPY triple from a reference, modulo 2 pi each."""
-    return sum(wrap_difference(a, b, rint) ** 2 for a, b in zip(triple, reference))
+    dr = wrap_difference(triple[0], reference[0], rint)
+    dp = wrap_difference(triple[1], reference[1], rint)
+    dy = wrap_difference(triple[2], reference[2], rint)
+    return dr * dr + dp * dp + dy * dy
 
 
 def make_continuous(qs, previous=None):

@@ -11,7 +11,7 @@ import numpy as np
 
 from ._convert import from_matrix, to_rpy
 from ._errors import InvalidInputError, InvalidQuaternionError
-from ._kernels import euler_parameters, hamilton, rotate_vector, rpy_angles
+from ._kernels import euler_parameters, hamilton, rotate_vector, rotation_matrix, rpy_angles
 from ._streams import (continuous_rpy, IDENTITY, rpy_alternative, rpy_distance,
                        wrap_difference)
 
@@ -117,6 +117,11 @@ class AttitudeTracker:
     def attitude(self):
         """Return the current attitude, ndarray (4,), scalar-first (w, x, y, z), unit norm."""
         return np.array(self._q)
+
+    @property
+    def matrix(self):
+        """Return R of the current attitude, ndarray (3, 3), with A_P = R B_P (MATH 2.6.2)."""
+        return np.array(rotation_matrix(self._q)).reshape(3, 3)
 
     @property
     def rpy(self):

@@ -1,0 +1,264 @@
+"""
+Benchmark of attitude_node against a bare rclpy relay, over real DDS, in one run.
+
+Three processes per measurement: the target (attitude_node, or the relay: subscribe
+``orientation``, publish the same three messages with no mathematics, same executor and
+QoS), a driver publishing ``orientation`` and a receiver of ``attitude``. Every message
+carries its publish time (wall clock, ns) in ``header.stamp``; both targets copy the stamp
+to the output, so the receiver measures publish-to-receipt latency. Reliable, keep-all on
+every end. All traffic stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
+
+Run with ``make bench``; ``--quick`` for a short run.
+"""
+
+import argparse
+import json
+import os
+from pathlib import Path
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+HERE = Path(__file__).resolve()
+BIN = Path(sys.executable).parent
+
+
+def _qos():
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL,
+                      depth=1000)
+
+
+# -- roles, each in its own process ------------------------------------------------------
+
+def run_relay(namespace):
+    """Relay orientation to attitude, rpy and attitude_matrix with no mathematics."""
+    from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+    from quat_tools.attitude_node import spin
+    rclpy.init()
+    node = rclpy.create_node('relay', namespace=namespace)
+    qos = _qos()
+    pub_q = node.create_publisher(QuaternionStamped, 'attitude', qos)
+    pub_r = node.create_publisher(Vector3Stamped, 'rpy', qos)
+    pub_m = node.create_publisher(Float64MultiArray, 'attitude_matrix', qos)
+    rpy = Vector3Stamped()
+    mat = Float64MultiArray()
+    mat.layout.dim = [MultiArrayDimension(label='rows', size=3, stride=9),
+                      MultiArrayDimension(label='cols', size=3, stride=3)]
+
+    def relay(msg):
+        pub_q.publish(msg)
+        rpy.header = msg.header
+        pub_r.publish(rpy)
+        mat.data = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+        pub_m.publish(mat)
+
+    node.create_subscription(QuaternionStamped, 'orientation', relay, qos)
+    print('ready:', flush=True)
+    try:
+        spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def run_receiver(namespace, count, idle):
+    """Receive attitude until count messages or idle seconds without one; print JSON."""
+    from geometry_msgs.msg import QuaternionStamped
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    rclpy.init()
+    node = rclpy.create_node('receiver', namespace=namespace)
+    latency = []
+
+    def receive(msg):
+        now = time.time_ns()
+        latency.append(now - (msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec))
+
+    sub = node.create_subscription(QuaternionStamped, 'attitude', receive, _qos())
+    executor = EventsExecutor()
+    executor.add_node(node)
+    while sub.get_publisher_count() == 0:
+        executor.spin_once(timeout_sec=0.05)
+    print('ready:', flush=True)
+    last, seen = time.monotonic(), 0
+    while len(latency) < count and time.monotonic() - last < idle:
+        executor.spin_once(timeout_sec=0.05)
+        if len(latency) != seen:
+            last, seen = time.monotonic(), len(latency)
+    print(json.dumps({'received': len(latency), 'latency_ns': latency}), flush=True)
+    executor.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def run_driver(namespace, count, rate):
+    """Publish count orientation messages at rate Hz (0: as fast as possible)."""
+    from geometry_msgs.msg import QuaternionStamped
+    import rclpy
+    rclpy.init()
+    node = rclpy.create_node('driver', namespace=namespace)
+    pub = node.create_publisher(QuaternionStamped, 'orientation', _qos())
+    while pub.get_subscription_count() == 0:
+        time.sleep(0.01)
+    time.sleep(0.2)            # let the receiver's matching with the target settle too
+    msg = QuaternionStamped()
+    q = np.random.default_rng(0).normal(size=(count, 4))
+    q /= np.linalg.norm(q, axis=1)[:, None]
+    start = time.perf_counter()
+    period = 1.0 / rate if rate else 0.0
+    for i in range(count):
+        if period:
+            while time.perf_counter() < start + i * period:
+                pass
+        msg.quaternion.w, msg.quaternion.x, msg.quaternion.y, msg.quaternion.z = q[i]
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(time.time_ns(), 10**9)
+        pub.publish(msg)
+    elapsed = time.perf_counter() - start
+    from rclpy.duration import Duration
+    # keep the writer alive until reliable delivery is complete
+    acked = pub.wait_for_all_acked(Duration(seconds=60))
+    print(json.dumps({'sent': count, 'seconds': elapsed, 'acked': acked}), flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+# -- orchestration -----------------------------------------------------------------------
+
+def _env():
+    env = dict(os.environ)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env.setdefault('ROS_DOMAIN_ID', '74')
+    env['PYTHONUNBUFFERED'] = '1'
+    return env
+
+
+def _start(args, log=None):
+    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=log or subprocess.DEVNULL,
+                            env=_env(), text=True)
+
+
+def _wait_ready(proc, timeout=30.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if line.startswith('ready:'):
+            return
+        if not line and proc.poll() is not None:
+            raise RuntimeError(f'process {proc.args} exited before it was ready')
+        if 'ready:' in line:
+            return
+    raise RuntimeError(f'{proc.args} not ready in {timeout} s')
+
+
+def _stop(proc):
+    if proc.poll() is None:
+        proc.send_signal(2)
+        try:
+            proc.wait(15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+
+
+def measure(target, count, rate, idle=3.0):
+    """Run one measurement against target ('node' or 'relay'); return a result dict."""
+    namespace = f'/bench{os.getpid()}_{target}_{int(rate)}_{count}'
+    me = [sys.executable, str(HERE)]
+    if target == 'node':
+        target_proc = _start([str(BIN / 'attitude_node'), '--ros-args', '-r',
+                              f'__ns:={namespace}', '-p', 'publish_rpy:=true',
+                              '-p', 'publish_matrix:=true'], log=subprocess.STDOUT)
+    else:
+        target_proc = _start(me + ['--role', 'relay', '--ns', namespace])
+    try:
+        _wait_ready(target_proc)
+        receiver = _start(me + ['--role', 'receiver', '--ns', namespace, '--count',
+                                str(count), '--idle', str(idle)])
+        driver = _start(me + ['--role', 'driver', '--ns', namespace, '--count', str(count),
+                              '--rate', str(rate)])
+        _wait_ready(receiver)
+        sent = json.loads(driver.communicate(timeout=600)[0].strip().splitlines()[-1])
+        got = json.loads(receiver.communicate(timeout=600)[0].strip().splitlines()[-1])
+    finally:
+        _stop(target_proc)
+    lat = np.array(got['latency_ns']) * 1e-6
+    return {
+        'target': target, 'rate_hz': rate, 'sent': sent['sent'], 'received': got['received'],
+        'lost': sent['sent'] - got['received'], 'send_rate_hz': sent['sent'] / sent['seconds'],
+        'latency_ms_median': float(np.median(lat)) if lat.size else None,
+        'latency_ms_p99': float(np.percentile(lat, 99)) if lat.size else None,
+        'latency_ms_last': float(lat[-1]) if lat.size else None,
+    }
+
+
+def kept_up(result):
+    """Return whether a paced run lost nothing and built no backlog (last latency < 0.25 s)."""
+    return result['lost'] == 0 and result['latency_ms_last'] < 250.0
+
+
+def main(argv=None):
+    """Run the comparisons and print a table (JSON with --json)."""
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
+    parser.add_argument('--role', choices=['relay', 'receiver', 'driver'])
+    parser.add_argument('--ns', default='/bench')
+    parser.add_argument('--count', type=int, default=10000)
+    parser.add_argument('--rate', type=float, default=0.0)
+    parser.add_argument('--idle', type=float, default=3.0)
+    parser.add_argument('--quick', action='store_true', help='fewer and shorter runs')
+    parser.add_argument('--json', help='also write the results to this file')
+    args = parser.parse_args(argv)
+    if args.role == 'relay':
+        return run_relay(args.ns)
+    if args.role == 'receiver':
+        return run_receiver(args.ns, args.count, args.idle)
+    if args.role == 'driver':
+        return run_driver(args.ns, args.count, args.rate)
+
+    seconds = 1.0 if args.quick else 2.0
+    rates = [1000, 3000, 5000] if args.quick else [1000, 2000, 3000, 4000, 5000, 6000, 7000,
+                                                   8000, 10000]
+    results = []
+    print('attitude_node vs bare relay (same publishes, no mathematics), reliable keep_all')
+    for target in ('relay', 'node'):
+        r = measure(target, 10000, 0.0)
+        results.append({**r, 'case': 'burst 10000'})
+        print(f"  burst of 10000 as fast as possible -> {target:5}: received {r['received']}, "
+              f"lost {r['lost']}, offered {r['send_rate_hz']:.0f} msg/s")
+    best = {}
+    for target in ('relay', 'node'):
+        best[target] = 0
+        for rate in rates:
+            r = measure(target, int(rate * seconds), rate)
+            results.append({**r, 'case': f'paced {rate} Hz'})
+            ok = kept_up(r)
+            print(f"  {target:5} at {rate:5d} Hz (offered {r['send_rate_hz']:6.0f}): lost "
+                  f"{r['lost']:5d}, latency median {r['latency_ms_median']:.2f} ms, p99 "
+                  f"{r['latency_ms_p99']:.2f} ms, last {r['latency_ms_last']:.1f} ms"
+                  f"{'' if ok else '  <- fell behind'}")
+            if not ok:
+                break
+            best[target] = rate
+    ratio = best['node'] / best['relay'] if best['relay'] else float('nan')
+    print(f"highest sustained rate with zero loss: relay {best['relay']} Hz, node "
+          f"{best['node']} Hz, ratio {ratio:.2f} (goal >= 0.8)")
+    for target in ('relay', 'node'):
+        r = next(x for x in results if x['target'] == target and x['rate_hz'] == 1000)
+        print(f"latency at 1 kHz, {target:5}: median {r['latency_ms_median']:.3f} ms, p99 "
+              f"{r['latency_ms_p99']:.3f} ms")
+    if args.json:
+        with open(args.json, 'w') as f:
+            json.dump({'results': results, 'best': best, 'ratio': ratio}, f, indent=2)
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
