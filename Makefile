@@ -34,7 +34,7 @@ lint: $(STAMP)
 	$(PY) -m pytest -m linter test
 
 demo: $(STAMP)
-	$(PY) -m quat_tools.demo_core
+	$(PY) -m quat_tools.demo
 
 bench: $(STAMP)
 	$(PY) bench/bench_core.py

@@ -185,7 +185,8 @@ class AttitudeEngine:
 
     def orientation(self, stamp_ns, q):
         """Apply an absolute attitude q = (w, x, y, z)."""
-        return self._process('orientation', stamp_ns, lambda: self._quaternion(q),
+        return self._process('orientation', stamp_ns,
+                             lambda: self.tracker.unit_quaternion(q, 'orientation'),
                              self.tracker.set_attitude)
 
     def rotation_matrix(self, stamp_ns, data, dims=(), data_offset=0):
@@ -210,7 +211,8 @@ class AttitudeEngine:
 
     def increment(self, stamp_ns, dq):
         """Compose an incremental rotation dq = (w, x, y, z) in ``increment_frame``."""
-        return self._process('increment', stamp_ns, lambda: self._quaternion(dq),
+        return self._process('increment', stamp_ns,
+                             lambda: self.tracker.unit_quaternion(dq, 'increment'),
                              self.tracker.apply_increment)
 
     def imu(self, stamp_ns, now_ns, orientation, orientation_covariance0, angular_velocity):
@@ -237,7 +239,7 @@ class AttitudeEngine:
                     raise Rejected('imu', 'no_orientation',
                                    'orientation_covariance[0] == -1: the IMU gives no '
                                    'orientation (REP 145); use imu_mode angular_velocity')
-                return self._quaternion(orientation)
+                return self.tracker.unit_quaternion(orientation, 'imu orientation')
             return self._process('imu', stamp_ns, parse, self.tracker.set_attitude)
 
         def parse():
@@ -276,9 +278,6 @@ class AttitudeEngine:
         return self._process('vector', stamp_ns, parse, self.tracker.rotate)
 
     # -- internals -------------------------------------------------------------------
-
-    def _quaternion(self, q):
-        return self.tracker.unit_quaternion(q)
 
     def _matrix(self, data, dims, data_offset):
         values = np.asarray(data, dtype=np.float64)

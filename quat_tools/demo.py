@@ -1,0 +1,215 @@
+"""
+make demo: attitude_node at work on a built-in tumbling body, no robot needed.
+
+Starts ``attitude_node`` as its own process and, in this process, a source that tumbles a
+body four turns about a tilted axis: body-frame increments at 200 Hz, an absolute
+orientation of random sign every second, a rotation matrix exactly at 180 and 540
+degrees, a body-frame vector at 10 Hz, and now and then a malformed message. It prints
+a live summary twice a second, then stops the node with SIGINT and checks its result
+against the truth composed here with the core.
+"""
+
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+import numpy as np
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Float64MultiArray
+
+from . import conversions as conv, core
+
+NAMESPACE = '/quat_tools_demo'
+RATE_HZ = 200
+DURATION_S = 6.0
+AXIS = np.array([0.2, 0.5, 1.0]) / np.linalg.norm([0.2, 0.5, 1.0])
+SPEED = 4.0 * np.pi / 3.0            # rad/s: four turns in six seconds
+QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL,
+                 depth=1000)
+
+
+def _quaternion(q, stamp_ns):
+    msg = QuaternionStamped()
+    conv.ns_to_stamp(stamp_ns, msg.header.stamp)
+    conv.quaternion_to_msg(q, msg.quaternion)
+    return msg
+
+
+class Demo:
+    """The source, the listener and the printout; attitude_node runs in its own process."""
+
+    def __init__(self, context):
+        self.node = rclpy.create_node('demo_source', namespace=NAMESPACE, context=context)
+        n = self.node
+        self.pub_inc = n.create_publisher(QuaternionStamped, 'increment', QOS)
+        self.pub_abs = n.create_publisher(QuaternionStamped, 'orientation', QOS)
+        self.pub_mat = n.create_publisher(Float64MultiArray, 'rotation_matrix', QOS)
+        self.pub_vec = n.create_publisher(Vector3Stamped, 'vector', QOS)
+        self.att, self.rpy, self.vec, self.status = [], [], [], None
+        n.create_subscription(QuaternionStamped, 'attitude', self.att.append, QOS)
+        n.create_subscription(Vector3Stamped, 'rpy', self.rpy.append, QOS)
+        n.create_subscription(Vector3Stamped, 'vector_rotated', self.vec.append, QOS)
+        n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+        self.truth = core.AttitudeTracker()
+        self.rng = np.random.default_rng(7)
+        self.sent = {'increment': 0, 'orientation': 0, 'rotation_matrix': 0, 'vector': 0,
+                     'malformed': 0}
+        self.step = 0
+
+    def _on_diagnostics(self, msg):
+        for status in msg.status:
+            if NAMESPACE in status.name:
+                self.status = {kv.key: kv.value for kv in status.values}
+
+    def publish_step(self):
+        """One 5 ms step of the tumble, with the extra inputs at their moments."""
+        self.step += 1
+        k = self.step
+        stamp = int(k * 1e9 / RATE_HZ)
+        dq = core.from_axis_angle(AXIS, SPEED / RATE_HZ)
+        self.truth.apply_increment(dq)
+        self.pub_inc.publish(_quaternion(dq, stamp))
+        self.sent['increment'] += 1
+        angle = SPEED * k / RATE_HZ
+        if k % RATE_HZ == 0:                               # absolute, random sign
+            sign = self.rng.choice([-1.0, 1.0])
+            self.pub_abs.publish(_quaternion(sign * self.truth.attitude, stamp))
+            self.sent['orientation'] += 1
+        for target in (np.pi, 3 * np.pi):                  # exactly 180 and 540 degrees
+            if abs(angle - target) < 0.5 * SPEED / RATE_HZ:
+                msg = Float64MultiArray()
+                conv.matrix_to_multiarray(core.to_matrix(core.from_axis_angle(AXIS, target)),
+                                          msg, lambda *a: _dimension(*a))
+                self.pub_mat.publish(msg)
+                self.sent['rotation_matrix'] += 1
+        if k % (RATE_HZ // 10) == 0:
+            v = Vector3Stamped()
+            conv.ns_to_stamp(stamp, v.header.stamp)
+            conv.vector_to_msg([1.0, 0.0, 0.0], v.vector)
+            self.pub_vec.publish(v)
+            self.sent['vector'] += 1
+        if k % 250 == 0:                                   # a malformed message now and then
+            self.pub_abs.publish(_quaternion([np.nan, 0.0, 0.0, 1.0], stamp))
+            bad = Float64MultiArray()
+            bad.data = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, -1.0]    # a reflection
+            self.pub_mat.publish(bad)
+            self.sent['malformed'] += 2
+
+    def summary(self, elapsed):
+        """Return one line of live status."""
+        q = conv.quaternion_from_msg(self.att[-1].quaternion) if self.att else (1, 0, 0, 0)
+        rpy = np.degrees(conv.vector_from_msg(self.rpy[-1].vector)) if self.rpy else [0] * 3
+        v = conv.vector_from_msg(self.vec[-1].vector) if self.vec else (1, 0, 0)
+        s = self.status or {}
+        rejected = sum(int(val) for key, val in s.items() if key.endswith(' rejected'))
+        rate = s.get('output rate (Hz)', '-')
+        inputs = sum(self.sent.values()) / max(elapsed, 1e-9)
+        return (f't={elapsed:4.1f}s in {inputs:3.0f}/s, out {len(self.att):4d} ({rate:>5} Hz)'
+                ' | q [' +
+                ' '.join(f'{c:+.3f}' for c in q) + '] | rpy [' +
+                ' '.join(f'{c:+7.1f}' for c in rpy) + '] deg | body x -> [' +
+                ' '.join(f'{c:+.2f}' for c in v) + f'] | rejected {rejected}')
+
+
+def _dimension(label, size, stride):
+    from std_msgs.msg import MultiArrayDimension
+    return MultiArrayDimension(label=label, size=size, stride=stride)
+
+
+def _node_command():
+    exe = Path(sys.executable).parent / 'attitude_node'
+    cmd = [str(exe)] if exe.exists() else [sys.executable, '-m', 'quat_tools.attitude_node']
+    return cmd + ['--ros-args', '-r', f'__ns:={NAMESPACE}']
+
+
+def main():
+    """Run the demo; exit code 0 when the node's stream matched the truth."""
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+    env.setdefault('ROS_DOMAIN_ID', '73')
+    os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')})
+    print(f'starting attitude_node in {NAMESPACE} (ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, '
+          'discovery on localhost only)')
+    node = subprocess.Popen(_node_command(), env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    context = Context()
+    rclpy.init(context=context)
+    demo = Demo(context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(demo.node)
+    ok = False
+    try:
+        deadline = time.monotonic() + 30.0
+        publishers = (demo.pub_inc, demo.pub_abs, demo.pub_mat, demo.pub_vec)
+        while not all(p.get_subscription_count() for p in publishers):
+            if time.monotonic() > deadline or node.poll() is not None:
+                raise RuntimeError('attitude_node did not come up')
+            executor.spin_once(timeout_sec=0.05)
+        print('connected; tumbling the body 4 turns about (0.2, 0.5, 1.0) for '
+              f'{DURATION_S:.0f} s\n')
+        start = time.monotonic()
+        next_print = 0.5
+        while demo.step < DURATION_S * RATE_HZ:
+            target = start + demo.step / RATE_HZ
+            while time.monotonic() < target:
+                executor.spin_once(timeout_sec=max(0.0, target - time.monotonic()))
+            demo.publish_step()
+            if time.monotonic() - start >= next_print:
+                print(demo.summary(time.monotonic() - start), flush=True)
+                next_print += 0.5
+        expected = demo.sent['increment'] + demo.sent['orientation'] + demo.sent[
+            'rotation_matrix']
+        deadline = time.monotonic() + 10.0
+        while len(demo.att) < expected and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        settle = time.monotonic() + 1.5                    # one more diagnostics report
+        while time.monotonic() < settle:
+            executor.spin_once(timeout_sec=0.05)
+        ok = report(demo, expected)
+    finally:
+        node.send_signal(signal.SIGINT)
+        try:
+            code = node.wait(15)
+        except subprocess.TimeoutExpired:
+            node.kill()
+            code = node.wait(5)
+        executor.shutdown()
+        demo.node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    log = node.stdout.read()
+    print(f'\nattitude_node stopped with SIGINT, exit code {code}; its log said:')
+    for line in log.strip().splitlines()[:8]:
+        print('  ' + line)
+    return 0 if ok and code == 0 else 1
+
+
+def report(demo, expected):
+    """Print the final comparison with the truth; return whether everything matched."""
+    out = np.array([conv.quaternion_from_msg(m.quaternion) for m in demo.att])
+    dots = np.einsum('ij,ij->i', out[1:], out[:-1]) if len(out) > 1 else np.ones(1)
+    truth = demo.truth.attitude
+    err = min(np.abs(out[-1] - truth).max(), np.abs(out[-1] + truth).max())
+    s = demo.status or {}
+    print('\nresult')
+    print(f"  sent: {demo.sent['increment']} increments, {demo.sent['orientation']} absolute "
+          f"orientations (random sign), {demo.sent['rotation_matrix']} matrices at 180 and "
+          f"540 degrees, {demo.sent['vector']} vectors, {demo.sent['malformed']} malformed")
+    print(f'  attitudes received: {len(out)} of {expected}; sign flips in the stream: '
+          f'{int(np.sum(dots < 0))}')
+    print(f'  final attitude {np.round(out[-1], 6).tolist()}, truth '
+          f'{np.round(truth, 6).tolist()}, max error {err:.1e}')
+    print(f'  continuous rpy (deg): {np.degrees(demo.truth.rpy).round(1).tolist()} (truth)')
+    rejected = {k: v for k, v in s.items() if 'rejected (' in k}
+    print(f'  rejected by the node: {rejected or "none reported yet"}')
+    return len(out) == expected and not np.any(dots < 0) and err < 1e-9
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
