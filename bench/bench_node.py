@@ -3,7 +3,8 @@ Benchmark of attitude_node against a bare rclpy relay, over real DDS, in one run
 
 Three processes per measurement: the target (attitude_node, or the relay: subscribe
 ``orientation``, publish the same three messages with no mathematics, same executor and
-QoS), a driver publishing ``orientation`` and a receiver of ``attitude``. Every message
+QoS), a driver publishing ``orientation`` and a receiver of ``attitude`` (also subscribed
+to ``rpy`` and ``attitude_matrix``, so every publish has a reader). Every message
 carries its publish time (wall clock, ns) in ``header.stamp``; both targets copy the stamp
 to the output, so the receiver measures publish-to-receipt latency. Reliable, keep-all on
 every end. All traffic stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
@@ -78,15 +79,23 @@ def run_receiver(namespace, count, idle):
     rclpy.init()
     node = rclpy.create_node('receiver', namespace=namespace)
     latency = []
+    arrival = []
 
     def receive(msg):
         now = time.time_ns()
+        arrival.append(now)
         latency.append(now - (msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec))
 
+    from geometry_msgs.msg import Vector3Stamped
+    from std_msgs.msg import Float64MultiArray
     sub = node.create_subscription(QuaternionStamped, 'attitude', receive, _qos())
+    # the other two outputs have a real reader too, so both targets pay for all publishes
+    extra = [node.create_subscription(Vector3Stamped, 'rpy', lambda m: None, _qos()),
+             node.create_subscription(Float64MultiArray, 'attitude_matrix', lambda m: None,
+                                      _qos())]
     executor = EventsExecutor()
     executor.add_node(node)
-    while sub.get_publisher_count() == 0:
+    while sub.get_publisher_count() == 0 or any(s.get_publisher_count() == 0 for s in extra):
         executor.spin_once(timeout_sec=0.05)
     print('ready:', flush=True)
     last, seen = time.monotonic(), 0
@@ -94,7 +103,9 @@ def run_receiver(namespace, count, idle):
         executor.spin_once(timeout_sec=0.05)
         if len(latency) != seen:
             last, seen = time.monotonic(), len(latency)
-    print(json.dumps({'received': len(latency), 'latency_ns': latency}), flush=True)
+    span = (arrival[-1] - (arrival[0] - latency[0])) * 1e-9 if arrival else 0.0
+    print(json.dumps({'received': len(latency), 'latency_ns': latency, 'span_s': span}),
+          flush=True)
     executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
@@ -197,12 +208,14 @@ def measure(target, count, rate, idle=3.0):
         'latency_ms_median': float(np.median(lat)) if lat.size else None,
         'latency_ms_p99': float(np.percentile(lat, 99)) if lat.size else None,
         'latency_ms_last': float(lat[-1]) if lat.size else None,
+        'throughput_hz': got['received'] / got['span_s'] if got['span_s'] else None,
     }
 
 
 def kept_up(result):
-    """Return whether a paced run lost nothing and built no backlog (last latency < 0.25 s)."""
-    return result['lost'] == 0 and result['latency_ms_last'] < 250.0
+    """Return whether a paced run lost nothing and kept up (median < 10 ms, p99 < 100 ms)."""
+    return (result['lost'] == 0 and result['latency_ms_median'] < 10.0
+            and result['latency_ms_p99'] < 100.0)
 
 
 def main(argv=None):
@@ -232,7 +245,8 @@ def main(argv=None):
         r = measure(target, 10000, 0.0)
         results.append({**r, 'case': 'burst 10000'})
         print(f"  burst of 10000 as fast as possible -> {target:5}: received {r['received']}, "
-              f"lost {r['lost']}, offered {r['send_rate_hz']:.0f} msg/s")
+              f"lost {r['lost']}, offered {r['send_rate_hz']:.0f} msg/s, delivered "
+              f"{r['throughput_hz']:.0f} msg/s (first publish to last receipt)")
     best = {}
     for target in ('relay', 'node'):
         best[target] = 0
@@ -248,6 +262,9 @@ def main(argv=None):
                 break
             best[target] = rate
     ratio = best['node'] / best['relay'] if best['relay'] else float('nan')
+    burst = {x['target']: x['throughput_hz'] for x in results if x['case'] == 'burst 10000'}
+    print(f"burst delivery rate: relay {burst['relay']:.0f} msg/s, node {burst['node']:.0f} "
+          f"msg/s, ratio {burst['node'] / burst['relay']:.2f}")
     print(f"highest sustained rate with zero loss: relay {best['relay']} Hz, node "
           f"{best['node']} Hz, ratio {ratio:.2f} (goal >= 0.8)")
     for target in ('relay', 'node'):
@@ -256,7 +273,8 @@ def main(argv=None):
               f"{r['latency_ms_p99']:.3f} ms")
     if args.json:
         with open(args.json, 'w') as f:
-            json.dump({'results': results, 'best': best, 'ratio': ratio}, f, indent=2)
+            json.dump({'results': results, 'best': best, 'ratio': ratio, 'burst': burst}, f,
+                      indent=2)
     return 0
 
 
