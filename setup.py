@@ -57,6 +57,7 @@ setup(
     entry_points={
         'console_scripts': [
             'attitude_node = quat_tools.attitude_node:main',
+            'attitude_tool = quat_tools.attitude_tool:main',
             'quat_tools_demo = quat_tools.demo_core:main',
         ],
     },

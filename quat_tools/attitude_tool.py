@@ -1,0 +1,133 @@
+"""
+attitude_tool: attitude_node's job on recordings (process, replay, plot).
+
+Errors with the files are one line on stderr and exit code 2, never a traceback.
+"""
+
+import argparse
+from pathlib import Path
+import sys
+
+from .bags import (BagError, DEFAULT_INPUT_TOPICS, parse_parameter, process,
+                   PROCESS_PARAMETERS, STORAGES)
+
+EXIT_ERROR = 2
+EXIT_INTERRUPTED = 130
+
+
+def _add_input_options(parser):
+    group = parser.add_argument_group("input topics (the node's inputs, as named in the bag)")
+    for name, topic in DEFAULT_INPUT_TOPICS.items():
+        group.add_argument(f"--{name.replace('_', '-')}-topic", dest=f'topic_{name}',
+                           default=topic, metavar='TOPIC', help=f'default {topic}')
+    parser.add_argument('-p', '--param', dest='params', action='append', default=[],
+                        metavar='NAME:=VALUE',
+                        help='an attitude_node parameter, e.g. -p increment_frame:=base; '
+                        f"known: {', '.join(PROCESS_PARAMETERS)}")
+
+
+def _add_output_options(parser, progress=True):
+    parser.add_argument('--quiet', action='store_true', help='print nothing but errors')
+    if progress:
+        parser.add_argument('--progress', action='store_true',
+                            help='show a progress bar even when stderr is not a terminal')
+
+
+def build_parser():
+    """Return the argument parser of attitude_tool."""
+    parser = argparse.ArgumentParser(
+        prog='attitude_tool', description='attitude_node on rosbag2 recordings.')
+    sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
+
+    p = sub.add_parser('process', help='apply the node to a bag, write its outputs to a new '
+                       'bag', description='Read the input topics of IN_BAG, apply exactly '
+                       "attitude_node's rules and write /attitude, /rpy, /attitude_matrix, "
+                       "/vector_rotated to OUT_BAG, each output at its input's bag time.")
+    p.add_argument('in_bag', metavar='IN_BAG')
+    p.add_argument('out_bag', metavar='OUT_BAG')
+    _add_input_options(p)
+    p.add_argument('--storage', choices=STORAGES, help='output storage (default: as the input)')
+    p.add_argument('--force', action='store_true', help='replace an existing OUT_BAG')
+    _add_output_options(p)
+
+    r = sub.add_parser('replay', help='publish a bag onto live topics (like ros2 bag play)',
+                       description='Publish the messages of IN_BAG in bag order with the '
+                       'recorded timing, reliable and keep-all.')
+    r.add_argument('in_bag', metavar='IN_BAG')
+    r.add_argument('--rate', type=float, default=1.0,
+                   help='time scale of the recorded timing; 0: as fast as flow control '
+                   'allows (default 1)')
+    r.add_argument('--clock', action='store_true', help='publish the bag time on /clock')
+    r.add_argument('--topics', nargs='+', metavar='TOPIC', help='only these topics')
+    r.add_argument('--wait-subscribers', type=float, default=0.0, metavar='SECONDS',
+                   help='first wait up to SECONDS for a subscriber on every topic')
+    _add_output_options(r)
+
+    f = sub.add_parser('plot', help='a PNG of the recorded and the continuous attitude',
+                       description='Plot the input quaternions as recorded against the '
+                       'continuous output stream, and the continuous roll, pitch, yaw.')
+    f.add_argument('in_bag', metavar='IN_BAG')
+    f.add_argument('-o', '--output', required=True, metavar='FILE.png')
+    f.add_argument('--force', action='store_true', help='replace an existing FILE.png')
+    _add_input_options(f)
+    _add_output_options(f, progress=False)
+    return parser
+
+
+def _progress_factory(args):
+    if args.quiet or not (getattr(args, 'progress', False) or sys.stderr.isatty()):
+        return None
+    from tqdm import tqdm
+
+    def make(total):
+        return tqdm(total=total, unit='msg', file=sys.stderr, dynamic_ncols=True)
+    return make
+
+
+def _topics(args):
+    return {name: getattr(args, f'topic_{name}') for name in DEFAULT_INPUT_TOPICS}
+
+
+def _parameters(args):
+    return dict(parse_parameter(text) for text in args.params)
+
+
+def main(argv=None):
+    """Run attitude_tool; return the exit code."""
+    args = build_parser().parse_args(argv)
+    say = (lambda *a: None) if args.quiet else print
+    try:
+        if args.command == 'process':
+            summary = process(args.in_bag, args.out_bag, topics=_topics(args),
+                              parameters=_parameters(args), storage=args.storage,
+                              force=args.force, progress=_progress_factory(args))
+            for line in summary.lines():
+                say(line)
+            say(f'wrote {args.out_bag}')
+        elif args.command == 'replay':
+            from .replay import replay
+            if args.rate < 0:
+                raise ValueError(f'--rate must be >= 0, got {args.rate}')
+            count = replay(args.in_bag, rate=args.rate, clock=args.clock, topics=args.topics,
+                           wait_subscribers=args.wait_subscribers,
+                           progress=_progress_factory(args), log=say)
+            say(f'published {count} messages')
+        else:
+            from .plot import plot
+            out = Path(args.output)
+            if out.exists() and not args.force:
+                raise BagError(f'{out}: exists; not overwritten without --force')
+            data = plot(args.in_bag, out, topics=_topics(args), parameters=_parameters(args))
+            say(f"wrote {out}: {len(data['times_s'])} attitudes, "
+                f"{sum(len(t) for t, _ in data['inputs'].values())} recorded")
+    except (BagError, ValueError) as exc:
+        print(f'attitude_tool: error: {exc}', file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print('attitude_tool: interrupted; no output written', file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

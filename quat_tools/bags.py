@@ -1,0 +1,414 @@
+"""
+Offline processing of rosbag2 recordings with exactly the node's rules.
+
+Bags are read and written with ``rosbags`` (sqlite3 ``.db3`` and MCAP storage, Jazzy
+type store); messages go through ``quat_tools.conversions`` and ``quat_tools.engine`` like
+the live node's, so ``process`` gives the stream attitude_node would have published.
+Nothing here imports rclpy.
+"""
+
+from collections import Counter
+from dataclasses import dataclass, field
+import os
+from pathlib import Path
+import shutil
+import sqlite3
+import struct
+
+import numpy as np
+
+from . import conversions as conv
+from .engine import AttitudeEngine, INPUTS, Rejected, Settings
+
+# The node's input names, their default topics in a bag, and their message types.
+INPUT_TYPES = {
+    'orientation': 'geometry_msgs/msg/QuaternionStamped',
+    'rotation_matrix': 'std_msgs/msg/Float64MultiArray',
+    'increment': 'geometry_msgs/msg/QuaternionStamped',
+    'imu': 'sensor_msgs/msg/Imu',
+    'vector': 'geometry_msgs/msg/Vector3Stamped',
+}
+DEFAULT_INPUT_TOPICS = {name: f'/{name}' for name in INPUTS}
+OUTPUT_TYPES = {
+    'attitude': 'geometry_msgs/msg/QuaternionStamped',
+    'rpy': 'geometry_msgs/msg/Vector3Stamped',
+    'attitude_matrix': 'std_msgs/msg/Float64MultiArray',
+    'vector_rotated': 'geometry_msgs/msg/Vector3Stamped',
+}
+OUTPUT_TOPICS = {name: f'/{name}' for name in OUTPUT_TYPES}
+STORAGES = ('sqlite3', 'mcap')
+
+
+class BagError(Exception):
+    """A bag that cannot be used: missing, not a bag, corrupt, or of the wrong types."""
+
+
+def typestore():
+    """Return the rosbags type store of ROS 2 Jazzy."""
+    from rosbags.typesys import get_typestore, Stores
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def storage_of(path):
+    """Return 'mcap' or 'sqlite3', the storage of the bag at path."""
+    path = Path(path)
+    files = [path] if path.is_file() else list(path.iterdir())
+    return 'mcap' if any(f.suffix == '.mcap' for f in files) else 'sqlite3'
+
+
+def open_reader(path):
+    """Return an open rosbags Reader, or raise BagError with a one-line reason."""
+    from rosbags.rosbag2 import Reader
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f'{path}: no such file or directory')
+    try:
+        reader = Reader(path)
+        reader.open()
+    except Exception as exc:                      # rosbags raises many kinds for bad files
+        raise BagError(f'{path}: not a readable rosbag2 bag ({_reason(exc)})') from None
+    return reader
+
+
+def _reason(exc):
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else ''
+    return f'{type(exc).__name__}: {text}' if text else type(exc).__name__
+
+
+# Errors that reading or decoding a damaged bag can raise, inside rosbags or beneath it.
+CORRUPT = (sqlite3.Error, struct.error, ValueError, KeyError, IndexError, EOFError, OSError,
+           AssertionError, TypeError)
+
+
+@dataclass
+class Summary:
+    """What a run did: messages read, written, rejected (by topic and reason), time jumps."""
+
+    read: Counter = field(default_factory=Counter)
+    written: Counter = field(default_factory=Counter)
+    rejected: dict = field(default_factory=dict)
+    time_jumps: int = 0
+
+    def lines(self):
+        """Return the summary as printable lines."""
+        def counts(counter):
+            return ', '.join(f'{t} {n}' for t, n in sorted(counter.items())) or 'none'
+        out = [f'read {sum(self.read.values())} messages: {counts(self.read)}',
+               f'wrote {sum(self.written.values())} messages: {counts(self.written)}']
+        total = sum(sum(r.values()) for r in self.rejected.values())
+        out.append(f'rejected {total} messages' + (':' if total else ''))
+        for topic, reasons in sorted(self.rejected.items()):
+            for reason, n in sorted(reasons.items()):
+                out.append(f'  {topic}: {reason} {n}')
+        out.append(f'time jumps (resets): {self.time_jumps}')
+        return out
+
+
+def input_connections(reader, topics):
+    """
+    Return {connection: input name} for the mapped topics present in the bag.
+
+    Raises BagError when a mapped topic has a message type other than the node's.
+    """
+    by_topic = {topic: name for name, topic in topics.items()}
+    chosen = {}
+    for conn in reader.connections:
+        name = by_topic.get(conn.topic)
+        if name is None:
+            continue
+        if conn.msgtype != INPUT_TYPES[name]:
+            raise BagError(f'topic {conn.topic} has message type {conn.msgtype}, '
+                           f'expected {INPUT_TYPES[name]} for the {name} input')
+        chosen[conn] = name
+    return chosen
+
+
+class Feeder:
+    """Turn deserialized bag messages into engine calls, as the node turns live ones."""
+
+    def __init__(self, engine):
+        self.engine = engine
+
+    def feed(self, name, msg, bag_ns):
+        """Process one message of input `name` received at bag time bag_ns (ns)."""
+        e = self.engine
+        if name == 'orientation':
+            return e.orientation(conv.stamp_to_ns(msg.header.stamp),
+                                 conv.quaternion_from_msg(msg.quaternion))
+        if name == 'increment':
+            return e.increment(conv.stamp_to_ns(msg.header.stamp),
+                               conv.quaternion_from_msg(msg.quaternion))
+        if name == 'rotation_matrix':
+            dims, offset = conv.multiarray_layout(msg)
+            return e.rotation_matrix(bag_ns, msg.data, dims, offset)
+        if name == 'imu':
+            return e.imu(conv.stamp_to_ns(msg.header.stamp), bag_ns,
+                         conv.quaternion_from_msg(msg.orientation),
+                         msg.orientation_covariance[0],
+                         conv.vector_from_msg(msg.angular_velocity))
+        return e.vector(conv.stamp_to_ns(msg.header.stamp), msg.header.frame_id,
+                        conv.vector_from_msg(msg.vector))
+
+
+class OutputMessages:
+    """Build the node's output messages as rosbags objects, through conversions."""
+
+    def __init__(self, store):
+        t = store.types
+        self._t = t
+        self.store = store
+
+    def _header(self, stamp_ns, frame):
+        t = self._t
+        stamp = conv.ns_to_stamp(stamp_ns, t['builtin_interfaces/msg/Time'](sec=0, nanosec=0))
+        return t['std_msgs/msg/Header'](stamp=stamp, frame_id=frame)
+
+    def attitude(self, stamp_ns, frame, q):
+        """Return a QuaternionStamped of q = (w, x, y, z)."""
+        t = self._t
+        quat = conv.quaternion_to_msg(q, t['geometry_msgs/msg/Quaternion'](
+            x=0.0, y=0.0, z=0.0, w=1.0))
+        return t['geometry_msgs/msg/QuaternionStamped'](header=self._header(stamp_ns, frame),
+                                                        quaternion=quat)
+
+    def vector(self, stamp_ns, frame, v):
+        """Return a Vector3Stamped of v = (x, y, z)."""
+        t = self._t
+        vec = conv.vector_to_msg(v, t['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0))
+        return t['geometry_msgs/msg/Vector3Stamped'](header=self._header(stamp_ns, frame),
+                                                     vector=vec)
+
+    def matrix(self, m):
+        """Return a Float64MultiArray of R, row-major, 3x3 layout."""
+        t = self._t
+        msg = t['std_msgs/msg/Float64MultiArray'](
+            layout=t['std_msgs/msg/MultiArrayLayout'](dim=[], data_offset=0),
+            data=np.zeros(9))
+        conv.matrix_to_multiarray(m, msg, lambda label, size, stride: t[
+            'std_msgs/msg/MultiArrayDimension'](label=label, size=size, stride=stride))
+        msg.data = np.asarray(msg.data, dtype=np.float64)
+        return msg
+
+
+def parse_parameter(text):
+    """
+    Parse ``name:=value`` as the node's command line would; return (name, value).
+
+    Values: true/false, numbers, ``[a, b, ...]`` lists of numbers, or strings.
+    """
+    if ':=' not in text:
+        raise ValueError(f'expected name:=value, got {text!r}')
+    name, raw = text.split(':=', 1)
+    raw = raw.strip()
+    if raw.lower() in ('true', 'false'):
+        return name, raw.lower() == 'true'
+    if raw.startswith('[') and raw.endswith(']'):
+        return name, [float(v) for v in raw[1:-1].split(',') if v.strip()]
+    try:
+        return name, float(raw) if any(c in raw for c in '.eE') else int(raw)
+    except ValueError:
+        return name, raw
+
+
+PROCESS_PARAMETERS = Settings.names() + ('publish_rpy', 'publish_matrix')
+
+
+def make_settings(parameters):
+    """
+    Return (Settings, publish_rpy, publish_matrix) from {name: value}; ValueError if bad.
+
+    The names are those of attitude_node's parameters.
+    """
+    unknown = sorted(set(parameters) - set(PROCESS_PARAMETERS))
+    if unknown:
+        raise ValueError(f'unknown parameter(s) {unknown}; known: {list(PROCESS_PARAMETERS)}')
+    values = {n: v for n, v in parameters.items() if n in Settings.names()}
+    for name in ('norm_tolerance', 'matrix_tolerance', 'imu_max_dt', 'time_jump_threshold'):
+        if name in values:
+            values[name] = float(values[name])
+    if 'initial_attitude' in values:
+        values['initial_attitude'] = tuple(float(v) for v in values['initial_attitude'])
+    settings = Settings(**values)
+    problem = settings.problem()
+    if problem:
+        raise ValueError(problem)
+    return (settings, bool(parameters.get('publish_rpy', True)),
+            bool(parameters.get('publish_matrix', True)))
+
+
+def run(reader, topics, engine, on_output, progress=None):
+    """
+    Feed every message of the mapped input topics, in bag order, to the engine.
+
+    on_output(output, bag_ns) is called for each accepted message; returns a Summary.
+    """
+    store = typestore()
+    chosen = input_connections(reader, topics)
+    feeder = Feeder(engine)
+    summary = Summary()
+    names = {conn.topic: name for conn, name in chosen.items()}
+    try:
+        for conn, bag_ns, raw in reader.messages(connections=list(chosen)):
+            msg = store.deserialize_cdr(raw, conn.msgtype)
+            summary.read[conn.topic] += 1
+            try:
+                out = feeder.feed(names[conn.topic], msg, bag_ns)
+            except Rejected:
+                pass
+            else:
+                on_output(out, bag_ns)
+            if progress is not None:
+                progress.update(1)
+    except CORRUPT as exc:
+        raise BagError(f'{reader.path}: corrupt or truncated bag ({_reason(exc)})') from None
+    except Exception as exc:
+        if type(exc).__module__.startswith('rosbags'):
+            raise BagError(f'{reader.path}: corrupt or truncated bag ({_reason(exc)})') from None
+        raise
+    for name, stats in engine.stats.items():
+        if stats.by_reason:
+            summary.rejected[topics[name]] = dict(stats.by_reason)
+    summary.time_jumps = engine.time_jumps
+    return summary
+
+
+def message_total(reader, topics):
+    """Return how many messages the mapped input topics hold (for a progress bar)."""
+    wanted = set(topics.values())
+    return sum(c.msgcount for c in reader.connections if c.topic in wanted)
+
+
+def process(in_path, out_path, *, topics=None, parameters=None, storage=None, force=False,
+            progress=None):
+    """
+    Process a bag like attitude_node would and write its outputs to a new bag.
+
+    Parameters
+    ----------
+    in_path, out_path : path-like
+        The input bag; the output bag (must not exist unless force).
+    topics : dict, optional
+        {input name: topic}, default DEFAULT_INPUT_TOPICS.
+    parameters : dict, optional
+        attitude_node parameters by name (frames, increment_frame, tolerances, ...).
+    storage : 'sqlite3' or 'mcap', optional
+        Output storage; default: as the input.
+    force : bool
+        Replace an existing output.
+    progress : callable, optional
+        progress(total) returning an object with update(n) and close().
+
+    Returns
+    -------
+    Summary
+
+    """
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    topics = {**DEFAULT_INPUT_TOPICS, **(topics or {})}
+    settings, publish_rpy, publish_matrix = make_settings(parameters or {})
+    out_path = Path(out_path)
+    if out_path.exists() and not force:
+        raise BagError(f'{out_path}: exists; not overwritten without --force')
+    reader = open_reader(in_path)
+    storage = storage or storage_of(in_path)
+    if storage not in STORAGES:
+        raise BagError(f'unknown storage {storage!r}; use one of {list(STORAGES)}')
+    partial = out_path.with_name(f'.{out_path.name}.partial-{os.getpid()}')
+    shutil.rmtree(partial, ignore_errors=True)
+    bar = progress(message_total(reader, topics)) if progress else None
+    try:
+        store = typestore()
+        builder = OutputMessages(store)
+        plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+        with Writer(partial, version=9, storage_plugin=plugin) as writer:
+            conns = {name: writer.add_connection(OUTPUT_TOPICS[name], msgtype, typestore=store)
+                     for name, msgtype in OUTPUT_TYPES.items()}
+            written = Counter()
+            engine = AttitudeEngine(settings)
+
+            def write(name, msg, bag_ns):
+                writer.write(conns[name], bag_ns, store.serialize_cdr(msg, OUTPUT_TYPES[name]))
+                written[OUTPUT_TOPICS[name]] += 1
+
+            def on_output(out, bag_ns):
+                frame = engine.settings.base_frame
+                if out.vector is not None:
+                    write('vector_rotated', builder.vector(out.stamp_ns, frame, out.vector),
+                          bag_ns)
+                    return
+                write('attitude', builder.attitude(out.stamp_ns, frame, out.attitude), bag_ns)
+                if publish_rpy:
+                    write('rpy', builder.vector(out.stamp_ns, frame, engine.rpy), bag_ns)
+                if publish_matrix:
+                    write('attitude_matrix', builder.matrix(engine.matrix), bag_ns)
+
+            summary = run(reader, topics, engine, on_output, bar)
+            summary.written = written
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
+    finally:
+        reader.close()
+        if bar is not None:
+            bar.close()
+    if out_path.exists():
+        shutil.rmtree(out_path) if out_path.is_dir() else out_path.unlink()
+    _finish(partial, out_path)
+    return summary
+
+
+def _finish(partial, out_path):
+    """Move the finished bag into place, its files renamed after the final name."""
+    for f in partial.iterdir():
+        if f.stem == partial.name:
+            f.rename(partial / f'{out_path.name}{f.suffix}')
+    meta = partial / 'metadata.yaml'
+    if meta.exists():
+        meta.write_text(meta.read_text().replace(partial.name, out_path.name))
+    partial.rename(out_path)
+
+
+def attitude_stream(in_path, topics=None, parameters=None):
+    """
+    Return the recorded inputs and the node's outputs of a bag, as arrays (for plots).
+
+    Returns
+    -------
+    dict with 't0' (ns), 'inputs' {topic: (times_s, quaternions (N, 4))} of recorded
+    absolute attitudes, and 'times_s', 'attitude' (N, 4), 'rpy' (N, 3) of the outputs.
+
+    """
+    topics = {**DEFAULT_INPUT_TOPICS, **(topics or {})}
+    settings, _, _ = make_settings(parameters or {})
+    reader = open_reader(in_path)
+    engine = AttitudeEngine(settings)
+    times, att, rpy = [], [], []
+    recorded = {}
+    store = typestore()
+    t0 = reader.start_time
+
+    def on_output(out, bag_ns):
+        if out.vector is None:
+            times.append((bag_ns - t0) * 1e-9)
+            att.append(out.attitude)
+            rpy.append(engine.rpy)
+
+    try:
+        summary = run(reader, topics, engine, on_output)
+        absolute = [c for c in reader.connections if c.topic in (
+            topics['orientation'], topics['imu'])]
+        for conn, bag_ns, raw in reader.messages(connections=absolute):
+            msg = store.deserialize_cdr(raw, conn.msgtype)
+            q = msg.quaternion if hasattr(msg, 'quaternion') else msg.orientation
+            recorded.setdefault(conn.topic, ([], []))
+            recorded[conn.topic][0].append((bag_ns - t0) * 1e-9)
+            recorded[conn.topic][1].append(conv.quaternion_from_msg(q))
+    finally:
+        reader.close()
+    return {
+        't0': t0, 'summary': summary,
+        'inputs': {k: (np.array(v[0]), np.array(v[1], dtype=float).reshape(-1, 4))
+                   for k, v in recorded.items()},
+        'times_s': np.array(times), 'attitude': np.array(att).reshape(-1, 4),
+        'rpy': np.array(rpy).reshape(-1, 3),
+    }

@@ -1,0 +1,105 @@
+"""
+Replay a rosbag2 bag onto live topics, like ``ros2 bag play`` (not installable here).
+
+Messages are published as the recorded CDR bytes, in bag order, with the recorded timing
+scaled by ``rate`` (0: as fast as flow control allows), on reliable keep-all publishers, so
+nothing is dropped on the way; with ``clock`` the bag time is published on ``/clock``
+before each message, for nodes running with ``use_sim_time``.
+"""
+
+import importlib
+import time
+
+from .bags import BagError, open_reader
+
+
+def message_class(msgtype):
+    """Return the rclpy message class of a type name like 'geometry_msgs/msg/Imu'."""
+    try:
+        package, kind, name = msgtype.split('/')
+        return getattr(importlib.import_module(f'{package}.{kind}'), name)
+    except (ValueError, ImportError, AttributeError):
+        raise BagError(f'message type {msgtype} is not available to rclpy here') from None
+
+
+def replay(in_path, *, rate=1.0, clock=False, topics=None, wait_subscribers=0.0,
+           progress=None, log=print):
+    """
+    Publish the bag's messages; return the number published.
+
+    Parameters
+    ----------
+    in_path : path-like
+        The bag.
+    rate : float
+        Time scale of the recorded timing (2.0: twice as fast); 0 for no pauses.
+    clock : bool
+        Publish the bag time on /clock (rosgraph_msgs/Clock) before each message.
+    topics : sequence of str, optional
+        Only these topics (default: all).
+    wait_subscribers : float
+        Wait up to this many seconds for a subscriber on every replayed topic first.
+    progress : callable, optional
+        progress(total) returning an object with update(n) and close().
+    log : callable
+        Where to say what happens.
+
+    """
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+    if rate < 0:
+        raise ValueError(f'rate must be >= 0, got {rate}')
+    reader = open_reader(in_path)
+    try:
+        conns = [c for c in reader.connections if topics is None or c.topic in topics]
+        missing = sorted(set(topics or ()) - {c.topic for c in conns})
+        if missing:
+            raise BagError(f'topics not in the bag: {missing}')
+        classes = {c.topic: message_class(c.msgtype) for c in conns}
+        qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                         history=HistoryPolicy.KEEP_ALL, depth=1000)
+        rclpy.init()
+        node = rclpy.create_node('attitude_tool_replay')
+        try:
+            pubs = {topic: node.create_publisher(cls, topic, qos)
+                    for topic, cls in classes.items()}
+            clock_pub = node.create_publisher(Clock, '/clock', qos) if clock else None
+            deadline = time.monotonic() + wait_subscribers
+            while wait_subscribers and time.monotonic() < deadline and not all(
+                    p.get_subscription_count() for p in pubs.values()):
+                time.sleep(0.01)
+            total = sum(c.msgcount for c in conns)
+            bar = progress(total) if progress else None
+            count = 0
+            start_wall = time.monotonic()
+            start_bag = None
+            tick = Clock()
+            for conn, bag_ns, raw in reader.messages(connections=conns):
+                if start_bag is None:
+                    start_bag = bag_ns
+                if rate:
+                    due = start_wall + (bag_ns - start_bag) * 1e-9 / rate
+                    pause = due - time.monotonic()
+                    if pause > 0:
+                        time.sleep(pause)
+                if clock_pub is not None:
+                    tick.clock.sec, tick.clock.nanosec = divmod(bag_ns, 10**9)
+                    clock_pub.publish(tick)
+                pubs[conn.topic].publish(bytes(raw))
+                count += 1
+                if bar is not None:
+                    bar.update(1)
+            if bar is not None:
+                bar.close()
+            for topic, pub in pubs.items():
+                if pub.get_subscription_count() and not pub.wait_for_all_acked(
+                        Duration(seconds=30)):
+                    log(f'replay: {topic}: not every message was acknowledged in 30 s')
+            return count
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown()
+    finally:
+        reader.close()
