@@ -106,12 +106,12 @@ class Summary:
 
 def input_connections(reader, topics):
     """
-    Return {connection: input name} for the mapped topics present in the bag.
+    Return the connections of the mapped topics present in the bag.
 
     Raises BagError when a mapped topic has a message type other than the node's.
     """
     by_topic = {topic: name for name, topic in topics.items()}
-    chosen = {}
+    chosen = []
     for conn in reader.connections:
         name = by_topic.get(conn.topic)
         if name is None:
@@ -119,7 +119,7 @@ def input_connections(reader, topics):
         if conn.msgtype != INPUT_TYPES[name]:
             raise BagError(f'topic {conn.topic} has message type {conn.msgtype}, '
                            f'expected {INPUT_TYPES[name]} for the {name} input')
-        chosen[conn] = name
+        chosen.append(conn)
     return chosen
 
 
@@ -246,9 +246,9 @@ def run(reader, topics, engine, on_output, progress=None):
     chosen = input_connections(reader, topics)
     feeder = Feeder(engine)
     summary = Summary()
-    names = {conn.topic: name for conn, name in chosen.items()}
+    names = {topic: name for name, topic in topics.items()}
     try:
-        for conn, bag_ns, raw in reader.messages(connections=list(chosen)):
+        for conn, bag_ns, raw in reader.messages(connections=chosen):
             msg = store.deserialize_cdr(raw, conn.msgtype)
             summary.read[conn.topic] += 1
             try:

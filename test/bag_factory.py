@@ -1,0 +1,125 @@
+"""Real rosbag2 bags for the tests, written with rosbags (sqlite3 and MCAP)."""
+
+from pathlib import Path
+
+import numpy as np
+from quat_tools import core
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.typesys import get_typestore, Stores
+
+STORE = get_typestore(Stores.ROS2_JAZZY)
+T = STORE.types
+SEC = 10**9
+TYPES = {
+    'orientation': 'geometry_msgs/msg/QuaternionStamped',
+    'increment': 'geometry_msgs/msg/QuaternionStamped',
+    'rotation_matrix': 'std_msgs/msg/Float64MultiArray',
+    'imu': 'sensor_msgs/msg/Imu',
+    'vector': 'geometry_msgs/msg/Vector3Stamped',
+}
+
+
+def header(ns, frame=''):
+    sec, nanosec = divmod(int(ns), SEC)
+    return T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](
+        sec=sec, nanosec=nanosec), frame_id=frame)
+
+
+def quaternion(q, ns, frame=''):
+    """Return a QuaternionStamped of q = (w, x, y, z)."""
+    w, x, y, z = map(float, q)
+    return T['geometry_msgs/msg/QuaternionStamped'](
+        header=header(ns, frame), quaternion=T['geometry_msgs/msg/Quaternion'](
+            x=x, y=y, z=z, w=w))
+
+
+def vector(v, ns, frame=''):
+    """Return a Vector3Stamped."""
+    x, y, z = map(float, v)
+    return T['geometry_msgs/msg/Vector3Stamped'](
+        header=header(ns, frame), vector=T['geometry_msgs/msg/Vector3'](x=x, y=y, z=z))
+
+
+def matrix(values, dims=((3, 9), (3, 3))):
+    """Return a Float64MultiArray."""
+    dim = [T['std_msgs/msg/MultiArrayDimension'](label=lab, size=s, stride=st)
+           for lab, (s, st) in zip(('rows', 'cols'), dims)]
+    return T['std_msgs/msg/Float64MultiArray'](
+        layout=T['std_msgs/msg/MultiArrayLayout'](dim=dim, data_offset=0),
+        data=np.asarray(values, dtype=np.float64))
+
+
+def imu(ns, omega=(0.0, 0.0, 0.0), q=(1.0, 0.0, 0.0, 0.0), cov0=0.0):
+    """Return an Imu."""
+    w, x, y, z = map(float, q)
+    cov = np.zeros(9)
+    cov[0] = cov0
+    v3 = T['geometry_msgs/msg/Vector3']
+    return T['sensor_msgs/msg/Imu'](
+        header=header(ns), orientation=T['geometry_msgs/msg/Quaternion'](x=x, y=y, z=z, w=w),
+        orientation_covariance=cov, angular_velocity=v3(*map(float, omega)),
+        angular_velocity_covariance=np.zeros(9), linear_acceleration=v3(0.0, 0.0, 0.0),
+        linear_acceleration_covariance=np.zeros(9))
+
+
+def write_bag(path, records, storage='sqlite3', types=None):
+    """Write records [(topic, bag_ns, msg)] to a new bag; return its path."""
+    types = {**{f'/{k}': v for k, v in TYPES.items()}, **(types or {})}
+    plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+    path = Path(path)
+    with Writer(path, version=9, storage_plugin=plugin) as writer:
+        conns = {}
+        for topic, bag_ns, msg in records:
+            if topic not in conns:
+                conns[topic] = writer.add_connection(topic, types[topic], typestore=STORE)
+            writer.write(conns[topic], int(bag_ns), STORE.serialize_cdr(msg, types[topic]))
+    return path
+
+
+def read_bag(path):
+    """Return {topic: [(bag_ns, msg)]} of a bag."""
+    out = {}
+    with Reader(path) as reader:
+        for conn, bag_ns, raw in reader.messages():
+            out.setdefault(conn.topic, []).append(
+                (bag_ns, STORE.deserialize_cdr(raw, conn.msgtype)))
+    return out
+
+
+def tumble_records(seed=3, n=300, period_ns=10_000_000, jump=True, bad=True):
+    """
+    Return the records of a multi-turn tumble and what they should give.
+
+    Body-frame increments at 100 Hz (several turns), an absolute orientation of random sign
+    every 25 steps, IMU rates (nonzero stamps) interleaved, vectors, a few malformed
+    messages and (with jump) a restart of the stamps half way, as a bag loop would.
+    """
+    rng = np.random.default_rng(seed)
+    axis = np.array([0.3, 1.0, 0.4])
+    step = 0.12                                     # rad per increment: ~5.7 turns in 300
+    records = []
+    truth = core.AttitudeTracker()
+    t0 = 50 * SEC
+    for k in range(n):
+        segment = 1 if jump and k >= n // 2 else 0
+        stamp = t0 + (k - segment * n // 2) * period_ns + segment * 0
+        if jump and k == n // 2:
+            truth.reset()
+        bag_ns = 1000 * SEC + k * period_ns
+        dq = core.from_axis_angle(axis, step)
+        truth.apply_increment(dq)
+        records.append(('/increment', bag_ns, quaternion(dq, stamp)))
+        if k % 25 == 12:
+            sign = rng.choice([-1.0, 1.0])
+            records.append(('/orientation', bag_ns + 1_000_000,
+                            quaternion(sign * truth.attitude, stamp + 1)))
+        if k % 10 == 5:
+            records.append(('/vector', bag_ns + 2_000_000, vector([1.0, 0.0, 0.0], stamp + 2)))
+        if bad and k % 50 == 30:
+            records.append(('/orientation', bag_ns + 3_000_000,
+                            quaternion([np.nan, 0.0, 0.0, 1.0], stamp + 3)))
+            records.append(('/increment', bag_ns + 3_000_000,
+                            quaternion([0.0, 0.0, 0.0, 0.0], stamp + 3)))
+            records.append(('/vector', bag_ns + 3_000_000,
+                            vector([1.0, 0.0, 0.0], stamp + 3, frame='elsewhere')))
+    return records, truth
