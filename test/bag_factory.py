@@ -64,7 +64,11 @@ def imu(ns, omega=(0.0, 0.0, 0.0), q=(1.0, 0.0, 0.0, 0.0), cov0=0.0):
 
 def write_bag(path, records, storage='sqlite3', types=None):
     """Write records [(topic, bag_ns, msg)] to a new bag; return its path."""
-    types = {**{f'/{k}': v for k, v in TYPES.items()}, **(types or {})}
+    types = dict(types or {})
+    for topic, _, _ in records:
+        name = topic.rsplit('/', 1)[-1]
+        if topic not in types and name in TYPES:
+            types[topic] = TYPES[name]
     plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
     path = Path(path)
     with Writer(path, version=9, storage_plugin=plugin) as writer:
@@ -86,7 +90,7 @@ def read_bag(path):
     return out
 
 
-def tumble_records(seed=3, n=300, period_ns=10_000_000, jump=True, bad=True):
+def tumble_records(seed=3, n=300, period_ns=10_000_000, jump=True, bad=True, prefix=''):
     """
     Return the records of a multi-turn tumble and what they should give.
 
@@ -122,4 +126,6 @@ def tumble_records(seed=3, n=300, period_ns=10_000_000, jump=True, bad=True):
                             quaternion([0.0, 0.0, 0.0, 0.0], stamp + 3)))
             records.append(('/vector', bag_ns + 3_000_000,
                             vector([1.0, 0.0, 0.0], stamp + 3, frame='elsewhere')))
+    if prefix:
+        records = [(prefix + topic, bag_ns, msg) for topic, bag_ns, msg in records]
     return records, truth

@@ -1,0 +1,119 @@
+"""attitude_tool replay, and the proof that live and offline give the same stream."""
+
+import subprocess
+
+from bag_factory import quaternion, read_bag, SEC, tumble_records, write_bag
+from geometry_msgs.msg import QuaternionStamped
+import numpy as np
+import pytest
+from ros_harness import BIN, RELIABLE_ALL, ros_env, unique_namespace
+from rosgraph_msgs.msg import Clock
+
+pytestmark = pytest.mark.ros
+TOOL = str(BIN / 'attitude_tool')
+
+
+def stamp_ns(msg):
+    return msg.header.stamp.sec * SEC + msg.header.stamp.nanosec
+
+
+def start_replay(bag, *args):
+    return subprocess.Popen([TOOL, 'replay', str(bag), *map(str, args)], env=ros_env(),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def finish(proc, client, timeout=120):
+    client.spin_until(lambda: proc.poll() is not None, timeout, 'the replay to finish')
+    out, err = proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    return out
+
+
+def test_replay_publishes_every_message_in_order_with_clock(tmp_path, make_client):
+    ns = unique_namespace('replay')
+    records = [(f'{ns}/increment', k * 1_000_000, quaternion([1, 0, 0, 0], k + 1))
+               for k in range(2000)]
+    bag = write_bag(tmp_path / 'bag', records)
+    client = make_client(ns, inputs=[], outputs=[])
+    got, ticks = [], []
+    client.node.create_subscription(QuaternionStamped, 'increment', got.append, RELIABLE_ALL)
+    client.node.create_subscription(Clock, '/clock', ticks.append, RELIABLE_ALL)
+    proc = start_replay(bag, '--rate', '0', '--clock', '--wait-subscribers', '30')
+    out = finish(proc, client)
+    client.spin_until(lambda: len(got) == 2000, what='all 2000 replayed messages')
+    assert [stamp_ns(m) for m in got] == list(range(1, 2001))
+    client.spin_until(lambda: len(ticks) == 2000, what='2000 clock ticks')
+    assert ticks[-1].clock.sec * SEC + ticks[-1].clock.nanosec == 1999 * 1_000_000
+    assert 'published 2000 messages' in out
+
+
+def test_replay_keeps_the_recorded_timing_scaled(tmp_path, make_client):
+    ns = unique_namespace('replay')
+    records = [(f'{ns}/increment', k * 100_000_000, quaternion([1, 0, 0, 0], k + 1))
+               for k in range(11)]                        # one second of bag time
+    bag = write_bag(tmp_path / 'bag', records)
+    client = make_client(ns, inputs=[], outputs=[])
+    arrivals = []
+    client.node.create_subscription(
+        QuaternionStamped, 'increment',
+        lambda m: arrivals.append(client.node.get_clock().now().nanoseconds), RELIABLE_ALL)
+    proc = start_replay(bag, '--rate', '2', '--wait-subscribers', '30')
+    finish(proc, client)
+    client.spin_until(lambda: len(arrivals) == 11, what='11 messages')
+    span = (arrivals[-1] - arrivals[0]) * 1e-9
+    assert 0.4 < span < 1.0          # 1 s of bag time at rate 2: about 0.5 s
+
+
+def test_replay_errors(tmp_path):
+    run = subprocess.run([TOOL, 'replay', str(tmp_path / 'nothing')], capture_output=True,
+                         text=True, env=ros_env(), timeout=60)
+    assert run.returncode == 2 and run.stderr.startswith('attitude_tool: error: ')
+    bag = write_bag(tmp_path / 'bag', [('/increment', 1, quaternion([1, 0, 0, 0], 1))])
+    run = subprocess.run([TOOL, 'replay', str(bag), '--topics', '/absent'],
+                         capture_output=True, text=True, env=ros_env(), timeout=60)
+    assert run.returncode == 2 and 'topics not in the bag' in run.stderr
+    run = subprocess.run([TOOL, 'replay', str(bag), '--rate', '-1'], capture_output=True,
+                         text=True, env=ros_env(), timeout=60)
+    assert run.returncode == 2 and '--rate must be >= 0' in run.stderr
+
+
+def test_live_and_offline_give_the_same_stream(tmp_path, start_node, make_client):
+    ns = unique_namespace('equiv')
+    records, _ = tumble_records(prefix=ns)
+    bag = write_bag(tmp_path / 'bag', records)
+    # offline
+    run = subprocess.run([TOOL, 'process', str(bag), str(tmp_path / 'offline'),
+                          '--orientation-topic', f'{ns}/orientation',
+                          '--increment-topic', f'{ns}/increment',
+                          '--vector-topic', f'{ns}/vector'],
+                         capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    offline = read_bag(tmp_path / 'offline')
+    # live: the same bag replayed into a running node
+    node = start_node({'use_sim_time': True}, namespace=ns)
+    client = make_client(ns, inputs=[], outputs=['attitude', 'rpy', 'vector_rotated'])
+    client.wait_for_node()
+    proc = start_replay(bag, '--clock', '--rate', '1', '--wait-subscribers', '30')
+    finish(proc, client)
+    n_att, n_vec = len(offline['/attitude']), len(offline['/vector_rotated'])
+    live_att = client.wait_for('attitude', n_att)
+    live_rpy = client.wait_for('rpy', n_att)
+    live_vec = client.wait_for('vector_rotated', n_vec)
+    assert node.stop() == 0
+    assert len(live_att) == n_att and len(live_vec) == n_vec
+    assert [stamp_ns(m) for m in live_att] == [stamp_ns(m) for _, m in offline['/attitude']]
+    q_live = np.array([[m.quaternion.w, m.quaternion.x, m.quaternion.y, m.quaternion.z]
+                       for m in live_att])
+    q_off = np.array([[m.quaternion.w, m.quaternion.x, m.quaternion.y, m.quaternion.z]
+                      for _, m in offline['/attitude']])
+    np.testing.assert_allclose(q_live, q_off, rtol=0, atol=1e-12)
+    r_live = np.array([[m.vector.x, m.vector.y, m.vector.z] for m in live_rpy])
+    r_off = np.array([[m.vector.x, m.vector.y, m.vector.z] for _, m in offline['/rpy']])
+    np.testing.assert_allclose(r_live, r_off, rtol=0, atol=1e-12)
+    v_live = np.array([[m.vector.x, m.vector.y, m.vector.z] for m in live_vec])
+    v_off = np.array([[m.vector.x, m.vector.y, m.vector.z] for _, m in offline['/vector_rotated']])
+    np.testing.assert_allclose(v_live, v_off, rtol=0, atol=1e-12)
+    assert [stamp_ns(m) for m in live_vec] == [stamp_ns(m) for _, m in offline['/vector_rotated']]
+    # the bag had bad messages and a time jump: both runs rejected and reset alike
+    assert 'rejected 18 messages' in run.stdout and 'time jumps (resets): 1' in run.stdout
+    assert 'jumped back in time' in node.log
