@@ -39,6 +39,7 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/bench_core.py
 	ROS_DOMAIN_ID=74 $(PY) bench/bench_node.py
+	$(PY) bench/bench_bags.py
 
 clean:
 	rm -rf $(VENV) build install log *.egg-info .pytest_cache .hypothesis
