@@ -11,6 +11,32 @@ from ._kernels import hamilton
 _BLOCK = 32768
 
 
+def as_array(value, tail, name, error):
+    """
+    Return value as a float64 array whose shape ends in `tail`, or raise `error`.
+
+    Parameters
+    ----------
+    value : array_like
+        The input.
+    tail : tuple of int
+        The trailing shape required, e.g. (4,) or (3, 3).
+    name : str
+        What to call the argument in the error message.
+    error : type
+        The QuatToolsError subclass to raise.
+
+    """
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise error(f'{name} is not numeric: {exc}', 'not_numeric') from None
+    if arr.ndim < len(tail) or arr.shape[arr.ndim - len(tail):] != tail:
+        dims = ', '.join(map(str, tail))
+        raise error(f'{name}: expected shape (..., {dims}), got {arr.shape}', 'wrong_shape')
+    return arr
+
+
 def as_quaternion(q, name='quaternion'):
     """
     Return q as a float64 array of shape (..., 4), or raise InvalidQuaternionError.
@@ -23,14 +49,7 @@ def as_quaternion(q, name='quaternion'):
         What to call the argument in the error message.
 
     """
-    try:
-        arr = np.asarray(q, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InvalidQuaternionError(f'{name} is not numeric: {exc}', 'not_numeric') from None
-    if arr.ndim == 0 or arr.shape[-1] != 4:
-        raise InvalidQuaternionError(f'{name}: expected shape (..., 4), got {arr.shape}',
-                                     'wrong_shape')
-    return arr
+    return as_array(q, (4,), name, InvalidQuaternionError)
 
 
 def components(a):
@@ -187,8 +206,7 @@ def left_matrix(p):
 
     """
     w, x, y, z = components(as_quaternion(p, 'p'))
-    rows = ((w, -x, -y, -z), (x, w, -z, y), (y, z, w, -x), (z, -y, x, w))
-    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+    return _stack_rows(((w, -x, -y, -z), (x, w, -z, y), (y, z, w, -x), (z, -y, x, w)))
 
 
 def right_matrix(q):
@@ -206,7 +224,11 @@ def right_matrix(q):
 
     """
     w, x, y, z = components(as_quaternion(q, 'q'))
-    rows = ((w, -x, -y, -z), (x, w, z, -y), (y, -z, w, x), (z, y, -x, w))
+    return _stack_rows(((w, -x, -y, -z), (x, w, z, -y), (y, -z, w, x), (z, y, -x, w)))
+
+
+def _stack_rows(rows):
+    """Stack 4 rows of 4 component arrays into matrices of shape (..., 4, 4)."""
     return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
 
 

@@ -6,33 +6,19 @@ MATH 2.6.2 (R(q) and its inverse), 2.6.3 (vector rotation) and 2.6.4 (Euler para
 
 import numpy as np
 
-from ._algebra import _BLOCK, _where_text, canonical, components, normalize
+from ._algebra import _BLOCK, _where_text, as_array, canonical, components, normalize
 from ._errors import InvalidInputError, InvalidRotationError
 from ._kernels import euler_parameters, hamilton, rotate_vector, rotation_matrix, rpy_angles
 
 
 def as_matrix(m):
     """Return m as a float64 array of shape (..., 3, 3), or raise InvalidRotationError."""
-    try:
-        arr = np.asarray(m, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InvalidRotationError(f'rotation matrix is not numeric: {exc}',
-                                   'not_numeric') from None
-    if arr.ndim < 2 or arr.shape[-2:] != (3, 3):
-        raise InvalidRotationError(f'expected shape (..., 3, 3), got {arr.shape}', 'wrong_shape')
-    return arr
+    return as_array(m, (3, 3), 'rotation matrix', InvalidRotationError)
 
 
 def as_vector(v, name='vector'):
     """Return v as a float64 array of shape (..., 3), or raise InvalidInputError."""
-    try:
-        arr = np.asarray(v, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInputError(f'{name} is not numeric: {exc}', 'not_numeric') from None
-    if arr.ndim == 0 or arr.shape[-1] != 3:
-        raise InvalidInputError(f'{name}: expected shape (..., 3), got {arr.shape}',
-                                'wrong_shape')
-    return arr
+    return as_array(v, (3,), name, InvalidInputError)
 
 
 def to_matrix(q):
