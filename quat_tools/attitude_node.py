@@ -25,7 +25,7 @@ from rclpy.node import Node
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSPolicyKind, QoSProfile,
                        ReliabilityPolicy)
 from sensor_msgs.msg import Imu
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
 from . import conversions as conv
@@ -160,13 +160,11 @@ class AttitudeNode(Node):
             Vector3Stamped, TOPIC_VECTOR_OUT, qos,
             event_callbacks=self._publisher_events(TOPIC_VECTOR_OUT))
         self._pub_diagnostics = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
-        handlers = {'orientation': self._on_orientation,
-                    'rotation_matrix': self._on_rotation_matrix,
-                    'increment': self._on_increment, 'imu': self._on_imu,
-                    'vector': self._on_vector}
+        # Inputs are taken serialized and decoded by the engine (quat_tools.conversions):
+        # several times cheaper than rclpy's conversion of message objects.
         self._subscriptions_by_topic = {
             topic: self.create_subscription(
-                msg_type, topic, handlers[topic], qos,
+                msg_type, topic, self._input_callback(topic), qos, raw=True,
                 event_callbacks=self._subscription_events(topic))
             for topic, msg_type in TOPICS_IN.items()}
         self._reset_service = self.create_service(Trigger, SERVICE_RESET, self._on_reset)
@@ -177,11 +175,6 @@ class AttitudeNode(Node):
             JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1),
                           on_clock_change=True),
             post_callback=self._on_clock_jump)
-
-        self._msg_attitude = QuaternionStamped()
-        self._msg_rpy = Vector3Stamped()
-        self._msg_matrix = Float64MultiArray()
-        self._msg_vector = Vector3Stamped()
         self.get_logger().info(
             f'ready: {self.get_fully_qualified_name()} at attitude '
             f'{self._engine.attitude.tolist()} (increments in the '
@@ -259,71 +252,41 @@ class AttitudeNode(Node):
 
     # -- inputs ----------------------------------------------------------------------
 
-    def _on_orientation(self, msg):
-        self._run('orientation', self._engine.orientation, conv.stamp_to_ns(msg.header.stamp),
-                  conv.quaternion_from_msg(msg.quaternion))
+    def _input_callback(self, topic):
+        feed = self._engine.feed
+        now = self._now_ns
 
-    def _on_increment(self, msg):
-        self._run('increment', self._engine.increment, conv.stamp_to_ns(msg.header.stamp),
-                  conv.quaternion_from_msg(msg.quaternion))
-
-    def _on_rotation_matrix(self, msg):
-        dims, offset = conv.multiarray_layout(msg)
-        self._run('rotation_matrix', self._engine.rotation_matrix, self._now_ns(),
-                  msg.data, dims, offset)
-
-    def _on_imu(self, msg):
-        self._run('imu', self._engine.imu, conv.stamp_to_ns(msg.header.stamp),
-                  self._now_ns(), conv.quaternion_from_msg(msg.orientation),
-                  msg.orientation_covariance[0], conv.vector_from_msg(msg.angular_velocity))
-
-    def _on_vector(self, msg):
-        self._run('vector', self._engine.vector, conv.stamp_to_ns(msg.header.stamp),
-                  msg.header.frame_id, conv.vector_from_msg(msg.vector))
+        def callback(raw):
+            try:
+                out = feed(topic, raw, now)
+            except Rejected as rejection:
+                self._warn(rejection)
+                return
+            if out.time_jump:
+                self.get_logger().info(
+                    f"'{topic}' jumped back in time by more than time_jump_threshold "
+                    f'({self._engine.settings.time_jump_threshold:g} s): the source '
+                    'restarted; reset to initial_attitude')
+            if out.vector is not None:
+                self._pub_vector.publish(conv.encode_vector3_stamped(
+                    out.stamp_ns, self._engine.settings.base_frame, out.vector))
+            else:
+                self._publish_attitude(out)
+        return callback
 
     def _now_ns(self):
         return self.get_clock().now().nanoseconds
 
-    def _run(self, topic, method, *args):
-        try:
-            out = method(*args)
-        except Rejected as rejection:
-            self._warn(rejection)
-            return
-        if out.time_jump:
-            self.get_logger().info(
-                f"'{topic}' jumped back in time by more than time_jump_threshold "
-                f'({self._engine.settings.time_jump_threshold:g} s): the source restarted; '
-                'reset to initial_attitude')
-        if out.vector is not None:
-            self._publish_vector(out)
-        else:
-            self._publish_attitude(out)
-
     def _publish_attitude(self, out):
         frame = self._engine.settings.base_frame
-        msg = self._msg_attitude
-        conv.ns_to_stamp(out.stamp_ns, msg.header.stamp)
-        msg.header.frame_id = frame
-        conv.quaternion_to_msg(out.attitude, msg.quaternion)
-        self._pub_attitude.publish(msg)
+        self._pub_attitude.publish(conv.encode_quaternion_stamped(out.stamp_ns, frame,
+                                                                  out.attitude))
         if self._publish_rpy:
-            rpy = self._msg_rpy
-            rpy.header = msg.header
-            conv.vector_to_msg(self._engine.rpy, rpy.vector)
-            self._pub_rpy.publish(rpy)
+            self._pub_rpy.publish(conv.encode_vector3_stamped(out.stamp_ns, frame,
+                                                              self._engine.rpy))
         if self._publish_matrix:
-            conv.matrix_to_multiarray(self._engine.matrix, self._msg_matrix,
-                                      _dimension)
-            self._pub_matrix.publish(self._msg_matrix)
+            self._pub_matrix.publish(conv.encode_matrix_3x3(self._engine.matrix.ravel()))
         self._outputs += 1
-
-    def _publish_vector(self, out):
-        msg = self._msg_vector
-        conv.ns_to_stamp(out.stamp_ns, msg.header.stamp)
-        msg.header.frame_id = self._engine.settings.base_frame
-        conv.vector_to_msg(out.vector, msg.vector)
-        self._pub_vector.publish(msg)
 
     def _warn(self, rejection):
         """Log a rejection, at most once a second per topic and reason, with a count."""
@@ -390,10 +353,6 @@ class AttitudeNode(Node):
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.status = [status]
         self._pub_diagnostics.publish(msg)
-
-
-def _dimension(label, size, stride):
-    return MultiArrayDimension(label=label, size=size, stride=stride)
 
 
 def spin(node, should_stop=None):

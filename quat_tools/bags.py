@@ -2,8 +2,9 @@
 Offline processing of rosbag2 recordings with exactly the node's rules.
 
 Bags are read and written with ``rosbags`` (sqlite3 ``.db3`` and MCAP storage, Jazzy
-type store); messages go through ``quat_tools.conversions`` and ``quat_tools.engine`` like
-the live node's, so ``process`` gives the stream attitude_node would have published.
+type store). The recorded bytes go to ``AttitudeEngine.feed`` exactly as the live node's
+do, and the outputs are the bytes the node publishes (``quat_tools.conversions``), so
+``process`` gives the stream attitude_node would have published.
 Nothing here imports rclpy.
 """
 
@@ -123,73 +124,6 @@ def input_connections(reader, topics):
     return chosen
 
 
-class Feeder:
-    """Turn deserialized bag messages into engine calls, as the node turns live ones."""
-
-    def __init__(self, engine):
-        self.engine = engine
-
-    def feed(self, name, msg, bag_ns):
-        """Process one message of input `name` received at bag time bag_ns (ns)."""
-        e = self.engine
-        if name == 'orientation':
-            return e.orientation(conv.stamp_to_ns(msg.header.stamp),
-                                 conv.quaternion_from_msg(msg.quaternion))
-        if name == 'increment':
-            return e.increment(conv.stamp_to_ns(msg.header.stamp),
-                               conv.quaternion_from_msg(msg.quaternion))
-        if name == 'rotation_matrix':
-            dims, offset = conv.multiarray_layout(msg)
-            return e.rotation_matrix(bag_ns, msg.data, dims, offset)
-        if name == 'imu':
-            return e.imu(conv.stamp_to_ns(msg.header.stamp), bag_ns,
-                         conv.quaternion_from_msg(msg.orientation),
-                         msg.orientation_covariance[0],
-                         conv.vector_from_msg(msg.angular_velocity))
-        return e.vector(conv.stamp_to_ns(msg.header.stamp), msg.header.frame_id,
-                        conv.vector_from_msg(msg.vector))
-
-
-class OutputMessages:
-    """Build the node's output messages as rosbags objects, through conversions."""
-
-    def __init__(self, store):
-        t = store.types
-        self._t = t
-        self.store = store
-
-    def _header(self, stamp_ns, frame):
-        t = self._t
-        stamp = conv.ns_to_stamp(stamp_ns, t['builtin_interfaces/msg/Time'](sec=0, nanosec=0))
-        return t['std_msgs/msg/Header'](stamp=stamp, frame_id=frame)
-
-    def attitude(self, stamp_ns, frame, q):
-        """Return a QuaternionStamped of q = (w, x, y, z)."""
-        t = self._t
-        quat = conv.quaternion_to_msg(q, t['geometry_msgs/msg/Quaternion'](
-            x=0.0, y=0.0, z=0.0, w=1.0))
-        return t['geometry_msgs/msg/QuaternionStamped'](header=self._header(stamp_ns, frame),
-                                                        quaternion=quat)
-
-    def vector(self, stamp_ns, frame, v):
-        """Return a Vector3Stamped of v = (x, y, z)."""
-        t = self._t
-        vec = conv.vector_to_msg(v, t['geometry_msgs/msg/Vector3'](x=0.0, y=0.0, z=0.0))
-        return t['geometry_msgs/msg/Vector3Stamped'](header=self._header(stamp_ns, frame),
-                                                     vector=vec)
-
-    def matrix(self, m):
-        """Return a Float64MultiArray of R, row-major, 3x3 layout."""
-        t = self._t
-        msg = t['std_msgs/msg/Float64MultiArray'](
-            layout=t['std_msgs/msg/MultiArrayLayout'](dim=[], data_offset=0),
-            data=np.zeros(9))
-        conv.matrix_to_multiarray(m, msg, lambda label, size, stride: t[
-            'std_msgs/msg/MultiArrayDimension'](label=label, size=size, stride=stride))
-        msg.data = np.asarray(msg.data, dtype=np.float64)
-        return msg
-
-
 def parse_parameter(text):
     """
     Parse ``name:=value`` as the node's command line would; return (name, value).
@@ -242,17 +176,15 @@ def run(reader, topics, engine, on_output, progress=None):
 
     on_output(output, bag_ns) is called for each accepted message; returns a Summary.
     """
-    store = typestore()
     chosen = input_connections(reader, topics)
-    feeder = Feeder(engine)
     summary = Summary()
     names = {topic: name for name, topic in topics.items()}
+    feed = engine.feed
     try:
         for conn, bag_ns, raw in reader.messages(connections=chosen):
-            msg = store.deserialize_cdr(raw, conn.msgtype)
             summary.read[conn.topic] += 1
             try:
-                out = feeder.feed(names[conn.topic], msg, bag_ns)
+                out = feed(names[conn.topic], raw, lambda: bag_ns)
             except Rejected:
                 pass
             else:
@@ -318,7 +250,6 @@ def process(in_path, out_path, *, topics=None, parameters=None, storage=None, fo
     bar = progress(message_total(reader, topics)) if progress else None
     try:
         store = typestore()
-        builder = OutputMessages(store)
         plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
         with Writer(partial, version=9, storage_plugin=plugin) as writer:
             conns = {name: writer.add_connection(OUTPUT_TOPICS[name], msgtype, typestore=store)
@@ -326,21 +257,25 @@ def process(in_path, out_path, *, topics=None, parameters=None, storage=None, fo
             written = Counter()
             engine = AttitudeEngine(settings)
 
-            def write(name, msg, bag_ns):
-                writer.write(conns[name], bag_ns, store.serialize_cdr(msg, OUTPUT_TYPES[name]))
+            def write(name, raw, bag_ns):
+                writer.write(conns[name], bag_ns, raw)
                 written[OUTPUT_TOPICS[name]] += 1
 
             def on_output(out, bag_ns):
+                # the same serialized messages attitude_node publishes
                 frame = engine.settings.base_frame
                 if out.vector is not None:
-                    write('vector_rotated', builder.vector(out.stamp_ns, frame, out.vector),
-                          bag_ns)
+                    write('vector_rotated', conv.encode_vector3_stamped(
+                        out.stamp_ns, frame, out.vector), bag_ns)
                     return
-                write('attitude', builder.attitude(out.stamp_ns, frame, out.attitude), bag_ns)
+                write('attitude', conv.encode_quaternion_stamped(
+                    out.stamp_ns, frame, out.attitude), bag_ns)
                 if publish_rpy:
-                    write('rpy', builder.vector(out.stamp_ns, frame, engine.rpy), bag_ns)
+                    write('rpy', conv.encode_vector3_stamped(out.stamp_ns, frame, engine.rpy),
+                          bag_ns)
                 if publish_matrix:
-                    write('attitude_matrix', builder.matrix(engine.matrix), bag_ns)
+                    write('attitude_matrix', conv.encode_matrix_3x3(engine.matrix.ravel()),
+                          bag_ns)
 
             summary = run(reader, topics, engine, on_output, bar)
             summary.written = written
@@ -384,7 +319,6 @@ def attitude_stream(in_path, topics=None, parameters=None):
     engine = AttitudeEngine(settings)
     times, att, rpy = [], [], []
     recorded = {}
-    store = typestore()
     t0 = reader.start_time
 
     def on_output(out, bag_ns):
@@ -395,14 +329,17 @@ def attitude_stream(in_path, topics=None, parameters=None):
 
     try:
         summary = run(reader, topics, engine, on_output)
-        absolute = [c for c in reader.connections if c.topic in (
-            topics['orientation'], topics['imu'])]
+        decoders = {topics['orientation']: conv.decode_quaternion_stamped,
+                    topics['imu']: conv.decode_imu}
+        absolute = [c for c in reader.connections if c.topic in decoders]
         for conn, bag_ns, raw in reader.messages(connections=absolute):
-            msg = store.deserialize_cdr(raw, conn.msgtype)
-            q = msg.quaternion if hasattr(msg, 'quaternion') else msg.orientation
+            try:
+                q = decoders[conn.topic](raw)[2]
+            except conv.CdrError:
+                continue                     # counted as undecodable by the run above
             recorded.setdefault(conn.topic, ([], []))
             recorded[conn.topic][0].append((bag_ns - t0) * 1e-9)
-            recorded[conn.topic][1].append(conv.quaternion_from_msg(q))
+            recorded[conn.topic][1].append(q)
     finally:
         reader.close()
     return {

@@ -2,9 +2,13 @@
 The message boundary: ROS ``x, y, z, w`` to quat_tools ``[w, x, y, z]`` and back.
 
 This is the one place where the component order changes; nothing else in quat_tools
-touches a message field of a quaternion. The functions read and write attributes only,
-so they serve rclpy messages and rosbags' message objects alike, and import no ROS.
+touches a message field of a quaternion. Two kinds of function: those on message objects
+read and write attributes only, so they serve rclpy messages and rosbags' message objects
+alike; those on serialized messages (CDR bytes, below) serve the node's raw subscriptions
+and publishers and the bag tools. Nothing here imports ROS.
 """
+
+import struct
 
 import numpy as np
 
@@ -68,3 +72,156 @@ def matrix_to_multiarray(m, msg, make_dimension):
         msg.layout.data_offset = 0
     msg.data = np.asarray(m, dtype=np.float64).ravel().tolist()
     return msg
+
+
+# -- serialized messages (CDR) -----------------------------------------------------------
+#
+# attitude_node takes and publishes its messages serialized: decoding and encoding these
+# fixed-layout types with struct is several times cheaper than rclpy's conversion of a
+# message object, and the bag tools read and write the same bytes. XCDR1 plain CDR as
+# ROS 2 uses it: a 4-byte encapsulation header (0x0001 little-endian, 0x0000 big-endian),
+# then the fields, each aligned to its size relative to the end of that header.
+
+_ENCAPSULATION_LE = b'\x00\x01\x00\x00'
+
+
+class CdrError(ValueError):
+    """Bytes that are not a well-formed serialized message of the expected type."""
+
+
+def _align(pos, size):
+    return (pos + size - 1) // size * size
+
+
+def _endian(raw):
+    if len(raw) < 4 or raw[0] != 0 or raw[1] > 1:
+        raise CdrError('not a CDR message (bad encapsulation header)')
+    return '<' if raw[1] == 1 else '>'
+
+
+def _string(raw, e, pos):
+    """Read a CDR string at body position pos; return (text, position after it)."""
+    try:
+        (n,) = struct.unpack_from(e + 'I', raw, 4 + pos)
+    except struct.error:
+        raise CdrError('truncated message') from None
+    start = 4 + pos + 4
+    if n < 1 or start + n > len(raw) or raw[start + n - 1] != 0:
+        raise CdrError('truncated or malformed string')
+    try:
+        text = bytes(raw[start:start + n - 1]).decode('utf-8')
+    except UnicodeDecodeError:
+        raise CdrError('string is not UTF-8') from None
+    return text, pos + 4 + n
+
+
+def _header(raw, e):
+    """Read a std_msgs/Header; return (stamp_ns, frame_id, position after it)."""
+    try:
+        sec, nanosec = struct.unpack_from(e + 'iI', raw, 4)
+    except struct.error:
+        raise CdrError('truncated message') from None
+    frame, pos = _string(raw, e, 8)
+    return sec * NS_PER_S + nanosec, frame, pos
+
+
+def _doubles(raw, e, pos, count):
+    """Read count float64 at body position pos (8-aligned); return (values, next pos)."""
+    pos = _align(pos, 8)
+    try:
+        return struct.unpack_from(f'{e}{count}d', raw, 4 + pos), pos + 8 * count
+    except struct.error:
+        raise CdrError('truncated message') from None
+
+
+def decode_quaternion_stamped(raw):
+    """Return (stamp_ns, frame_id, (w, x, y, z)) of a serialized QuaternionStamped."""
+    e = _endian(raw)
+    stamp, frame, pos = _header(raw, e)
+    (x, y, z, w), _ = _doubles(raw, e, pos, 4)
+    return stamp, frame, (w, x, y, z)
+
+
+def decode_vector3_stamped(raw):
+    """Return (stamp_ns, frame_id, (x, y, z)) of a serialized Vector3Stamped."""
+    e = _endian(raw)
+    stamp, frame, pos = _header(raw, e)
+    vec, _ = _doubles(raw, e, pos, 3)
+    return stamp, frame, vec
+
+
+def decode_imu(raw):
+    """
+    Return (stamp_ns, frame_id, (w, x, y, z), orientation_covariance[0], angular_velocity).
+
+    Of a serialized sensor_msgs/Imu (orientation, its covariance, then angular velocity).
+    """
+    e = _endian(raw)
+    stamp, frame, pos = _header(raw, e)
+    values, _ = _doubles(raw, e, pos, 4 + 9 + 3)
+    x, y, z, w = values[:4]
+    return stamp, frame, (w, x, y, z), values[4], values[13:16]
+
+
+def decode_float64_multiarray(raw):
+    """Return (dims as (size, stride) pairs, data_offset, data) of a Float64MultiArray."""
+    e = _endian(raw)
+    try:
+        (count,) = struct.unpack_from(e + 'I', raw, 4)
+        pos = 4
+        dims = []
+        for _ in range(count):
+            if 4 + pos + 12 > len(raw):
+                raise CdrError('truncated message')
+            _, pos = _string(raw, e, pos)
+            pos = _align(pos, 4)
+            dims.append(struct.unpack_from(e + 'II', raw, 4 + pos))
+            pos += 8
+        (offset, n) = struct.unpack_from(e + 'II', raw, 4 + pos)
+        pos += 8
+    except struct.error:
+        raise CdrError('truncated message') from None
+    if 4 + _align(pos, 8) + 8 * n > len(raw):
+        raise CdrError('truncated message')
+    data, _ = _doubles(raw, e, pos, n)
+    return dims, offset, data
+
+
+_STAMPED = {}
+
+
+def _stamped_struct(frame_id, doubles):
+    """Return the struct of a header with this frame_id followed by `doubles` float64."""
+    key = (frame_id, doubles)
+    packer = _STAMPED.get(key)
+    if packer is None:
+        text = frame_id.encode('utf-8') + b'\x00'
+        pad = _align(12 + len(text), 8) - (12 + len(text))
+        packer = struct.Struct(f'<4siII{len(text)}s{pad}x{doubles}d')
+        _STAMPED[key] = packer = (packer, text)
+    return packer
+
+
+def encode_quaternion_stamped(stamp_ns, frame_id, q):
+    """Return a serialized QuaternionStamped of q = (w, x, y, z) (little-endian CDR)."""
+    packer, text = _stamped_struct(frame_id, 4)
+    sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
+    return packer.pack(_ENCAPSULATION_LE, sec, nanosec, len(text), text,
+                       q[1], q[2], q[3], q[0])
+
+
+def encode_vector3_stamped(stamp_ns, frame_id, v):
+    """Return a serialized Vector3Stamped of v = (x, y, z) (little-endian CDR)."""
+    packer, text = _stamped_struct(frame_id, 3)
+    sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
+    return packer.pack(_ENCAPSULATION_LE, sec, nanosec, len(text), text, v[0], v[1], v[2])
+
+
+# layout rows (3, stride 9), cols (3, stride 3), data_offset 0, then 9 float64
+_MATRIX = struct.Struct('<4sI I5s3xII I5s3xII I I 4x 9d')
+
+
+def encode_matrix_3x3(m):
+    """Return a serialized Float64MultiArray of a 3x3 matrix, row-major, 3x3 layout."""
+    return _MATRIX.pack(_ENCAPSULATION_LE, 2, 5, b'rows\x00', 3, 9, 5, b'cols\x00', 3, 3, 0, 9,
+                        *m)

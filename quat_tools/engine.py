@@ -27,7 +27,7 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from . import core
+from . import conversions as conv, core
 
 INPUTS = ('orientation', 'rotation_matrix', 'increment', 'imu', 'vector')
 FRAMES = ('body', 'base')
@@ -277,6 +277,48 @@ class AttitudeEngine:
             return vec
         return self._process('vector', stamp_ns, parse, self.tracker.rotate)
 
+    # -- serialized input ------------------------------------------------------------
+
+    def feed(self, name, raw, now):
+        """
+        Decode a serialized message of input `name` and apply it.
+
+        Parameters
+        ----------
+        name : str
+            One of INPUTS.
+        raw : bytes
+            The message as CDR (as DDS delivers it, or as a bag stores it).
+        now : callable
+            Returns the clock in ns: the node clock live, the bag time offline. Used for
+            rotation matrices (no header) and for the IMU dt of zero stamps.
+
+        Returns an Output; raises Rejected (undecodable bytes are ``undecodable``).
+
+        """
+        try:
+            if name == 'orientation':
+                stamp, _, q = conv.decode_quaternion_stamped(raw)
+                return self.orientation(stamp, q)
+            if name == 'increment':
+                stamp, _, q = conv.decode_quaternion_stamped(raw)
+                return self.increment(stamp, q)
+            if name == 'rotation_matrix':
+                dims, offset, data = conv.decode_float64_multiarray(raw)
+                return self.rotation_matrix(now(), data, dims, offset)
+            if name == 'imu':
+                stamp, _, q, cov0, omega = conv.decode_imu(raw)
+                return self.imu(stamp, now() if not stamp else stamp, q, cov0, omega)
+            if name == 'vector':
+                stamp, frame, v = conv.decode_vector3_stamped(raw)
+                return self.vector(stamp, frame, v)
+        except conv.CdrError as exc:
+            rejection = Rejected(name, 'undecodable', str(exc))
+            self.stats[name].received += 1
+            self._count(self.stats[name], rejection)
+            raise rejection from None
+        raise ValueError(f'unknown input {name!r}; one of {list(INPUTS)}')
+
     # -- internals -------------------------------------------------------------------
 
     def _matrix(self, data, dims, data_offset):
@@ -304,9 +346,7 @@ class AttitudeEngine:
         except (Rejected, core.QuatToolsError) as exc:
             rejection = exc if isinstance(exc, Rejected) else Rejected(topic, exc.reason,
                                                                        str(exc))
-            stats.rejected += 1
-            stats.by_reason[rejection.reason] += 1
-            stats.last_rejection = f'{rejection.reason}: {rejection.detail}'
+            self._count(stats, rejection)
             raise rejection from None
         stats.accepted += 1
         if stamp_ns:
@@ -314,6 +354,12 @@ class AttitudeEngine:
         if topic == 'vector':
             return Output(topic, stamp_ns, self.tracker.attitude, result, jumped)
         return Output(topic, stamp_ns, result, None, jumped)
+
+    @staticmethod
+    def _count(stats, rejection):
+        stats.rejected += 1
+        stats.by_reason[rejection.reason] += 1
+        stats.last_rejection = f'{rejection.reason}: {rejection.detail}'
 
     def _check_order(self, topic, stamp_ns):
         """Return True after resetting for a time jump; raise Rejected for a stale stamp."""

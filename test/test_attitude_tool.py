@@ -183,18 +183,19 @@ def test_truncated_bag_leaves_no_output(tmp_path, storage):
     assert not list(tmp_path.glob('.out.partial-*'))
 
 
-def test_corrupt_record_inside_a_bag(tmp_path):
+def test_an_undecodable_record_is_rejected_like_the_node_would(tmp_path):
     import sqlite3
-    records, _ = tumble_records(n=50)
+    records = [('/orientation', k, quaternion([1.0, 0, 0, 0], (k + 1) * SEC)) for k in range(5)]
     bag = write_bag(tmp_path / 'in', records)
     db = next(bag.glob('*.db3'))
     con = sqlite3.connect(db)
-    con.execute('UPDATE messages SET data = ? WHERE id = 10', (struct.pack('<I', 7),))
+    con.execute('UPDATE messages SET data = ? WHERE id = 3', (struct.pack('<I', 7),))
     con.commit()
     con.close()
-    line = error_line(tool('process', bag, tmp_path / 'out'))
-    assert 'corrupt or truncated' in line
-    assert not (tmp_path / 'out').exists()
+    run = tool('process', bag, tmp_path / 'out')
+    assert run.returncode == 0, run.stderr
+    assert '/orientation: undecodable 1' in run.stdout
+    assert len(read_bag(tmp_path / 'out')['/attitude']) == 4
 
 
 def test_wrong_message_type_on_a_mapped_topic(tmp_path):
