@@ -195,6 +195,8 @@ BAD_INPUTS = [
     ('imu', 'non_finite', lambda: imu_msg([np.nan, 0, 0], ns=SEC)),
     ('vector', 'non_finite', lambda: vector_msg([np.inf, 0, 0], ns=SEC)),
     ('vector', 'foreign_frame', lambda: vector_msg([1, 0, 0], ns=SEC, frame='odom')),
+    ('orientation', 'undecodable', lambda: b'\x00\x01\x00\x00\x07\x00'),   # raw CDR bytes
+    ('imu', 'undecodable', lambda: b'\x00\x01\x00\x00' + b'\x00' * 40),
 ]
 
 
