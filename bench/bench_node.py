@@ -34,8 +34,13 @@ def _qos():
 
 # -- roles, each in its own process ------------------------------------------------------
 
-def run_relay(namespace):
-    """Relay orientation to attitude, rpy and attitude_matrix with no mathematics."""
+def run_relay(namespace, raw=False):
+    """
+    Relay orientation to attitude, rpy and attitude_matrix with no mathematics.
+
+    With raw, take and publish serialized messages (as attitude_node does): the input
+    bytes go out on attitude, fixed pre-serialized bytes on rpy and attitude_matrix.
+    """
     from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
     import rclpy
     from rclpy.executors import ExternalShutdownException
@@ -60,7 +65,17 @@ def run_relay(namespace):
         mat.data = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
         pub_m.publish(mat)
 
-    node.create_subscription(QuaternionStamped, 'orientation', relay, qos)
+    if raw:
+        from quat_tools import conversions as conv
+        rpy_raw = conv.encode_vector3_stamped(0, '', (0.0, 0.0, 0.0))
+        mat_raw = conv.encode_matrix_3x3([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])
+
+        def relay(msg):                                     # noqa: F811
+            pub_q.publish(msg)
+            pub_r.publish(rpy_raw)
+            pub_m.publish(mat_raw)
+
+    node.create_subscription(QuaternionStamped, 'orientation', relay, qos, raw=raw)
     print('ready:', flush=True)
     try:
         spin(node)
@@ -182,14 +197,16 @@ def _stop(proc):
 
 def measure(target, count, rate, idle=3.0):
     """Run one measurement against target ('node' or 'relay'); return a result dict."""
-    namespace = f'/bench{os.getpid()}_{target}_{int(rate)}_{count}'
+    label = target.replace(' ', '_')
+    namespace = f'/bench{os.getpid()}_{label}_{int(rate)}_{count}'
     me = [sys.executable, str(HERE)]
     if target == 'node':
         target_proc = _start([str(BIN / 'attitude_node'), '--ros-args', '-r',
                               f'__ns:={namespace}', '-p', 'publish_rpy:=true',
                               '-p', 'publish_matrix:=true'], log=subprocess.STDOUT)
     else:
-        target_proc = _start(me + ['--role', 'relay', '--ns', namespace])
+        role = 'raw_relay' if target == 'raw relay' else 'relay'
+        target_proc = _start(me + ['--role', role, '--ns', namespace])
     try:
         _wait_ready(target_proc)
         receiver = _start(me + ['--role', 'receiver', '--ns', namespace, '--count',
@@ -221,7 +238,7 @@ def kept_up(result):
 def main(argv=None):
     """Run the comparisons and print a table (JSON with --json)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
-    parser.add_argument('--role', choices=['relay', 'receiver', 'driver'])
+    parser.add_argument('--role', choices=['relay', 'raw_relay', 'receiver', 'driver'])
     parser.add_argument('--ns', default='/bench')
     parser.add_argument('--count', type=int, default=10000)
     parser.add_argument('--rate', type=float, default=0.0)
@@ -229,8 +246,8 @@ def main(argv=None):
     parser.add_argument('--quick', action='store_true', help='fewer and shorter runs')
     parser.add_argument('--json', help='also write the results to this file')
     args = parser.parse_args(argv)
-    if args.role == 'relay':
-        return run_relay(args.ns)
+    if args.role in ('relay', 'raw_relay'):
+        return run_relay(args.ns, raw=args.role == 'raw_relay')
     if args.role == 'receiver':
         return run_receiver(args.ns, args.count, args.idle)
     if args.role == 'driver':
@@ -240,36 +257,40 @@ def main(argv=None):
     rates = [1000, 3000, 5000] if args.quick else [1000, 2000, 3000, 4000, 5000, 6000, 7000,
                                                    8000, 10000]
     results = []
-    print('attitude_node vs bare relay (same publishes, no mathematics), reliable keep_all')
-    for target in ('relay', 'node'):
+    targets = ('relay', 'raw relay', 'node')
+    print('attitude_node vs bare relays (same publishes, no mathematics), reliable keep_all;')
+    print('relay: rclpy message objects; raw relay: serialized messages, as the node uses')
+    for target in targets:
         r = measure(target, 10000, 0.0)
         results.append({**r, 'case': 'burst 10000'})
-        print(f"  burst of 10000 as fast as possible -> {target:5}: received {r['received']}, "
+        print(f"  burst of 10000 as fast as possible -> {target:9}: received {r['received']}, "
               f"lost {r['lost']}, offered {r['send_rate_hz']:.0f} msg/s, delivered "
               f"{r['throughput_hz']:.0f} msg/s (first publish to last receipt)")
     best = {}
-    for target in ('relay', 'node'):
+    for target in targets:
         best[target] = 0
         for rate in rates:
             r = measure(target, int(rate * seconds), rate)
             results.append({**r, 'case': f'paced {rate} Hz'})
             ok = kept_up(r)
-            print(f"  {target:5} at {rate:5d} Hz (offered {r['send_rate_hz']:6.0f}): lost "
+            print(f"  {target:9} at {rate:5d} Hz (offered {r['send_rate_hz']:6.0f}): lost "
                   f"{r['lost']:5d}, latency median {r['latency_ms_median']:.2f} ms, p99 "
                   f"{r['latency_ms_p99']:.2f} ms, last {r['latency_ms_last']:.1f} ms"
                   f"{'' if ok else '  <- fell behind'}")
             if not ok:
                 break
             best[target] = rate
-    ratio = best['node'] / best['relay'] if best['relay'] else float('nan')
     burst = {x['target']: x['throughput_hz'] for x in results if x['case'] == 'burst 10000'}
-    print(f"burst delivery rate: relay {burst['relay']:.0f} msg/s, node {burst['node']:.0f} "
-          f"msg/s, ratio {burst['node'] / burst['relay']:.2f}")
-    print(f"highest sustained rate with zero loss: relay {best['relay']} Hz, node "
-          f"{best['node']} Hz, ratio {ratio:.2f} (goal >= 0.8)")
-    for target in ('relay', 'node'):
+    ratio = {}
+    for base in ('relay', 'raw relay'):
+        ratio[base] = best['node'] / best[base] if best[base] else float('nan')
+        print(f'against the {base}: highest rate kept up with zero loss {best[base]} Hz vs node '
+              f"{best['node']} Hz, ratio {ratio[base]:.2f} (goal >= 0.8); burst delivery "
+              f"{burst[base]:.0f} vs {burst['node']:.0f} msg/s, ratio "
+              f"{burst['node'] / burst[base]:.2f}")
+    for target in targets:
         r = next(x for x in results if x['target'] == target and x['rate_hz'] == 1000)
-        print(f"latency at 1 kHz, {target:5}: median {r['latency_ms_median']:.3f} ms, p99 "
+        print(f"latency at 1 kHz, {target:9}: median {r['latency_ms_median']:.3f} ms, p99 "
               f"{r['latency_ms_p99']:.3f} ms")
     if args.json:
         with open(args.json, 'w') as f:
