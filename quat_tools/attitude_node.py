@@ -285,7 +285,7 @@ class AttitudeNode(Node):
             self._pub_rpy.publish(conv.encode_vector3_stamped(out.stamp_ns, frame,
                                                               self._engine.rpy))
         if self._publish_matrix:
-            self._pub_matrix.publish(conv.encode_matrix_3x3(self._engine.matrix.ravel()))
+            self._pub_matrix.publish(conv.encode_matrix_3x3(self._engine.matrix_entries))
         self._outputs += 1
 
     def _warn(self, rejection):

@@ -274,7 +274,7 @@ def process(in_path, out_path, *, topics=None, parameters=None, storage=None, fo
                     write('rpy', conv.encode_vector3_stamped(out.stamp_ns, frame, engine.rpy),
                           bag_ns)
                 if publish_matrix:
-                    write('attitude_matrix', conv.encode_matrix_3x3(engine.matrix.ravel()),
+                    write('attitude_matrix', conv.encode_matrix_3x3(engine.matrix_entries),
                           bag_ns)
 
             summary = run(reader, topics, engine, on_output, bar)

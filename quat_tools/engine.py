@@ -24,6 +24,7 @@ Rules (the node's README section says the same):
 
 from collections import Counter
 from dataclasses import dataclass, field, fields, replace
+from typing import NamedTuple
 
 import numpy as np
 
@@ -100,8 +101,7 @@ class InputStats:
     last_rejection: str = ''
 
 
-@dataclass(frozen=True)
-class Output:
+class Output(NamedTuple):
     """What one accepted message produced: the new attitude, or a rotated vector."""
 
     topic: str
@@ -165,6 +165,11 @@ class AttitudeEngine:
     def matrix(self):
         """Return R of the current attitude, ndarray (3, 3), with A_P = R B_P."""
         return self.tracker.matrix
+
+    @property
+    def matrix_entries(self):
+        """Return the 9 entries of R, row-major, as Python floats (for serialization)."""
+        return self.tracker.matrix_entries
 
     def reset(self):
         """Return to initial_attitude; clear continuity and all time references."""

@@ -150,3 +150,14 @@ def test_returned_arrays_are_copies():
     q = t.attitude
     q[0] = 5.0
     np.testing.assert_array_equal(t.attitude, [1.0, 0, 0, 0])
+
+
+def test_matrix_and_matrix_entries_are_r_of_the_attitude():
+    rng = np.random.default_rng(33)
+    t = core.AttitudeTracker()
+    for q in core.normalize(rng.normal(size=(20, 4))):
+        t.set_attitude(q)
+        np.testing.assert_allclose(t.matrix, Rotation.from_quat(q[[1, 2, 3, 0]]).as_matrix(),
+                                   atol=1e-15)
+        assert t.matrix_entries == tuple(t.matrix.ravel())
+        assert all(type(v) is float for v in t.matrix_entries)

@@ -124,6 +124,11 @@ class AttitudeTracker:
         return np.array(rotation_matrix(self._q)).reshape(3, 3)
 
     @property
+    def matrix_entries(self):
+        """Return the 9 entries r11, r12, ..., r33 of R, row-major, as Python floats."""
+        return rotation_matrix(self._q)
+
+    @property
     def rpy(self):
         """
         Continuous multi-turn roll, pitch, yaw of the output stream, ndarray (3,), rad.
