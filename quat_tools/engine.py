@@ -24,6 +24,7 @@ Rules (the node's README section says the same):
 
 from collections import Counter
 from dataclasses import dataclass, field, fields, replace
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -256,16 +257,22 @@ class AttitudeEngine:
 
         def apply(omega):
             t = stamp_ns if stamp_ns else now_ns
-            ref, self._imu_reference = self._imu_reference, t
+            ref = self._imu_reference
             if ref is None:
+                self._imu_reference = t
                 return self.tracker.attitude
             dt = (t - ref) * 1e-9
             if not 0.0 < dt <= self.settings.imu_max_dt:
-                if dt <= 0.0:
-                    self._imu_reference = ref
+                if dt > 0.0:
+                    self._imu_reference = t      # a gap: integration restarts from here
                 raise Rejected('imu', 'bad_dt', f'dt = {dt:.6g} s is not in '
                                f'(0, imu_max_dt = {self.settings.imu_max_dt:g}]')
-            return self.tracker.integrate_angular_velocity(omega, dt)
+            if not math.isfinite(math.hypot(*omega) * dt):
+                raise Rejected('imu', 'non_finite', f'|angular velocity| * dt overflows '
+                               f'float64: {list(omega)}, dt = {dt:.6g} s')
+            q = self.tracker.integrate_angular_velocity(omega, dt)
+            self._imu_reference = t
+            return q
         return self._process('imu', stamp_ns, parse, apply)
 
     def vector(self, stamp_ns, frame_id, v):
@@ -279,6 +286,9 @@ class AttitudeEngine:
             if not all(np.isfinite(vec)):
                 raise Rejected('vector', 'non_finite', f'vector has non-finite entries: '
                                f'{list(vec)}')
+            if not math.isfinite(math.hypot(*vec)):
+                raise Rejected('vector', 'overflow', f'the length of {list(vec)} overflows '
+                               'float64, so its rotation would')
             return vec
         return self._process('vector', stamp_ns, parse, self.tracker.rotate)
 

@@ -161,3 +161,18 @@ def test_matrix_and_matrix_entries_are_r_of_the_attitude():
                                    atol=1e-15)
         assert t.matrix_entries == tuple(t.matrix.ravel())
         assert all(type(v) is float for v in t.matrix_entries)
+
+
+def test_huge_vectors_rotate_without_spurious_overflow():
+    q = core.from_axis_angle([1.0, 1.0, 1.0], 2.0)
+    v = np.array([1.0e308, -0.8e308, 0.3e308])            # |v| = 1.3e308 < max float64
+    expected = core.rotate(q, v / 1e300) * 1e300
+    assert np.all(np.isfinite(expected))
+    t = core.AttitudeTracker(initial=q)
+    np.testing.assert_allclose(t.rotate(v), expected, rtol=1e-14)
+    np.testing.assert_allclose(core.rotate(q, v), expected, rtol=1e-14)
+    w = np.array([1.7e308, 1.7e308, 1.7e308])     # |w| itself is not a float64
+    with pytest.raises(core.InvalidInputError, match='overflows'):
+        core.AttitudeTracker(initial=core.from_axis_angle([0, 0, 1], 0.7)).rotate(w)
+    with pytest.raises(core.InvalidInputError, match='overflows'):
+        core.rotate(core.from_axis_angle([0, 0, 1], 0.7), w)

@@ -348,4 +348,14 @@ def rotate(q, v):
     batch = np.broadcast_shapes(q.shape[:-1], v.shape[:-1])
     q = np.broadcast_to(q, batch + (4,))
     v = np.broadcast_to(v, batch + (3,))
-    return np.stack(rotate_vector(components(q), components(v)), axis=-1)
+    with np.errstate(over='ignore', invalid='ignore'):
+        out = np.stack(rotate_vector(components(q), components(v)), axis=-1)
+        bad = ~np.isfinite(out).all(axis=-1)
+        if np.any(bad):
+            # an intermediate overflowed: rotate the directions, then scale back
+            scale = np.abs(v[bad]).max(axis=-1, keepdims=True)
+            out[bad] = np.stack(rotate_vector(components(q[bad]), components(v[bad] / scale)),
+                                axis=-1) * scale
+    if not np.all(np.isfinite(out)):
+        raise InvalidInputError('the rotated vector overflows float64', 'overflow')
+    return out

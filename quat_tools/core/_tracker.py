@@ -199,7 +199,15 @@ class AttitudeTracker:
         vec = _floats(v, 3, 'vector', InvalidInputError)
         if not all(map(math.isfinite, vec)):
             raise InvalidInputError(f'vector has non-finite entries: {list(vec)}', 'non_finite')
-        return np.array(rotate_vector(self._q, vec))
+        out = rotate_vector(self._q, vec)
+        if not all(map(math.isfinite, out)):
+            # an intermediate overflowed: rotate the direction, then scale back
+            scale = max(map(abs, vec))
+            out = [c * scale for c in rotate_vector(self._q, [c / scale for c in vec])]
+            if not all(map(math.isfinite, out)):
+                raise InvalidInputError(f'the rotated vector overflows float64: {list(vec)}',
+                                        'overflow')
+        return np.array(out)
 
     def unit_quaternion(self, q, what='quaternion'):
         """
