@@ -1,0 +1,42 @@
+"""A separate publisher process for the fault tests: body-frame increments at a fixed rate."""
+
+import argparse
+import time
+
+import rclpy
+from quat_tools import core
+from rclpy.duration import Duration
+from ros_harness import quaternion_msg, RELIABLE_ALL
+
+
+def main():
+    """Publish --count increments of --step rad about z at --rate Hz, then exit."""
+    p = argparse.ArgumentParser()
+    p.add_argument('--ns', required=True)
+    p.add_argument('--count', type=int, required=True)
+    p.add_argument('--rate', type=float, default=200.0)
+    p.add_argument('--start-ns', type=int, required=True)
+    p.add_argument('--step-ns', type=int, default=5_000_000)
+    p.add_argument('--step', type=float, default=0.01)
+    args = p.parse_args()
+    from geometry_msgs.msg import QuaternionStamped
+    rclpy.init()
+    node = rclpy.create_node('fault_publisher', namespace=args.ns)
+    pub = node.create_publisher(QuaternionStamped, 'increment', RELIABLE_ALL)
+    deadline = time.monotonic() + 30
+    while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    print('matched', flush=True)
+    dq = core.from_axis_angle([0.0, 0.0, 1.0], args.step)
+    start = time.monotonic()
+    for k in range(args.count):
+        while time.monotonic() < start + k / args.rate:
+            time.sleep(0.0005)
+        pub.publish(quaternion_msg(dq, ns=args.start_ns + k * args.step_ns))
+    pub.wait_for_all_acked(Duration(seconds=30))
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,106 @@
+"""Faults: publishers that die and come back or share a topic; the node killed mid-stream."""
+
+import signal
+import subprocess
+import sys
+
+from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
+import pytest
+from quat_tools import core
+from ros_harness import ROOT, ros_env
+
+pytestmark = pytest.mark.ros
+SEC = 10**9
+SCRIPT = str(ROOT / 'test' / 'publisher_script.py')
+
+
+def publisher(ns, count, start_ns, rate=200.0, step_ns=5_000_000):
+    env = ros_env()
+    env['PYTHONPATH'] = str(ROOT / 'test')
+    return subprocess.Popen([sys.executable, SCRIPT, '--ns', ns, '--count', str(count),
+                             '--start-ns', str(start_ns), '--rate', str(rate),
+                             '--step-ns', str(step_ns)],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def finish(proc, client, timeout=60):
+    client.spin_until(lambda: proc.poll() is not None, timeout, 'the publisher to finish')
+    assert proc.returncode == 0, proc.stderr.read()
+
+
+def quats(client):
+    return np.array([(m.quaternion.w, m.quaternion.x, m.quaternion.y, m.quaternion.z)
+                     for m in client.received['attitude']])
+
+
+def yaw_stream(n, step=0.01):
+    return core.from_axis_angle([0.0, 0.0, 1.0], step * np.arange(1, n + 1))
+
+
+def test_a_publisher_that_dies_and_comes_back(start_node, make_client):
+    node = start_node()
+    c = make_client(node.namespace, inputs=[], outputs=['attitude'])
+    first = publisher(node.namespace, 100, 10 * SEC)
+    finish(first, c)
+    c.wait_for('attitude', 100)
+    second = publisher(node.namespace, 100, 10 * SEC + 100 * 5_000_000)   # carries on
+    finish(second, c)
+    c.wait_for('attitude', 200)
+    np.testing.assert_allclose(quats(c), yaw_stream(200), atol=1e-13)
+    assert node.proc.poll() is None
+    assert node.stop() == 0
+
+
+def test_two_publishers_on_one_topic(start_node, make_client):
+    node = start_node()
+    c = make_client(node.namespace, inputs=[], outputs=['attitude'])
+    diagnostics = []
+    c.node.create_subscription(DiagnosticArray, '/diagnostics', diagnostics.append, 10)
+    # interleaved stamps from two sources: whatever arrives late is stale, and counted
+    a = publisher(node.namespace, 200, 20 * SEC, step_ns=10_000_000)
+    b = publisher(node.namespace, 200, 20 * SEC + 5_000_000, step_ns=10_000_000)
+    finish(a, c)
+    finish(b, c)
+
+    def counts():
+        for msg in reversed(diagnostics):
+            for s in msg.status:
+                if node.namespace in s.name:
+                    v = {kv.key: kv.value for kv in s.values}
+                    return tuple(int(v[f'increment {k}']) for k in ('received', 'accepted',
+                                                                    'rejected'))
+        return (0, 0, 0)
+
+    c.spin_until(lambda: counts()[0] == 400, timeout=20, what='400 increments counted')
+    received, accepted, rejected = counts()
+    assert accepted + rejected == received == 400
+    c.wait_for('attitude', accepted)
+    c.executor.spin_once(timeout_sec=0.2)
+    assert len(c.received['attitude']) == accepted
+    q = quats(c)
+    np.testing.assert_allclose(q, yaw_stream(accepted), atol=1e-12)    # no step lost
+    assert node.stop() == 0
+
+
+def test_the_node_killed_and_restarted_mid_stream(start_node, make_client):
+    node = start_node()
+    ns = node.namespace
+    c = make_client(ns, inputs=[], outputs=['attitude'])
+    source = publisher(ns, 2000, 30 * SEC, rate=200.0)      # 10 s of increments
+    c.wait_for('attitude', 100, timeout=30)
+    node.proc.send_signal(signal.SIGKILL)                    # no clean shutdown at all
+    node.proc.wait(10)
+    before = len(c.received['attitude'])
+    restarted = start_node(namespace=ns)
+    assert 'at attitude [1.0, 0.0, 0.0, 0.0]' in restarted.log
+    c.spin_until(lambda: len(c.received['attitude']) > before + 50, timeout=30,
+                 what='output from the restarted node')
+    finish(source, c)
+    c.executor.spin_once(timeout_sec=0.2)
+    q = quats(c)
+    after = q[before:]
+    # the restarted node starts again from initial_attitude and is continuous from there
+    np.testing.assert_allclose(after, yaw_stream(len(after)), atol=1e-12)
+    assert np.all(np.einsum('ij,ij->i', after[1:], after[:-1]) > 0)
+    assert restarted.stop() == 0
