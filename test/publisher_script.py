@@ -3,8 +3,8 @@
 import argparse
 import time
 
-import rclpy
 from quat_tools import core
+import rclpy
 from rclpy.duration import Duration
 from ros_harness import quaternion_msg, RELIABLE_ALL
 

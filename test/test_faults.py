@@ -94,12 +94,15 @@ def test_the_node_killed_and_restarted_mid_stream(start_node, make_client):
     before = len(c.received['attitude'])
     restarted = start_node(namespace=ns)
     assert 'at attitude [1.0, 0.0, 0.0, 0.0]' in restarted.log
-    c.spin_until(lambda: len(c.received['attitude']) > before + 50, timeout=30,
+    c.spin_until(lambda: len(c.received['attitude']) > before + 100, timeout=30,
                  what='output from the restarted node')
     finish(source, c)
     c.executor.spin_once(timeout_sec=0.2)
     q = quats(c)
-    after = q[before:]
+    # where the stream restarts (outputs of the killed node may still arrive after the kill)
+    jumps = np.flatnonzero(np.abs(np.diff(q, axis=0)).max(axis=1) > 0.05) + 1
+    assert len(jumps) == 1 and 100 <= jumps[0] <= before + 5, (jumps, before)
+    after = q[jumps[0]:]
     # the restarted node starts again from initial_attitude and is continuous from there
     np.testing.assert_allclose(after, yaw_stream(len(after)), atol=1e-12)
     assert np.all(np.einsum('ij,ij->i', after[1:], after[:-1]) > 0)
