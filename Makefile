@@ -2,6 +2,7 @@
 #   make test   install (once) and run the whole test suite
 #   make demo   install (once) and run the main job on built-in data
 #   make bench  install (once) and run the benchmarks, printing ratios to the baselines
+#   make soak   install (once) and run attitude_node under mixed load for 60 s, checked
 
 PYTHON ?= python3
 VENV := .venv
@@ -13,7 +14,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export ROS_DOMAIN_ID ?= 73
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: all install test demo bench lint clean
+.PHONY: all install test demo bench soak lint clean
 
 all: test
 
@@ -40,6 +41,9 @@ bench: $(STAMP)
 	$(PY) bench/bench_core.py
 	ROS_DOMAIN_ID=74 $(PY) bench/bench_node.py
 	$(PY) bench/bench_bags.py
+
+soak: $(STAMP)
+	ROS_DOMAIN_ID=75 $(PY) bench/soak.py --seconds 60
 
 clean:
 	rm -rf $(VENV) build install log *.egg-info .pytest_cache .hypothesis
