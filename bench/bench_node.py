@@ -21,9 +21,9 @@ import sys
 import time
 
 import numpy as np
+from quat_tools import processes
 
 HERE = Path(__file__).resolve()
-BIN = Path(sys.executable).parent
 
 
 def _qos():
@@ -159,17 +159,9 @@ def run_driver(namespace, count, rate):
 
 # -- orchestration -----------------------------------------------------------------------
 
-def _env():
-    env = dict(os.environ)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env.setdefault('ROS_DOMAIN_ID', '74')
-    env['PYTHONUNBUFFERED'] = '1'
-    return env
-
-
 def _start(args, log=None):
     return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=log or subprocess.DEVNULL,
-                            env=_env(), text=True)
+                            env=processes.loopback_env(domain_id=74), text=True)
 
 
 def _wait_ready(proc, timeout=30.0):
@@ -185,25 +177,14 @@ def _wait_ready(proc, timeout=30.0):
     raise RuntimeError(f'{proc.args} not ready in {timeout} s')
 
 
-def _stop(proc):
-    if proc.poll() is None:
-        proc.send_signal(2)
-        try:
-            proc.wait(15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
-
-
 def measure(target, count, rate, idle=3.0):
     """Run one measurement against target ('node' or 'relay'); return a result dict."""
     label = target.replace(' ', '_')
     namespace = f'/bench{os.getpid()}_{label}_{int(rate)}_{count}'
     me = [sys.executable, str(HERE)]
     if target == 'node':
-        target_proc = _start([str(BIN / 'attitude_node'), '--ros-args', '-r',
-                              f'__ns:={namespace}', '-p', 'publish_rpy:=true',
-                              '-p', 'publish_matrix:=true'], log=subprocess.STDOUT)
+        target_proc = _start(processes.node_command(
+            namespace, {'publish_rpy': 'true', 'publish_matrix': 'true'}), log=subprocess.STDOUT)
     else:
         role = 'raw_relay' if target == 'raw relay' else 'relay'
         target_proc = _start(me + ['--role', role, '--ns', namespace])
@@ -217,7 +198,7 @@ def measure(target, count, rate, idle=3.0):
         sent = json.loads(driver.communicate(timeout=600)[0].strip().splitlines()[-1])
         got = json.loads(receiver.communicate(timeout=600)[0].strip().splitlines()[-1])
     finally:
-        _stop(target_proc)
+        processes.stop(target_proc)
     lat = np.array(got['latency_ns']) * 1e-6
     return {
         'target': target, 'rate_hz': rate, 'sent': sent['sent'], 'received': got['received'],

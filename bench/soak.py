@@ -15,15 +15,11 @@ check passed. Run with ``make soak``; ``make test`` runs a 5-second version.
 import argparse
 import json
 import os
-from pathlib import Path
-import signal
 import subprocess
-import sys
 import time
 
 import numpy as np
 
-BIN = Path(sys.executable).parent
 RSS_LIMIT_MB = 5.0
 
 
@@ -50,14 +46,12 @@ def run(seconds, namespace):
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu
 
-    from quat_tools import conversions as conv, core
+    from quat_tools import conversions as conv, core, processes
 
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
-    env.setdefault('ROS_DOMAIN_ID', '75')
+    env = processes.loopback_env(domain_id=75)
     os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')})
-    node_proc = subprocess.Popen([str(BIN / 'attitude_node'), '--ros-args', '-r',
-                                  f'__ns:={namespace}'], env=env, stdout=subprocess.PIPE,
-                                 stderr=subprocess.STDOUT, text=True)
+    node_proc = subprocess.Popen(processes.node_command(namespace), env=env,
+                                 stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     context = Context()
     rclpy.init(context=context)
     node = rclpy.create_node('soak_source', namespace=namespace, context=context)
@@ -145,12 +139,7 @@ def run(seconds, namespace):
         report = check(attitudes, vectors, sent, counts, expected, rss, seconds)
         report['cpu_percent_of_one_core'] = 100.0 * cpu
     finally:
-        node_proc.send_signal(signal.SIGINT)
-        try:
-            code = node_proc.wait(15)
-        except subprocess.TimeoutExpired:
-            node_proc.kill()
-            code = node_proc.wait(5)
+        code = processes.stop(node_proc)
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=context)

@@ -60,7 +60,8 @@ def build_parser():
     r.add_argument('--clock', action='store_true', help='publish the bag time on /clock')
     r.add_argument('--topics', nargs='+', metavar='TOPIC', help='only these topics')
     r.add_argument('--wait-subscribers', type=float, default=0.0, metavar='SECONDS',
-                   help='first wait up to SECONDS for a subscriber on every topic')
+                   help='first wait up to SECONDS for a subscriber on every topic '
+                   '(and on /clock with --clock)')
     _add_output_options(r)
 
     f = sub.add_parser('plot', help='a PNG of the recorded and the continuous attitude',

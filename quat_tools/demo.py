@@ -10,10 +10,7 @@ against the truth composed here with the core.
 """
 
 import os
-from pathlib import Path
-import signal
 import subprocess
-import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -25,7 +22,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
 
-from . import conversions as conv, core
+from . import conversions as conv, core, processes
 
 NAMESPACE = '/quat_tools_demo'
 RATE_HZ = 200
@@ -124,20 +121,13 @@ def _dimension(label, size, stride):
     return MultiArrayDimension(label=label, size=size, stride=stride)
 
 
-def _node_command():
-    exe = Path(sys.executable).parent / 'attitude_node'
-    cmd = [str(exe)] if exe.exists() else [sys.executable, '-m', 'quat_tools.attitude_node']
-    return cmd + ['--ros-args', '-r', f'__ns:={NAMESPACE}']
-
-
 def main():
     """Run the demo; exit code 0 when the node's stream matched the truth."""
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
-    env.setdefault('ROS_DOMAIN_ID', '73')
+    env = processes.loopback_env()
     os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')})
     print(f'starting attitude_node in {NAMESPACE} (ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, '
           'discovery on localhost only)')
-    node = subprocess.Popen(_node_command(), env=env, stdout=subprocess.PIPE,
+    node = subprocess.Popen(processes.node_command(NAMESPACE), env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     context = Context()
     rclpy.init(context=context)
@@ -174,12 +164,7 @@ def main():
             executor.spin_once(timeout_sec=0.05)
         ok = report(demo, expected)
     finally:
-        node.send_signal(signal.SIGINT)
-        try:
-            code = node.wait(15)
-        except subprocess.TimeoutExpired:
-            node.kill()
-            code = node.wait(5)
+        code = processes.stop(node)
         executor.shutdown()
         demo.node.destroy_node()
         rclpy.try_shutdown(context=context)

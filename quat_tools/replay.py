@@ -38,7 +38,8 @@ def replay(in_path, *, rate=1.0, clock=False, topics=None, wait_subscribers=0.0,
     topics : sequence of str, optional
         Only these topics (default: all).
     wait_subscribers : float
-        Wait up to this many seconds for a subscriber on every replayed topic first.
+        Wait up to this many seconds for a subscriber on every replayed topic (and on
+        /clock with clock) first.
     progress : callable, optional
         progress(total) returning an object with update(n) and close().
     log : callable
@@ -66,9 +67,10 @@ def replay(in_path, *, rate=1.0, clock=False, topics=None, wait_subscribers=0.0,
             pubs = {topic: node.create_publisher(cls, topic, qos)
                     for topic, cls in classes.items()}
             clock_pub = node.create_publisher(Clock, '/clock', qos) if clock else None
+            waited = list(pubs.values()) + ([clock_pub] if clock_pub else [])
             deadline = time.monotonic() + wait_subscribers
             while wait_subscribers and time.monotonic() < deadline and not all(
-                    p.get_subscription_count() for p in pubs.values()):
+                    p.get_subscription_count() for p in waited):
                 time.sleep(0.01)
             total = sum(c.msgcount for c in conns)
             bar = progress(total) if progress else None
@@ -93,8 +95,8 @@ def replay(in_path, *, rate=1.0, clock=False, topics=None, wait_subscribers=0.0,
                     bar.update(1)
             if bar is not None:
                 bar.close()
-            for topic, pub in pubs.items():
-                if pub.get_subscription_count() and not pub.wait_for_all_acked(
+            for topic, pub in [*pubs.items(), ('/clock', clock_pub)]:
+                if pub is not None and pub.get_subscription_count() and not pub.wait_for_all_acked(
                         Duration(seconds=30)):
                     log(f'replay: {topic}: not every message was acknowledged in 30 s')
             return count
