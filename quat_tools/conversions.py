@@ -10,8 +10,6 @@ and publishers and the bag tools. Nothing here imports ROS.
 
 import struct
 
-import numpy as np
-
 NS_PER_S = 1_000_000_000
 
 
@@ -46,32 +44,6 @@ def ns_to_stamp(ns, stamp):
     """Write integer nanoseconds into a builtin_interfaces/Time and return it."""
     stamp.sec, stamp.nanosec = divmod(int(ns), NS_PER_S)
     return stamp
-
-
-def multiarray_layout(msg):
-    """Return ``(dims, data_offset)`` of a Float64MultiArray, dims as (size, stride) pairs."""
-    return [(d.size, d.stride) for d in msg.layout.dim], msg.layout.data_offset
-
-
-def matrix_to_multiarray(m, msg, make_dimension):
-    """
-    Write a 3x3 matrix row-major into a std_msgs/Float64MultiArray and return it.
-
-    Parameters
-    ----------
-    m : array_like
-        Shape (3, 3).
-    msg : std_msgs/Float64MultiArray
-        Written in place: data, and layout dims rows (size 3, stride 9), cols (3, 3).
-    make_dimension : callable
-        ``make_dimension(label, size, stride)`` returning a MultiArrayDimension.
-
-    """
-    if not msg.layout.dim:
-        msg.layout.dim = [make_dimension('rows', 3, 9), make_dimension('cols', 3, 3)]
-        msg.layout.data_offset = 0
-    msg.data = np.asarray(m, dtype=np.float64).ravel().tolist()
-    return msg
 
 
 # -- serialized messages (CDR) -----------------------------------------------------------

@@ -82,10 +82,8 @@ class Demo:
             self.sent['orientation'] += 1
         for target in (np.pi, 3 * np.pi):                  # exactly 180 and 540 degrees
             if abs(angle - target) < 0.5 * SPEED / RATE_HZ:
-                msg = Float64MultiArray()
-                conv.matrix_to_multiarray(core.to_matrix(core.from_axis_angle(AXIS, target)),
-                                          msg, lambda *a: _dimension(*a))
-                self.pub_mat.publish(msg)
+                m = core.to_matrix(core.from_axis_angle(AXIS, target))
+                self.pub_mat.publish(conv.encode_matrix_3x3(m.ravel().tolist()))
                 self.sent['rotation_matrix'] += 1
         if k % (RATE_HZ // 10) == 0:
             v = Vector3Stamped()
@@ -114,11 +112,6 @@ class Demo:
                 ' '.join(f'{c:+.3f}' for c in q) + '] | rpy [' +
                 ' '.join(f'{c:+7.1f}' for c in rpy) + '] deg | body x -> [' +
                 ' '.join(f'{c:+.2f}' for c in v) + f'] | rejected {rejected}')
-
-
-def _dimension(label, size, stride):
-    from std_msgs.msg import MultiArrayDimension
-    return MultiArrayDimension(label=label, size=size, stride=stride)
 
 
 def main():
