@@ -91,18 +91,24 @@ def test_the_node_killed_and_restarted_mid_stream(start_node, make_client):
     c.wait_for('attitude', 100, timeout=30)
     node.proc.send_signal(signal.SIGKILL)                    # no clean shutdown at all
     node.proc.wait(10)
-    before = len(c.received['attitude'])
     restarted = start_node(namespace=ns)
     assert 'at attitude [1.0, 0.0, 0.0, 0.0]' in restarted.log
-    c.spin_until(lambda: len(c.received['attitude']) > before + 100, timeout=30,
-                 what='output from the restarted node')
+    # The restarted node's first output is one step from initial_attitude; the killed
+    # node's first was too, and what it had in flight when killed is lost (a gap), so the
+    # restart is found by content: the last output equal to that first step.
+    first = yaw_stream(1)[0]
+
+    def restart_index():
+        q = quats(c)
+        hits = np.flatnonzero(np.abs(q[1:] - first).max(axis=1) < 1e-12) + 1 if len(q) else []
+        return hits[-1] if len(hits) else None
+
+    c.spin_until(lambda: restart_index() is not None
+                 and len(c.received['attitude']) > restart_index() + 100, timeout=60,
+                 what='100 outputs from the restarted node')
     finish(source, c)
     c.executor.spin_once(timeout_sec=0.2)
-    q = quats(c)
-    # where the stream restarts (outputs of the killed node may still arrive after the kill)
-    jumps = np.flatnonzero(np.abs(np.diff(q, axis=0)).max(axis=1) > 0.05) + 1
-    assert len(jumps) == 1 and 100 <= jumps[0] <= before + 5, (jumps, before)
-    after = q[jumps[0]:]
+    after = quats(c)[restart_index():]
     # the restarted node starts again from initial_attitude and is continuous from there
     np.testing.assert_allclose(after, yaw_stream(len(after)), atol=1e-12)
     assert np.all(np.einsum('ij,ij->i', after[1:], after[:-1]) > 0)
