@@ -6,7 +6,8 @@ import time
 from quat_tools import core
 import rclpy
 from rclpy.duration import Duration
-from ros_harness import quaternion_msg, RELIABLE_ALL
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from ros_harness import quaternion_msg
 
 
 def main():
@@ -22,7 +23,12 @@ def main():
     from geometry_msgs.msg import QuaternionStamped
     rclpy.init()
     node = rclpy.create_node('fault_publisher', namespace=args.ns)
-    pub = node.create_publisher(QuaternionStamped, 'increment', RELIABLE_ALL)
+    # reliable keep-last, as most drivers publish: a reader killed without a goodbye
+    # cannot make this writer block (keep-all would hold history for it until its lease
+    # expired); the node's keep-all reader still gets every sample while it lives
+    qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                     history=HistoryPolicy.KEEP_LAST, depth=100)
+    pub = node.create_publisher(QuaternionStamped, 'increment', qos)
     deadline = time.monotonic() + 30
     while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
         time.sleep(0.01)

@@ -93,23 +93,32 @@ def test_the_node_killed_and_restarted_mid_stream(start_node, make_client):
     node.proc.wait(10)
     restarted = start_node(namespace=ns)
     assert 'at attitude [1.0, 0.0, 0.0, 0.0]' in restarted.log
-    # The restarted node's first output is one step from initial_attitude; the killed
-    # node's first was too, and what it had in flight when killed is lost (a gap), so the
-    # restart is found by content: the last output equal to that first step.
-    first = yaw_stream(1)[0]
-
-    def restart_index():
-        q = quats(c)
-        hits = np.flatnonzero(np.abs(q[1:] - first).max(axis=1) < 1e-12) + 1 if len(q) else []
-        return hits[-1] if len(hits) else None
-
-    c.spin_until(lambda: restart_index() is not None
-                 and len(c.received['attitude']) > restart_index() + 100, timeout=60,
-                 what='100 outputs from the restarted node')
+    diagnostics = []
+    c.node.create_subscription(DiagnosticArray, '/diagnostics', diagnostics.append, 10)
     finish(source, c)
-    c.executor.spin_once(timeout_sec=0.2)
-    after = quats(c)[restart_index():]
-    # the restarted node starts again from initial_attitude and is continuous from there
-    np.testing.assert_allclose(after, yaw_stream(len(after)), atol=1e-12)
+
+    def accepted():
+        for msg in reversed(diagnostics):
+            for status in msg.status:
+                if ns in status.name:
+                    v = {kv.key: kv.value for kv in status.values}
+                    return int(v['increment accepted']), int(v['outputs'])
+        return None
+
+    # the restarted node's own count, settled: everything it accepted it published
+    c.spin_until(lambda: accepted() is not None and accepted()[0] == accepted()[1] > 100,
+                 timeout=60, what="the restarted node's diagnostics")
+    n = accepted()[0]
+    c.spin_until(lambda: np.abs(quats(c)[-1] - yaw_stream(n)[-1]).max() < 1e-12, timeout=30,
+                 what='the last output of the restarted node')
+    # it composed exactly what it received from initial_attitude (the test client may
+    # have matched its publisher a little after it started, and the killed node's
+    # in-flight outputs are lost: both leave gaps the stream shows as jumps)
+    q = quats(c)
+    jumps = np.flatnonzero(np.abs(np.diff(q, axis=0)).max(axis=1) > 0.05) + 1
+    after = q[jumps[-1]:]
+    assert len(after) > 50
+    step = yaw_stream(1)[0]
+    np.testing.assert_allclose(after[1:], core.multiply(after[:-1], step), atol=1e-12)
     assert np.all(np.einsum('ij,ij->i', after[1:], after[:-1]) > 0)
     assert restarted.stop() == 0
