@@ -117,12 +117,6 @@ CHOICES = {'qos_reliability': ('reliable', 'best_effort'),
            'qos_history': ('keep_all', 'keep_last')}
 
 
-def _settings_value(name, value):
-    if name == 'initial_attitude':
-        return tuple(float(v) for v in value)
-    return value
-
-
 class AttitudeNode(Node):
     """
     The attitude of {B} in {A} as one sign-continuous stream, whichever input moved it.
@@ -190,17 +184,14 @@ class AttitudeNode(Node):
         for name, choices in CHOICES.items():
             if name in values and values[name] not in choices:
                 return f'{name} must be one of {list(choices)}, got {values[name]!r}'
-        engine_values = {n: _settings_value(n, v) for n, v in values.items()
-                         if n in Settings.names()}
         try:
-            return Settings(**{**Settings().__dict__, **engine_values}).problem()
+            return Settings.from_values(values).problem()
         except (TypeError, ValueError) as exc:
             return str(exc)
 
     def _settings_from(self, changes):
         values = {n: self.get_parameter(n).value for n in Settings.names()}
-        values.update(changes)
-        return Settings(**{n: _settings_value(n, v) for n, v in values.items()})
+        return Settings.from_values({**values, **changes})
 
     def _on_set_parameters(self, params):
         changes = {p.name: p.value for p in params if p.name in PARAMETERS}

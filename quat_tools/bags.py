@@ -156,13 +156,7 @@ def make_settings(parameters):
     unknown = sorted(set(parameters) - set(PROCESS_PARAMETERS))
     if unknown:
         raise ValueError(f'unknown parameter(s) {unknown}; known: {list(PROCESS_PARAMETERS)}')
-    values = {n: v for n, v in parameters.items() if n in Settings.names()}
-    for name in ('norm_tolerance', 'matrix_tolerance', 'imu_max_dt', 'time_jump_threshold'):
-        if name in values:
-            values[name] = float(values[name])
-    if 'initial_attitude' in values:
-        values['initial_attitude'] = tuple(float(v) for v in values['initial_attitude'])
-    settings = Settings(**values)
+    settings = Settings.from_values(parameters)
     problem = settings.problem()
     if problem:
         raise ValueError(problem)

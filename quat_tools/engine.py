@@ -79,6 +79,24 @@ class Settings:
         """Return the names of all settings."""
         return tuple(f.name for f in fields(cls))
 
+    @classmethod
+    def from_values(cls, values):
+        """
+        Return Settings from {name: value} as parameters give them (other names ignored).
+
+        Numbers are taken as floats (a command line gives ``1`` for ``1.0``) and the
+        initial attitude as a tuple; unset names keep their defaults. Not validated: see
+        problem(). Raises TypeError or ValueError for values that are not numbers at all.
+        """
+        kept = {n: v for n, v in values.items() if n in cls.names()}
+        for name in ('norm_tolerance', 'matrix_tolerance', 'imu_max_dt',
+                     'time_jump_threshold'):
+            if name in kept:
+                kept[name] = float(kept[name])
+        if 'initial_attitude' in kept:
+            kept['initial_attitude'] = tuple(float(v) for v in kept['initial_attitude'])
+        return cls(**kept)
+
 
 class Rejected(Exception):
     """A message the engine refused; nothing changed. ``reason`` is a stable count key."""
@@ -161,11 +179,6 @@ class AttitudeEngine:
     def rpy(self):
         """Return the continuous multi-turn roll, pitch, yaw of the output stream."""
         return self.tracker.rpy
-
-    @property
-    def matrix(self):
-        """Return R of the current attitude, ndarray (3, 3), with A_P = R B_P."""
-        return self.tracker.matrix
 
     @property
     def matrix_entries(self):
