@@ -10,6 +10,8 @@ and publishers and the bag tools. Nothing here imports ROS.
 
 import struct
 
+import numpy as np
+
 NS_PER_S = 1_000_000_000
 
 
@@ -197,3 +199,109 @@ def encode_matrix_3x3(m):
     """Return a serialized Float64MultiArray of a 3x3 matrix, row-major, 3x3 layout."""
     return _MATRIX.pack(_ENCAPSULATION_LE, 2, 5, b'rows\x00', 3, 9, 5, b'cols\x00', 3, 3, 0, 9,
                         *m)
+
+
+# -- serialized messages in bulk (numpy) ---------------------------------------------------
+#
+# A recording holds many messages of one layout: the same encapsulation, the same frame_id,
+# hence the same length and the same field offsets. These functions decode and encode
+# such rows all at once; a record whose layout differs from the first well-formed one is
+# reported as not fitting, for the per-message functions above to handle. For records that
+# fit, the values are exactly those of the per-message functions.
+
+def _stamped_rows(raws, count):
+    """
+    Decode rows of a 'header + count float64' message; return (fits, stamps, values, frame).
+
+    fits is a bool mask (N,); stamps int64 (N,) and values float64 (N, count) hold the
+    decoded fields where fits is True (zeros elsewhere); frame is the frame_id they share.
+    """
+    n = len(raws)
+    fits = np.zeros(n, dtype=bool)
+    stamps = np.zeros(n, dtype=np.int64)
+    values = np.zeros((n, count))
+    frame = ''
+    for ref in raws[:16]:                   # the layout of the first well-formed record
+        try:
+            e = _endian(ref)
+            _, frame, pos = _header(ref, e)
+            _doubles(ref, e, pos, count)
+            break
+        except CdrError:
+            continue
+    else:
+        return fits, stamps, values, frame
+    size = len(ref)
+    at = 4 + _align(pos, 8)
+    lengths = np.fromiter(map(len, raws), dtype=np.int64, count=n)
+    same = np.flatnonzero(lengths == size)
+    data = b''.join(raws) if len(same) == n else b''.join([raws[i] for i in same])
+    rows = np.frombuffer(data, dtype=np.uint8).reshape(len(same), size)
+    key = np.r_[0:4, 12:4 + pos]             # encapsulation, frame_id length and text
+    match = (rows[:, key] == np.frombuffer(ref, dtype=np.uint8)[key]).all(axis=1)
+    chosen = same[match]
+    rows = rows[match]
+    fits[chosen] = True
+    sec = np.ascontiguousarray(rows[:, 4:8]).view(e + 'i4')[:, 0].astype(np.int64)
+    nanosec = np.ascontiguousarray(rows[:, 8:12]).view(e + 'u4')[:, 0].astype(np.int64)
+    stamps[chosen] = sec * NS_PER_S + nanosec
+    values[chosen] = np.ascontiguousarray(rows[:, at:at + 8 * count]).view(e + 'f8')
+    return fits, stamps, values, frame
+
+
+def decode_quaternion_stamped_rows(raws):
+    """
+    Decode many serialized QuaternionStamped at once (see _stamped_rows).
+
+    Returns (fits (N,) bool, stamps_ns (N,) int64, quaternions (N, 4) as (w, x, y, z)).
+    """
+    fits, stamps, xyzw, _ = _stamped_rows(raws, 4)
+    return fits, stamps, xyzw[:, [3, 0, 1, 2]]
+
+
+def decode_vector3_stamped_rows(raws):
+    """
+    Decode many serialized Vector3Stamped at once (see _stamped_rows).
+
+    Returns (fits (N,) bool, stamps_ns (N,) int64, vectors (N, 3), frame_id of the fits).
+    """
+    return _stamped_rows(raws, 3)
+
+
+def _stamped_records(stamps_ns, frame_id, values):
+    """Return rows (N, L) uint8 of 'header + float64 values', as _stamped_struct packs."""
+    packer, text = _stamped_struct(frame_id, values.shape[1])
+    n = len(values)
+    size = packer.size
+    at = size - 8 * values.shape[1]
+    out = np.zeros((n, size), dtype=np.uint8)
+    sec, nanosec = np.divmod(np.asarray(stamps_ns, dtype=np.int64), NS_PER_S)
+    out[:, 0:4] = np.frombuffer(_ENCAPSULATION_LE, dtype=np.uint8)
+    out[:, 4:8] = sec.astype('<i4').view(np.uint8).reshape(n, 4)
+    out[:, 8:12] = nanosec.astype('<u4').view(np.uint8).reshape(n, 4)
+    out[:, 12:16] = np.frombuffer(struct.pack('<I', len(text)), dtype=np.uint8)
+    out[:, 16:16 + len(text)] = np.frombuffer(text, dtype=np.uint8)
+    out[:, at:] = np.ascontiguousarray(values, dtype='<f8').view(np.uint8).reshape(n, -1)
+    return out
+
+
+def encode_quaternion_stamped_rows(stamps_ns, frame_id, q):
+    """Return rows (N, L) uint8: encode_quaternion_stamped of each q (N, 4) (w, x, y, z)."""
+    return _stamped_records(stamps_ns, frame_id, np.asarray(q)[:, [1, 2, 3, 0]])
+
+
+def encode_vector3_stamped_rows(stamps_ns, frame_id, v):
+    """Return rows (N, L) uint8: encode_vector3_stamped of each v (N, 3)."""
+    return _stamped_records(stamps_ns, frame_id, np.asarray(v))
+
+
+def encode_matrix_3x3_rows(m):
+    """Return rows (N, L) uint8: encode_matrix_3x3 of each row of m (N, 9), row-major."""
+    m = np.asarray(m, dtype='<f8')
+    head = np.frombuffer(_MATRIX.pack(_ENCAPSULATION_LE, 2, 5, b'rows\x00', 3, 9, 5,
+                                      b'cols\x00', 3, 3, 0, 9, *([0.0] * 9))[:-72],
+                         dtype=np.uint8)
+    out = np.empty((len(m), _MATRIX.size), dtype=np.uint8)
+    out[:, :len(head)] = head
+    out[:, len(head):] = np.ascontiguousarray(m).view(np.uint8).reshape(len(m), 72)
+    return out

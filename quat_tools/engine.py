@@ -130,6 +130,26 @@ class Output(NamedTuple):
     time_jump: bool = False
 
 
+class Batch(NamedTuple):
+    """
+    What a run of messages of one input produced (AttitudeEngine.feed_many).
+
+    index holds the positions, in the run, of the accepted messages, in order; row k of
+    the other arrays belongs to message index[k]. For attitude inputs vector is None; for
+    the vector input attitude and rpy are the attitude the vector was rotated by.
+    """
+
+    index: np.ndarray
+    stamps: np.ndarray
+    attitude: np.ndarray
+    rpy: np.ndarray
+    vector: np.ndarray = None
+
+
+# Runs shorter than this are fed message by message: below it the arrays cost more.
+_MIN_BATCH = 16
+
+
 class AttitudeEngine:
     """
     Validate, order and apply attitude inputs to one AttitudeTracker.
@@ -205,7 +225,7 @@ class AttitudeEngine:
     def orientation(self, stamp_ns, q):
         """Apply an absolute attitude q = (w, x, y, z)."""
         return self._process('orientation', stamp_ns,
-                             lambda: self.tracker.unit_quaternion(q, 'orientation'),
+                             lambda: self._valid(q, 'orientation'),
                              self.tracker.set_attitude)
 
     def rotation_matrix(self, stamp_ns, data, dims=(), data_offset=0):
@@ -231,7 +251,7 @@ class AttitudeEngine:
     def increment(self, stamp_ns, dq):
         """Compose an incremental rotation dq = (w, x, y, z) in ``increment_frame``."""
         return self._process('increment', stamp_ns,
-                             lambda: self.tracker.unit_quaternion(dq, 'increment'),
+                             lambda: self._valid(dq, 'increment'),
                              self.tracker.apply_increment)
 
     def imu(self, stamp_ns, now_ns, orientation, orientation_covariance0, angular_velocity):
@@ -258,7 +278,7 @@ class AttitudeEngine:
                     raise Rejected('imu', 'no_orientation',
                                    'orientation_covariance[0] == -1: the IMU gives no '
                                    'orientation (REP 145); use imu_mode angular_velocity')
-                return self.tracker.unit_quaternion(orientation, 'imu orientation')
+                return self._valid(orientation, 'imu orientation')
             return self._process('imu', stamp_ns, parse, self.tracker.set_attitude)
 
         def parse():
@@ -347,7 +367,119 @@ class AttitudeEngine:
             raise rejection from None
         raise ValueError(f'unknown input {name!r}; one of {list(INPUTS)}')
 
+    # -- many serialized messages at once --------------------------------------------
+
+    def feed_many(self, name, raws, times_ns):
+        """
+        Feed a run of serialized messages of one input, in order, as feed() would each.
+
+        The outcome is feed()'s for every message: the same acceptances, rejections,
+        counts, time jumps and state; the attitudes are equal bit for bit (orientation
+        and the per-message path, for every message), the RPY to rounding (1e-15), and
+        composed increments to rounding (core.AttitudeTracker.apply_increments). Runs of
+        orientations and increments are decoded and applied as arrays wherever the
+        messages are plainly acceptable (well-formed in one layout, of a norm within
+        tolerance, in stamp order); every other message goes through feed().
+
+        Parameters
+        ----------
+        name : str
+            One of INPUTS.
+        raws : sequence of bytes
+            The messages as CDR.
+        times_ns : sequence of int
+            The clock for each message (its bag time offline), as feed's ``now``.
+
+        Returns
+        -------
+        Batch
+
+        """
+        if name in ('orientation', 'increment') and len(raws) >= _MIN_BATCH:
+            return self._join(self._quaternion_run(name, raws, times_ns))
+        return self._join([self._each(name, raws, times_ns, 0, len(raws))])
+
+    def _each(self, name, raws, times_ns, lo, hi):
+        """Feed raws[lo:hi] one by one; return the pieces (Batch) of the accepted."""
+        index, stamps, att, rpy, vec = [], [], [], [], []
+        for k in range(lo, hi):
+            t = times_ns[k]
+            try:
+                out = self.feed(name, raws[k], lambda: t)
+            except Rejected:
+                continue
+            index.append(k)
+            stamps.append(out.stamp_ns)
+            att.append(out.attitude)
+            rpy.append(self.tracker.rpy)
+            vec.append(out.vector)
+        return Batch(np.array(index, dtype=np.int64), np.array(stamps, dtype=np.int64),
+                     np.array(att).reshape(-1, 4), np.array(rpy).reshape(-1, 3),
+                     np.array(vec).reshape(-1, 3) if name == 'vector' else None)
+
+    @staticmethod
+    def _join(pieces):
+        if len(pieces) == 1:
+            return pieces[0]
+        vector = None
+        if pieces[0].vector is not None:
+            vector = np.concatenate([p.vector for p in pieces])
+        return Batch(*(np.concatenate([getattr(p, f) for p in pieces])
+                       for f in ('index', 'stamps', 'attitude', 'rpy')), vector)
+
+    def _quaternion_run(self, name, raws, times_ns):
+        fits, stamps, q = conv.decode_quaternion_stamped_rows(raws)
+        plain = fits & self.tracker.accepts(q)
+        apply = (self.tracker.set_attitudes if name == 'orientation'
+                 else self.tracker.apply_increments)
+        stats = self.stats[name]
+        pieces = []
+        lo, n = 0, len(raws)
+        while lo < n:
+            hi = self._plain_until(name, plain, stamps, lo)
+            if hi > lo:
+                attitude, rpy = apply(q[lo:hi])
+                stats.received += hi - lo
+                stats.accepted += hi - lo
+                nonzero = stamps[lo:hi][stamps[lo:hi] != 0]
+                if len(nonzero):
+                    self._last_stamp[name] = int(nonzero[-1])
+                pieces.append(Batch(np.arange(lo, hi), stamps[lo:hi], attitude, rpy))
+            if hi < n:
+                pieces.append(self._each(name, raws, times_ns, hi, hi + 1))
+            lo = hi + 1
+        return pieces or [self._each(name, raws, times_ns, 0, 0)]
+
+    def _plain_until(self, name, plain, stamps, lo):
+        """Return the first index >= lo that is not plain or would be out of stamp order."""
+        last = self._last_stamp.get(name)
+        floor = np.iinfo(np.int64).min if last is None else last
+        size, n = 64, len(plain)
+        while lo < n:
+            hi = min(n, lo + size)
+            s = stamps[lo:hi]
+            nonzero = s != 0
+            latest = np.maximum.accumulate(np.where(nonzero, s, floor))
+            before = np.empty_like(latest)
+            before[0] = floor
+            before[1:] = np.maximum(latest[:-1], floor)
+            bad = ~plain[lo:hi] | (nonzero & (s < before))
+            if bad.any():
+                return lo + int(np.argmax(bad))
+            floor = max(floor, int(latest[-1]))
+            lo, size = hi, size * 2
+        return n
+
     # -- internals -------------------------------------------------------------------
+
+    def _valid(self, q, what):
+        """
+        Return q unchanged once the tracker would accept it (else raise as it would).
+
+        The tracker then normalizes q itself: once, as the batch path does.
+        """
+        self.tracker.unit_quaternion(q, what)
+        return q
 
     def _matrix(self, data, dims, data_offset):
         values = np.asarray(data, dtype=np.float64)

@@ -84,17 +84,23 @@ def _continuous(c, previous=None, scale=None):
     """
     n = len(c[0])
     w, x, y, z = c
-    flips = np.empty(n, dtype=np.int8)
+    # The rule of AttitudeTracker, row by row: row k is negated when its dot with the
+    # output before it is negative. With d_k = dot(row k, row k-1) as given, that output
+    # is row k-1 times its sign s_{k-1}, so s_k = -s_{k-1} if d_k < 0, s_{k-1} if
+    # d_k > 0, and +1 (the row as given) if d_k == 0; vectorized as parities of negative
+    # dots counted from the last zero dot.
+    dots = np.empty(n)
+    dots[1:] = w[1:] * w[:-1]
+    dots[1:] += x[1:] * x[:-1]
+    dots[1:] += y[1:] * y[:-1]
+    dots[1:] += z[1:] * z[:-1]
     if n:
-        flips[0] = previous is not None and (
-            w[0] * previous[0] + x[0] * previous[1] + y[0] * previous[2]
-            + z[0] * previous[3]) < 0.0
-    dots = w[1:] * w[:-1]
-    dots += x[1:] * x[:-1]
-    dots += y[1:] * y[:-1]
-    dots += z[1:] * z[:-1]
-    np.less(dots, 0.0, out=flips[1:])
-    sign = 1.0 - 2.0 * (np.cumsum(flips, dtype=np.int64) & 1)
+        dots[0] = (w[0] * previous[0] + x[0] * previous[1] + y[0] * previous[2]
+                   + z[0] * previous[3]) if previous is not None else 0.0
+    negatives = np.cumsum(dots < 0.0, dtype=np.int64)
+    restart = np.maximum.accumulate(np.where(dots == 0.0, np.arange(n), -1))
+    before = np.where(restart >= 0, negatives[np.maximum(restart, 0)], 0)
+    sign = 1.0 - 2.0 * ((negatives - before) & 1)
     if scale is not None:
         sign *= scale
     return tuple(v * sign for v in c)
@@ -248,10 +254,37 @@ def continuous_rpy(rpy, previous=None):
     rpy = as_vector(rpy, 'rpy')
     if rpy.ndim != 2:
         raise ValueError(f'rpy: expected shape (N, 3), got {rpy.shape}')
-    n = len(rpy)
+    state = None
+    if previous is not None:
+        state = (tuple(as_vector(previous, 'previous').tolist()), (0.0, 0.0, 0.0))
+    return rpy_chain(components(rpy), state)[0]
+
+
+def rpy_chain(first, state):
+    """
+    Continue a continuous RPY stream (the rule of continuous_rpy) from a chain state.
+
+    The state is the last row's chosen form as computed (roll, pitch, yaw in their
+    principal ranges, or the alternative form) and its whole turns per angle; the output
+    is ``form - 2 pi turns``. Every decision compares computed angles with computed
+    angles, never with an accumulated output, so a stream continued row by row
+    (AttitudeTracker) and one resolved in batches of any size decide alike.
+
+    Parameters
+    ----------
+    first : tuple of 3 ndarray
+        Shape (n,) each: roll, pitch, yaw as computed (``_kernels.rpy_angles``).
+    state : tuple or None
+        ``(form, turns)``, two triples of floats, of the row before; None at the start.
+
+    Returns
+    -------
+    (ndarray (n, 3), the state after the last row)
+
+    """
+    n = len(first[0])
     if n == 0:
-        return rpy.copy()
-    first = components(rpy)
+        return np.empty((0, 3)), state
     second = rpy_alternative(*first)
     forms = (first, second)
 
@@ -268,8 +301,8 @@ def continuous_rpy(rpy, previous=None):
     value = np.zeros(n, dtype=bool)
     flip = np.zeros(n, dtype=bool)
     constant[0] = True
-    if previous is not None:
-        ref = tuple(as_vector(previous, 'previous'))
+    if state is not None:
+        ref = state[0]
         value[0] = (rpy_distance(tuple(c[0] for c in second), ref, np.rint)
                     < rpy_distance(tuple(c[0] for c in first), ref, np.rint))
     constant[1:] = choose[0] == choose[1]
@@ -278,5 +311,45 @@ def continuous_rpy(rpy, previous=None):
     last = np.maximum.accumulate(np.where(constant, np.arange(n), 0))
     parity = np.cumsum(flip)
     use_second = value[last] ^ ((parity - parity[last]) & 1).astype(bool)
-    chosen = np.where(use_second[:, None], np.stack(second, axis=-1), rpy)
-    return unwrap(chosen, previous)
+    chosen = np.where(use_second[:, None], np.stack(second, axis=-1),
+                      np.stack(first, axis=-1))
+    steps = np.empty_like(chosen)
+    steps[1:] = chosen[1:] - chosen[:-1]
+    if state is None:
+        steps[0] = 0.0
+    else:
+        steps[0] = chosen[0] - np.array(state[0])
+    turns = np.cumsum(np.rint(steps / TWO_PI), axis=0)
+    if state is not None:
+        turns += np.array(state[1])
+    out = chosen - TWO_PI * turns
+    return out, (tuple(chosen[-1].tolist()), tuple(turns[-1].tolist()))
+
+
+def rpy_chain_step(first, state):
+    """
+    Continue a continuous RPY stream by one row: rpy_chain for Python floats.
+
+    The same operations in the same order as rpy_chain, so both give the same result.
+
+    Parameters
+    ----------
+    first : tuple of 3 float
+        Roll, pitch, yaw as computed.
+    state : tuple or None
+        As rpy_chain.
+
+    Returns
+    -------
+    (tuple of 3 float, the new state)
+
+    """
+    if state is None:
+        return tuple(first), (tuple(first), (0.0, 0.0, 0.0))
+    ref, turns = state
+    second = rpy_alternative(*first)
+    chosen = (second if rpy_distance(second, ref, round) < rpy_distance(first, ref, round)
+              else first)
+    turns = tuple(t + round((c - r) / TWO_PI) for c, r, t in zip(chosen, ref, turns))
+    return (tuple(c - TWO_PI * t for c, t in zip(chosen, turns)),
+            (tuple(chosen), tuple(float(t) for t in turns)))

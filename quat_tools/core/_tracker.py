@@ -9,11 +9,11 @@ import math
 
 import numpy as np
 
-from ._convert import from_matrix, to_rpy
+from ._algebra import as_quaternion, components
+from ._convert import from_matrix
 from ._errors import InvalidInputError, InvalidQuaternionError
 from ._kernels import euler_parameters, hamilton, rotate_vector, rotation_matrix, rpy_angles
-from ._streams import (continuous_rpy, IDENTITY, rpy_alternative, rpy_distance,
-                       wrap_difference)
+from ._streams import _continuous, compose, IDENTITY, rpy_chain, rpy_chain_step
 
 _FLUSH = 4096  # pending RPY samples resolved in one vectorized step at the most
 
@@ -33,19 +33,68 @@ def _floats(value, size, what, error):
     return out
 
 
-def _unit(q, what, tol):
-    """Validate and normalize an input quaternion; a tuple of 4 floats."""
-    w, x, y, z = _floats(q, 4, what, InvalidQuaternionError)
-    n = math.hypot(w, x, y, z)
+# Within this range of |q|^2 the norm is sqrt(w^2 + x^2 + y^2 + z^2), the same operations
+# in the per-sample and the batch paths (so both normalize bit for bit alike); outside it,
+# where the squares would overflow or lose digits, the per-sample path uses math.hypot.
+_SQUARES = (1e-200, 1e200)
+
+
+def _norm_check(n, what, q, tol):
+    """Raise InvalidQuaternionError unless the norm n of q is usable under tol."""
     if not (0.0 < n < math.inf):
         kind = 'zero' if n == 0.0 else 'non-finite'
-        raise InvalidQuaternionError(f'{what} is a {kind} quaternion: {[w, x, y, z]}',
+        raise InvalidQuaternionError(f'{what} is a {kind} quaternion: {list(q)}',
                                      'zero_norm' if n == 0.0 else 'non_finite')
     if tol is not None and abs(n - 1.0) > tol:
         raise InvalidQuaternionError(
             f'{what} has norm {n:.6g}, off unit by more than the tolerance {tol:g}',
             'norm_out_of_tolerance')
+
+
+def _unit(q, what, tol):
+    """Validate and normalize an input quaternion; a tuple of 4 floats."""
+    w, x, y, z = _floats(q, 4, what, InvalidQuaternionError)
+    n2 = w * w + x * x + y * y + z * z
+    n = math.sqrt(n2) if _SQUARES[0] < n2 < _SQUARES[1] else math.hypot(w, x, y, z)
+    _norm_check(n, what, (w, x, y, z), tol)
     return (w / n, x / n, y / n, z / n)
+
+
+def _row_norms(qs, what):
+    """Return (components, norms) of rows of quaternions, each norm as _unit computes it."""
+    qs = as_quaternion(qs, what)
+    if qs.ndim != 2:
+        raise InvalidQuaternionError(f'{what}: expected shape (N, 4), got {qs.shape}',
+                                     'wrong_shape')
+    c = components(qs)
+    w, x, y, z = c
+    n2 = w * w + x * x + y * y + z * z
+    plain = (n2 > _SQUARES[0]) & (n2 < _SQUARES[1])
+    n = np.sqrt(n2, out=n2)
+    if not plain.all():
+        n[~plain] = [math.hypot(*row) for row in qs[~plain].tolist()]
+    return c, n
+
+
+def _acceptable(n, tol):
+    good = (n > 0.0) & (n < math.inf)
+    if tol is not None:
+        good &= np.abs(n - 1.0) <= tol
+    return good
+
+
+def _unit_rows(qs, what, tol):
+    """
+    Validate and normalize rows of quaternions as _unit does each; components (4 arrays).
+
+    Raises InvalidQuaternionError for the first bad row (its index in the message).
+    """
+    (w, x, y, z), n = _row_norms(qs, what)
+    good = _acceptable(n, tol)
+    if not good.all():
+        k = int(np.argmin(good))
+        _norm_check(float(n[k]), f'{what} row {k}', [w[k], x[k], y[k], z[k]], tol)
+    return w / n, x / n, y / n, z / n
 
 
 def _scalar_where(cond, a, b):
@@ -135,12 +184,7 @@ class AttitudeTracker:
 
         Every output since the last reset counts, whether rpy was read in between or not.
         """
-        pending = self._pending
-        if len(pending) == 1:
-            self._rpy = self._rpy_step(pending[0])
-        elif pending:
-            self._flush()
-        pending.clear()
+        self._settle()
         return np.array(self._rpy)
 
     def reset(self, q=None):
@@ -152,6 +196,7 @@ class AttitudeTracker:
         start = self._initial if q is None else _unit(q, 'reset attitude', None)
         self._q = start
         self._rpy = None
+        self._rpy_state = None        # see core.rpy_chain
         self._pending = [start]
         return np.array(start)
 
@@ -170,6 +215,51 @@ class AttitudeTracker:
     def apply_increment(self, dq):
         """Compose an incremental rotation dq, shape (4,), in the increment frame."""
         return self._compose(_unit(dq, 'increment', self._norm_tolerance))
+
+    def set_attitudes(self, qs):
+        """
+        Apply set_attitude to each row of qs in turn, vectorized; return the new outputs.
+
+        The attitudes are those set_attitude would give row by row, bit for bit
+        (normalization and signs are the same operations); the RPY stream is the same
+        continuous rule (``continuous_rpy``), vectorized. All rows are validated first: a
+        bad row raises InvalidQuaternionError (naming the row) and nothing changes.
+
+        Parameters
+        ----------
+        qs : array_like
+            Shape (N, 4), scalar-first (w, x, y, z).
+
+        Returns
+        -------
+        (attitudes, rpy): ndarray (N, 4) unit and sign-continuous with the previous output,
+        and ndarray (N, 3), their continuous multi-turn roll, pitch, yaw
+
+        """
+        return self._emit_rows(_continuous(_unit_rows(qs, 'attitude', self._norm_tolerance),
+                                           self._q))
+
+    def apply_increments(self, dqs):
+        """
+        Apply apply_increment to each row of dqs in turn, vectorized; return the outputs.
+
+        Composition is ``core.compose`` (a prefix product normalized once at the end)
+        where apply_increment normalizes after every step, so the two agree to rounding
+        (about 1e-16 per step), not bit for bit. Validation as in set_attitudes.
+
+        Parameters
+        ----------
+        dqs : array_like
+            Shape (N, 4), scalar-first (w, x, y, z), in the increment frame.
+
+        Returns
+        -------
+        (attitudes, rpy) as set_attitudes
+
+        """
+        unit = np.stack(_unit_rows(dqs, 'increment', self._norm_tolerance), axis=-1)
+        out = compose(unit, self._q, self.increment_frame)
+        return self._emit_rows(components(out))
 
     def integrate_angular_velocity(self, omega, dt):
         """
@@ -217,6 +307,14 @@ class AttitudeTracker:
         """
         return _unit(q, what, self._norm_tolerance)
 
+    def accepts(self, qs):
+        """
+        Return which rows of qs (N, 4) unit_quaternion would accept: a bool array (N,).
+
+        The same test (norm and tolerance), as arrays; nothing changes.
+        """
+        return _acceptable(_row_norms(qs, 'quaternion')[1], self._norm_tolerance)
+
     # -- internals -----------------------------------------------------------------------
 
     def _compose(self, dq):
@@ -236,17 +334,30 @@ class AttitudeTracker:
             pending.clear()
         return np.array(q)
 
-    def _rpy_step(self, q):
-        """Continuous RPY of one new sample: the same rule as core.continuous_rpy."""
-        first = _scalar_rpy(q)
-        prev = self._rpy
-        if prev is None:
-            return first
-        second = rpy_alternative(*first)
-        if rpy_distance(second, prev, round) < rpy_distance(first, prev, round):
-            first = second
-        return tuple(p + wrap_difference(a, p, round) for a, p in zip(first, prev))
+    def _emit_rows(self, c):
+        """Make the sign-continuous components c the latest outputs; (attitudes, rpy)."""
+        attitudes = np.stack(c, axis=-1)
+        if not len(attitudes):
+            return attitudes, np.empty((0, 3))
+        self._settle()
+        rpy, self._rpy_state = rpy_chain(rpy_angles(c, np.arctan2, np.hypot, np.where),
+                                         self._rpy_state)
+        self._q = tuple(attitudes[-1].tolist())
+        self._rpy = tuple(rpy[-1].tolist())
+        return attitudes, rpy
+
+    def _settle(self):
+        """Resolve the RPY of the outputs not yet resolved (pending)."""
+        pending = self._pending
+        if len(pending) == 1:
+            self._rpy, self._rpy_state = rpy_chain_step(_scalar_rpy(pending[0]),
+                                                        self._rpy_state)
+        elif pending:
+            self._flush()
+        pending.clear()
 
     def _flush(self):
-        angles = to_rpy(np.array(self._pending))
-        self._rpy = tuple(continuous_rpy(angles, previous=self._rpy)[-1].tolist())
+        c = components(np.array(self._pending))
+        rpy, self._rpy_state = rpy_chain(rpy_angles(c, np.arctan2, np.hypot, np.where),
+                                         self._rpy_state)
+        self._rpy = tuple(rpy[-1].tolist())
