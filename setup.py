@@ -27,6 +27,7 @@ TEST_TOOLS = [
     'flake8-quotes',
     'pydocstyle',
     'colcon-common-extensions',
+    'mcap',          # an independent MCAP reader, to check the bags attitude_tool writes
 ]
 
 setup(

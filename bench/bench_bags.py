@@ -1,11 +1,12 @@
 """
 Benchmark of ``attitude_tool process`` against rosbags reading the same bag, in one run.
 
-A bag of N QuaternionStamped messages on /orientation (random signs, a multi-turn
-tumble) is written once with rosbags; then, side by side on that bag: the baseline, rosbags
-alone reading and deserializing every message, and ``bags.process`` end to end (read,
-the node's rules, write /attitude, /rpy, /attitude_matrix). Reported in messages per second
-and as the ratio process / baseline (goal: at least 0.8). Run with ``make bench``.
+For each storage (sqlite3, MCAP), a bag of N QuaternionStamped messages on /orientation
+(random signs, a multi-turn tumble) is written once with rosbags; then, side by side on
+that bag, alternating, best of --repeat runs each: the baseline, rosbags alone reading and
+deserializing every message, and ``bags.process`` end to end (read, the node's rules,
+write /attitude, /rpy, /attitude_matrix to a new bag). Reported in messages per second and
+as the ratio process / baseline (goal: at least 0.8). Run with ``make bench``.
 """
 
 import argparse
@@ -51,29 +52,39 @@ def read_only(path):
 
 
 def main(argv=None):
-    """Write the bag, run both, print messages per second and the ratio."""
+    """Write the bags, run both sides, print messages per second and the ratios."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
     parser.add_argument('-n', type=int, default=10**6, help='messages (default 1e6)')
-    parser.add_argument('--storage', choices=bags.STORAGES, default='sqlite3')
+    parser.add_argument('--storage', choices=(*bags.STORAGES, 'both'), default='both')
+    parser.add_argument('--repeat', type=int, default=3, help='runs of each side (best)')
     args = parser.parse_args(argv)
+    storages = bags.STORAGES if args.storage == 'both' else (args.storage,)
     work = Path(tempfile.mkdtemp(prefix='quat_tools_bench_'))
     try:
-        bag = work / 'in'
-        start = time.perf_counter()
-        write_input(bag, args.n, args.storage)
-        print(f'wrote a bag of {args.n} orientation messages ({args.storage}) in '
-              f'{time.perf_counter() - start:.1f} s')
-        start = time.perf_counter()
-        count = read_only(bag)
-        t_read = time.perf_counter() - start
-        start = time.perf_counter()
-        summary = bags.process(bag, work / 'out')
-        t_proc = time.perf_counter() - start
-        assert count == args.n == sum(summary.read.values())
-        print(f'rosbags read + deserialize only: {count / t_read:10.0f} msg/s ({t_read:.1f} s)')
-        print(f'attitude_tool process (3 outputs per input): {count / t_proc:10.0f} msg/s '
-              f'({t_proc:.1f} s)')
-        print(f'ratio process / read-only: {t_read / t_proc:.2f} (goal >= 0.8)')
+        for storage in storages:
+            bag = work / f'in_{storage}'
+            start = time.perf_counter()
+            write_input(bag, args.n, storage)
+            print(f'{storage}: wrote a bag of {args.n} orientation messages in '
+                  f'{time.perf_counter() - start:.1f} s')
+            t_read = t_proc = float('inf')
+            for k in range(args.repeat):
+                start = time.perf_counter()
+                count = read_only(bag)
+                t_read = min(t_read, time.perf_counter() - start)
+                out = work / f'out_{storage}_{k}'
+                start = time.perf_counter()
+                summary = bags.process(bag, out)
+                t_proc = min(t_proc, time.perf_counter() - start)
+                assert count == args.n == sum(summary.read.values())
+                assert sum(summary.written.values()) == 3 * args.n
+                shutil.rmtree(out)
+            print(f'{storage}: rosbags read + deserialize only: {count / t_read:10.0f} msg/s '
+                  f'({t_read:.2f} s)')
+            print(f'{storage}: attitude_tool process (3 outputs per input): '
+                  f'{count / t_proc:10.0f} msg/s ({t_proc:.2f} s)')
+            print(f'{storage}: ratio process / read-only: {t_read / t_proc:.2f} '
+                  '(goal >= 0.8)')
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

@@ -10,6 +10,7 @@ Nothing here imports rclpy.
 
 from collections import Counter
 from dataclasses import dataclass, field
+from itertools import islice
 import os
 from pathlib import Path
 import shutil
@@ -18,8 +19,9 @@ import struct
 
 import numpy as np
 
-from . import conversions as conv
-from .engine import AttitudeEngine, INPUTS, Rejected, Settings
+from . import conversions as conv, core
+from .bag_writer import BagWriter
+from .engine import AttitudeEngine, INPUTS, Settings
 
 # The node's input names, their default topics in a bag, and their message types.
 INPUT_TYPES = {
@@ -164,27 +166,40 @@ def make_settings(parameters):
             bool(parameters.get('publish_matrix', True)))
 
 
-def run(reader, topics, engine, on_output, progress=None):
+_READ_BLOCK = 32768     # messages taken from the reader at a time
+
+
+def run(reader, topics, engine, on_batch, progress=None):
     """
     Feed every message of the mapped input topics, in bag order, to the engine.
 
-    on_output(output, bag_ns) is called for each accepted message; returns a Summary.
+    Consecutive messages of one input go to ``AttitudeEngine.feed_many`` together (the
+    same outcome as feeding them one by one); on_batch(name, batch, bag_ns) is called
+    for each such run, with the run's bag times (ndarray int64). Returns a Summary.
     """
     chosen = input_connections(reader, topics)
     summary = Summary()
-    names = {topic: name for name, topic in topics.items()}
-    feed = engine.feed
+    by_topic = {topic: name for name, topic in topics.items()}
+    names = {conn.id: by_topic[conn.topic] for conn in chosen}
+    topic_of = {conn.id: conn.topic for conn in chosen}
+    stream = reader.messages(connections=chosen)
     try:
-        for conn, bag_ns, raw in reader.messages(connections=chosen):
-            summary.read[conn.topic] += 1
-            try:
-                out = feed(names[conn.topic], raw, lambda: bag_ns)
-            except Rejected:
-                pass
-            else:
-                on_output(out, bag_ns)
+        while True:
+            block = list(islice(stream, _READ_BLOCK))
+            if not block:
+                break
+            conns, times, raws = zip(*block)
+            ids = np.fromiter((c.id for c in conns), dtype=np.int64, count=len(conns))
+            times = np.fromiter(times, dtype=np.int64, count=len(conns))
+            cuts = np.flatnonzero(ids[1:] != ids[:-1]) + 1
+            for lo, hi in zip([0, *cuts.tolist()], [*cuts.tolist(), len(block)]):
+                cid = int(ids[lo])
+                summary.read[topic_of[cid]] += hi - lo
+                bag_ns = times[lo:hi]
+                batch = engine.feed_many(names[cid], raws[lo:hi], bag_ns.tolist())
+                on_batch(names[cid], batch, bag_ns)
             if progress is not None:
-                progress.update(1)
+                progress.update(len(block))
     except CORRUPT as exc:
         raise BagError(f'{reader.path}: corrupt or truncated bag ({_reason(exc)})') from None
     except Exception as exc:
@@ -248,30 +263,37 @@ def process(in_path, out_path, *, topics=None, parameters=None, storage=None, fo
         with Writer(partial, version=9, storage_plugin=plugin) as writer:
             conns = {name: writer.add_connection(OUTPUT_TOPICS[name], msgtype, typestore=store)
                      for name, msgtype in OUTPUT_TYPES.items()}
+            sink = BagWriter(writer, conns)
             written = Counter()
-            engine = AttitudeEngine(settings)
+            frame = settings.base_frame
+            attitude_outputs = ['attitude'] + ['rpy'] * publish_rpy + (
+                ['attitude_matrix'] * publish_matrix)
 
-            def write(name, raw, bag_ns):
-                writer.write(conns[name], bag_ns, raw)
-                written[OUTPUT_TOPICS[name]] += 1
-
-            def on_output(out, bag_ns):
-                # the same serialized messages attitude_node publishes
-                frame = engine.settings.base_frame
-                if out.vector is not None:
-                    write('vector_rotated', conv.encode_vector3_stamped(
-                        out.stamp_ns, frame, out.vector), bag_ns)
+            def on_batch(name, batch, bag_ns):
+                # the same serialized messages attitude_node publishes, in its order
+                if not len(batch.index):
                     return
-                write('attitude', conv.encode_quaternion_stamped(
-                    out.stamp_ns, frame, out.attitude), bag_ns)
-                if publish_rpy:
-                    write('rpy', conv.encode_vector3_stamped(out.stamp_ns, frame, engine.rpy),
-                          bag_ns)
-                if publish_matrix:
-                    write('attitude_matrix', conv.encode_matrix_3x3(engine.matrix_entries),
-                          bag_ns)
+                at = bag_ns[batch.index]
+                if batch.vector is not None:
+                    outputs = ['vector_rotated']
+                    parts = [conv.encode_vector3_stamped_rows(batch.stamps, frame,
+                                                              batch.vector)]
+                else:
+                    outputs = attitude_outputs
+                    parts = [conv.encode_quaternion_stamped_rows(batch.stamps, frame,
+                                                                 batch.attitude)]
+                    if publish_rpy:
+                        parts.append(conv.encode_vector3_stamped_rows(batch.stamps, frame,
+                                                                      batch.rpy))
+                    if publish_matrix:
+                        m = core.to_matrix(batch.attitude, assume_unit=True)
+                        parts.append(conv.encode_matrix_3x3_rows(m.reshape(-1, 9)))
+                sink.add(outputs, at, parts)
+                for output in outputs:
+                    written[OUTPUT_TOPICS[output]] += len(at)
 
-            summary = run(reader, topics, engine, on_output, bar)
+            summary = run(reader, topics, AttitudeEngine(settings), on_batch, bar)
+            sink.flush()
             summary.written = written
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)
@@ -315,14 +337,14 @@ def attitude_stream(in_path, topics=None, parameters=None):
     recorded = {}
     t0 = reader.start_time
 
-    def on_output(out, bag_ns):
-        if out.vector is None:
-            times.append((bag_ns - t0) * 1e-9)
-            att.append(out.attitude)
-            rpy.append(engine.rpy)
+    def on_batch(name, batch, bag_ns):
+        if batch.vector is None:
+            times.append((bag_ns[batch.index] - t0) * 1e-9)
+            att.append(batch.attitude)
+            rpy.append(batch.rpy)
 
     try:
-        summary = run(reader, topics, engine, on_output)
+        summary = run(reader, topics, engine, on_batch)
         decoders = {topics['orientation']: conv.decode_quaternion_stamped,
                     topics['imu']: conv.decode_imu}
         absolute = [c for c in reader.connections if c.topic in decoders]
@@ -340,6 +362,7 @@ def attitude_stream(in_path, topics=None, parameters=None):
         't0': t0, 'summary': summary,
         'inputs': {k: (np.array(v[0]), np.array(v[1], dtype=float).reshape(-1, 4))
                    for k, v in recorded.items()},
-        'times_s': np.array(times), 'attitude': np.array(att).reshape(-1, 4),
-        'rpy': np.array(rpy).reshape(-1, 3),
+        'times_s': np.concatenate(times) if times else np.empty(0),
+        'attitude': np.concatenate(att) if att else np.empty((0, 4)),
+        'rpy': np.concatenate(rpy) if rpy else np.empty((0, 3)),
     }

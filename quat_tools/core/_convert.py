@@ -6,7 +6,8 @@ MATH 2.6.2 (R(q) and its inverse), 2.6.3 (vector rotation) and 2.6.4 (Euler para
 
 import numpy as np
 
-from ._algebra import _BLOCK, _where_text, as_array, canonical, components, normalize
+from ._algebra import (_BLOCK, _where_text, as_array, as_quaternion, canonical, components,
+                       normalize)
 from ._errors import InvalidInputError, InvalidRotationError
 from ._kernels import euler_parameters, hamilton, rotate_vector, rotation_matrix, rpy_angles
 
@@ -21,7 +22,7 @@ def as_vector(v, name='vector'):
     return as_array(v, (3,), name, InvalidInputError)
 
 
-def to_matrix(q):
+def to_matrix(q, assume_unit=False):
     """
     Return the rotation matrix R(q) of MATH 2.6.2 (normalizes q first).
 
@@ -31,13 +32,16 @@ def to_matrix(q):
     ----------
     q : array_like
         Shape (..., 4), scalar-first (w, x, y, z); nonzero and finite.
+    assume_unit : bool
+        Skip the normalization: q is unit already (a stream's output). The entries are
+        then those AttitudeTracker.matrix gives for the same q, bit for bit.
 
     Returns
     -------
     ndarray, shape (..., 3, 3), with ``A_P = R B_P`` (R is the attitude of {B} in {A})
 
     """
-    c = components(normalize(q))
+    c = components(as_quaternion(q) if assume_unit else normalize(q))
     out = np.empty(c[0].shape + (9,))
     for i, entry in enumerate(rotation_matrix(c)):
         out[..., i] = entry

@@ -68,7 +68,8 @@ def _row_norms(qs, what):
                                      'wrong_shape')
     c = components(qs)
     w, x, y, z = c
-    n2 = w * w + x * x + y * y + z * z
+    with np.errstate(over='ignore', under='ignore', invalid='ignore'):
+        n2 = w * w + x * x + y * y + z * z
     plain = (n2 > _SQUARES[0]) & (n2 < _SQUARES[1])
     n = np.sqrt(n2, out=n2)
     if not plain.all():

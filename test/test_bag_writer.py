@@ -1,0 +1,163 @@
+"""Bulk bag writing and the batch process, against rosbags' own writer and the node's rules."""
+
+from bag_factory import quaternion, SEC, tumble_records, write_bag
+from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
+import numpy as np
+import pytest
+from quat_tools import bag_writer, bags, conversions as conv
+from quat_tools.engine import AttitudeEngine, Rejected, Settings
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+
+STORAGES = ['sqlite3', 'mcap']
+
+
+def contents(path):
+    """Return every message of a bag as (topic, bag_ns, bytes) in read order, and metadata."""
+    with Reader(path) as reader:
+        messages = [(c.topic, t, bytes(raw)) for c, t, raw in reader.messages()]
+        meta = (sorted((c.topic, c.msgtype, c.msgcount) for c in reader.connections),
+                reader.start_time, reader.duration, reader.message_count)
+    return messages, meta
+
+
+def mcap_contents(path):
+    """Read an MCAP bag with the independent mcap library (indexes, then a linear scan)."""
+    (file,) = path.glob('*.mcap')
+    with open(file, 'rb') as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        indexed = [(ch.topic, m.log_time, m.data) for _, ch, m in
+                   reader.iter_messages(log_time_order=False)]
+    with open(file, 'rb') as f:
+        kinds = [type(r).__name__ for r in StreamReader(f, validate_crcs=True).records]
+    return summary, indexed, kinds
+
+
+def open_writer(path, storage):
+    plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+    writer = Writer(path, version=9, storage_plugin=plugin)
+    writer.open()
+    conns = {name: writer.add_connection(bags.OUTPUT_TOPICS[name], msgtype,
+                                         typestore=bags.typestore())
+             for name, msgtype in bags.OUTPUT_TYPES.items()}
+    return writer, conns
+
+
+def groups(rng):
+    """Return calls of BagWriter.add: groups of three parts and single parts, of several sizes."""
+    calls = []
+    t = 5 * SEC
+    for n in (1, 7000, 3, 40000, 1, 2, 25000):
+        bag_ns = t + np.cumsum(rng.integers(0, 3, n)) * 1000     # repeated times too
+        t = int(bag_ns[-1]) + 1
+        q = rng.normal(size=(n, 4))
+        att = conv.encode_quaternion_stamped_rows(bag_ns, 'world', q)
+        if n % 2:
+            calls.append((['vector_rotated'], bag_ns,
+                          [conv.encode_vector3_stamped_rows(bag_ns, 'world', q[:, :3])]))
+        else:
+            calls.append((['attitude', 'rpy', 'attitude_matrix'], bag_ns, [
+                att, conv.encode_vector3_stamped_rows(bag_ns, 'world', q[:, 1:]),
+                conv.encode_matrix_3x3_rows(np.tile(q, 3)[:, :9])]))
+    return calls
+
+
+@pytest.mark.parametrize('storage', STORAGES)
+def test_the_bulk_paths_are_in_use_with_the_installed_rosbags(tmp_path, storage):
+    writer, _ = open_writer(tmp_path / 'b', storage)
+    try:
+        assert bag_writer.bulk_support(writer) == storage
+    finally:
+        writer.close()
+
+
+@pytest.mark.parametrize('storage', STORAGES)
+def test_bulk_writing_gives_the_bag_rosbags_writes_message_by_message(tmp_path, storage):
+    calls = groups(np.random.default_rng(0))
+    for name, bulk in (('bulk', True), ('plain', False)):
+        writer, conns = open_writer(tmp_path / name, storage)
+        sink = bag_writer.BagWriter(writer, conns, bulk=bulk)
+        assert (sink.kind is not None) == bulk
+        for call in calls:
+            sink.add(*call)
+        sink.flush()
+        writer.close()
+    bulk, plain = contents(tmp_path / 'bulk'), contents(tmp_path / 'plain')
+    assert len(bulk[0]) == sum(len(c[1]) * len(c[0]) for c in calls) > 150_000
+    assert bulk == plain                       # the same messages, order and metadata
+    if storage == 'mcap':
+        summary, indexed, kinds = mcap_contents(tmp_path / 'bulk')
+        ref_summary, ref_indexed, ref_kinds = mcap_contents(tmp_path / 'plain')
+        assert indexed == ref_indexed
+        assert summary.statistics == ref_summary.statistics
+        assert len(summary.chunk_indexes) > 5
+        assert kinds.count('Message') == len(bulk[0])
+        assert kinds[-1] == 'Footer'
+
+
+def reference_process(in_path, out_path, storage):
+    """Apply the node's rules message by message and write message by message."""
+    engine = AttitudeEngine(Settings())
+    writer, conns = open_writer(out_path, storage)
+    with Reader(in_path) as reader:
+        chosen = bags.input_connections(reader, bags.DEFAULT_INPUT_TOPICS)
+        name = {c.id: c.topic.lstrip('/') for c in chosen}
+        for conn, bag_ns, raw in reader.messages(connections=chosen):
+            try:
+                out = engine.feed(name[conn.id], raw, lambda: bag_ns)
+            except Rejected:
+                continue
+            if out.vector is not None:
+                writer.write(conns['vector_rotated'], bag_ns,
+                             conv.encode_vector3_stamped(out.stamp_ns, 'world', out.vector))
+                continue
+            writer.write(conns['attitude'], bag_ns,
+                         conv.encode_quaternion_stamped(out.stamp_ns, 'world', out.attitude))
+            writer.write(conns['rpy'], bag_ns,
+                         conv.encode_vector3_stamped(out.stamp_ns, 'world', engine.rpy))
+            writer.write(conns['attitude_matrix'], bag_ns,
+                         conv.encode_matrix_3x3(engine.matrix_entries))
+    writer.close()
+    return engine
+
+
+@pytest.mark.parametrize('storage', STORAGES)
+def test_process_gives_what_the_node_rules_give_message_by_message(tmp_path, storage):
+    records, _ = tumble_records()
+    rng = np.random.default_rng(7)
+    # a long run of orientations of random sign, with rejects and a stale stamp inside
+    t = 2000 * SEC
+    for k in range(3000):
+        q = rng.normal(size=4) if k % 97 else [0.0, 0.0, 0.0, 0.0]
+        stamp = t + k * 10**6 - (SEC // 2 if k % 541 == 0 else 0)
+        records.append(('/orientation', t + k * 10**6, quaternion(q / np.linalg.norm(q)
+                                                                  if k % 97 else q, stamp)))
+    bag = write_bag(tmp_path / 'in', records, storage=storage)
+    engine = reference_process(bag, tmp_path / 'ref', storage)
+    summary = bags.process(bag, tmp_path / 'out')
+    got, got_meta = contents(tmp_path / 'out')
+    ref, ref_meta = contents(tmp_path / 'ref')
+    assert got_meta == ref_meta
+    assert [m[:2] for m in got] == [m[:2] for m in ref]
+    for (topic, _, a), (_, _, b) in zip(got, ref):
+        if topic == '/rpy':
+            np.testing.assert_allclose(conv.decode_vector3_stamped(a)[2],
+                                       conv.decode_vector3_stamped(b)[2], rtol=0, atol=1e-12)
+        elif topic in ('/attitude', '/attitude_matrix'):
+            # increments compose as a prefix product in runs: equal to rounding
+            da = np.frombuffer(a[-72:] if topic == '/attitude_matrix' else a[-32:])
+            db = np.frombuffer(b[-72:] if topic == '/attitude_matrix' else b[-32:])
+            assert a[:-72] == b[:-72] if topic == '/attitude_matrix' else a[:-32] == b[:-32]
+            np.testing.assert_allclose(da, db, rtol=0, atol=1e-13)
+        else:
+            assert a == b
+    orientation_outputs = [(a, b) for (topic, t, a), (_, _, b) in zip(got, ref)
+                           if topic == '/attitude' and t >= 2000 * SEC]
+    assert len(orientation_outputs) > 2900
+    assert all(a == b for a, b in orientation_outputs)      # orientations: bit for bit
+    rejected = {topic: dict(reasons) for topic, reasons in summary.rejected.items()}
+    assert rejected == {f'/{name}': dict(stats.by_reason)
+                        for name, stats in engine.stats.items() if stats.by_reason}
+    assert rejected['/orientation']['stale'] == 5
+    assert summary.time_jumps == engine.time_jumps == 1

@@ -1,0 +1,235 @@
+"""The batch paths give the per-message answer: tracker, CDR rows, engine.feed_many."""
+
+import numpy as np
+import pytest
+from quat_tools import conversions as conv, core
+from quat_tools.engine import AttitudeEngine, Rejected, Settings
+
+SEC = 10**9
+
+
+def random_unit(rng, n):
+    q = rng.normal(size=(n, 4))
+    return q / np.linalg.norm(q, axis=1)[:, None]
+
+
+def hostile_stream(rng, n):
+    """Quaternions of random sign with exact 180 degree steps and exact zero dots."""
+    q = random_unit(rng, n) * (1 + rng.uniform(-0.004, 0.004, size=(n, 1)))
+    q[10:14] = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, -1, 0], [0, 0, 1, 0]]
+    q[20:23] = [[0.5, 0.5, 0.5, 0.5], [-0.5, 0.5, -0.5, 0.5], [0.5, -0.5, -0.5, 0.5]]
+    return q
+
+
+def test_set_attitudes_is_set_attitude_row_by_row_bit_for_bit():
+    rng = np.random.default_rng(1)
+    q = hostile_stream(rng, 3000)
+    one, many = core.AttitudeTracker(norm_tolerance=0.01), core.AttitudeTracker(
+        norm_tolerance=0.01)
+    expected, expected_rpy = [], []
+    for row in q:
+        expected.append(one.set_attitude(row))
+        expected_rpy.append(one.rpy)          # read at every step, as the node does
+    att1, rpy1 = many.set_attitudes(q[:1234])
+    att2, rpy2 = many.set_attitudes(q[1234:])
+    np.testing.assert_array_equal(np.concatenate([att1, att2]), expected)
+    np.testing.assert_allclose(np.concatenate([rpy1, rpy2]), expected_rpy, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(many.attitude, one.attitude)
+    # the RPY decisions do not depend on how the stream is cut into batches
+    whole = core.AttitudeTracker(norm_tolerance=0.01).set_attitudes(q)[1]
+    np.testing.assert_array_equal(np.concatenate([rpy1, rpy2]), whole)
+
+
+def test_the_rpy_chain_decides_ties_alike_row_by_row_and_in_batches():
+    # exact half-turn steps about x: each step is a tie between +pi and -pi
+    q = np.tile([[1.0, 0, 0, 0], [0, 1.0, 0, 0]], (50, 1))
+    one = core.AttitudeTracker()
+    stepwise = []
+    for row in q:
+        one.set_attitude(row)
+        stepwise.append(one.rpy)
+    batch = core.AttitudeTracker().set_attitudes(q)[1]
+    np.testing.assert_array_equal(batch, stepwise)
+
+
+def test_set_attitudes_validates_every_row_first():
+    tracker = core.AttitudeTracker(norm_tolerance=0.01)
+    tracker.set_attitude([0, 1, 0, 0])
+    with pytest.raises(core.InvalidQuaternionError, match='row 1') as err:
+        tracker.set_attitudes([[1, 0, 0, 0], [2, 0, 0, 0]])
+    assert err.value.reason == 'norm_out_of_tolerance'
+    with pytest.raises(core.InvalidQuaternionError) as err:
+        tracker.set_attitudes([[1, 0, 0, 0], [np.nan, 0, 0, 0]])
+    assert err.value.reason == 'non_finite'
+    np.testing.assert_array_equal(tracker.attitude, [0, 1, 0, 0])
+    att, rpy = tracker.set_attitudes(np.empty((0, 4)))
+    assert att.shape == (0, 4) and rpy.shape == (0, 3)
+
+
+def test_accepts_is_unit_quaternion_as_an_array():
+    rng = np.random.default_rng(2)
+    q = random_unit(rng, 400) * rng.choice([0.0, 0.99, 0.995, 1.0, 1.01, 1.0100001, 1e250,
+                                            1e-250], size=(400, 1))
+    q[5, 2] = np.inf
+    tracker = core.AttitudeTracker(norm_tolerance=0.01)
+    expected = []
+    for row in q:
+        try:
+            tracker.unit_quaternion(row)
+            expected.append(True)
+        except core.InvalidQuaternionError:
+            expected.append(False)
+    np.testing.assert_array_equal(tracker.accepts(q), expected)
+    assert 0 < sum(expected) < len(expected)
+
+
+@pytest.mark.parametrize('frame', ['body', 'base'])
+def test_apply_increments_is_apply_increment_to_rounding(frame):
+    rng = np.random.default_rng(3)
+    d = core.from_axis_angle(rng.normal(size=(5000, 3)), rng.uniform(0, 0.3, 5000))
+    d *= rng.choice([-1.0, 1.0], size=(5000, 1))
+    one, many = core.AttitudeTracker(frame), core.AttitudeTracker(frame)
+    one.set_attitude([0.5, 0.5, 0.5, 0.5])
+    many.set_attitude([0.5, 0.5, 0.5, 0.5])
+    expected = np.array([one.apply_increment(row) for row in d])
+    att, rpy = many.apply_increments(d)
+    np.testing.assert_allclose(att, expected, rtol=0, atol=1e-13)
+    assert np.all(np.einsum('ij,ij->i', att[1:], att[:-1]) > 0)
+    np.testing.assert_allclose(rpy[-1], one.rpy, rtol=0, atol=1e-12)
+
+
+def test_make_continuous_keeps_a_row_after_a_zero_dot_as_the_tracker_does():
+    q = np.array([[1.0, 0, 0, 0], [-1.0, 0, 0, 0], [0, 1.0, 0, 0], [0, -1.0, 0, 0]])
+    tracker = core.AttitudeTracker()
+    expected = [tracker.set_attitude(row) for row in q]
+    np.testing.assert_array_equal(core.make_continuous(q), expected)
+    np.testing.assert_array_equal(expected[2], [0, 1, 0, 0])   # as given after dot 0
+
+
+# -- CDR rows ---------------------------------------------------------------------------
+
+def test_quaternion_rows_decode_exactly_what_the_message_decoder_does():
+    rng = np.random.default_rng(4)
+    q = rng.normal(size=(300, 4))
+    stamps = rng.integers(-2**31 * SEC, 2**31 * SEC, 300)
+    raws = [conv.encode_quaternion_stamped(int(s), 'imu_link', r) for s, r in zip(stamps, q)]
+    # a big-endian copy of record 3 (another layout), another frame, bad bytes
+    x, y, z, w = q[3][[1, 2, 3, 0]]
+    sec, nsec = divmod(int(stamps[3]), SEC)
+    text = b'imu_link\x00'
+    raws[3] = b'\x00\x00\x00\x00' + np.array([sec], '>i4').tobytes() + np.array(
+        [nsec, len(text)], '>u4').tobytes() + text + b'\x00' * 3 + np.array(
+        [x, y, z, w], '>f8').tobytes()
+    raws[4] = conv.encode_quaternion_stamped(5, 'other', q[4])
+    raws[5] = raws[5][:20]
+    raws[6] = raws[6][:16] + b'\xff' + raws[6][17:]           # not UTF-8
+    raws[7] = raws[7][:19] + b'\x00' + raws[7][20:]           # a NUL inside the text
+    fits, got_stamps, got_q = conv.decode_quaternion_stamped_rows(raws)
+    assert list(np.flatnonzero(~fits)) == [3, 4, 5, 6, 7]
+    for k in np.flatnonzero(fits):
+        stamp, _, expected = conv.decode_quaternion_stamped(raws[k])
+        assert got_stamps[k] == stamp
+        assert tuple(got_q[k]) == expected
+    assert conv.decode_quaternion_stamped(raws[3])[2] == (w, x, y, z)   # valid, just other
+
+
+def test_rows_encode_exactly_what_the_message_encoders_do():
+    rng = np.random.default_rng(5)
+    v = rng.normal(size=(200, 9))
+    stamps = rng.integers(-2**31 * SEC, 2**31 * SEC, 200)
+    for frame in ('', 'world', 'odom_frame_0'):
+        rows = conv.encode_quaternion_stamped_rows(stamps, frame, v[:, :4])
+        assert [r.tobytes() for r in rows] == [
+            conv.encode_quaternion_stamped(int(s), frame, q) for s, q in zip(stamps, v[:, :4])]
+        rows = conv.encode_vector3_stamped_rows(stamps, frame, v[:, :3])
+        assert [r.tobytes() for r in rows] == [
+            conv.encode_vector3_stamped(int(s), frame, x) for s, x in zip(stamps, v[:, :3])]
+    rows = conv.encode_matrix_3x3_rows(v)
+    assert [r.tobytes() for r in rows] == [conv.encode_matrix_3x3(m.tolist()) for m in v]
+
+
+# -- AttitudeEngine.feed_many --------------------------------------------------------------
+
+def hostile_records(rng, name, n):
+    """Return serialized QuaternionStamped with every kind of trouble, and bag times."""
+    if name == 'orientation':
+        q = core.from_axis_angle([0.2, 0.5, 1.0], np.linspace(0, 60, n))
+        q *= rng.choice([-1.0, 1.0], size=(n, 1))
+    else:
+        q = core.from_axis_angle(rng.normal(size=(n, 3)), rng.uniform(0, 0.2, n))
+    stamps = SEC + np.arange(n) * 10**6
+    stamps[rng.integers(0, n, 20)] = 0
+    raws = [conv.encode_quaternion_stamped(int(s), 'imu', r) for s, r in zip(stamps, q)]
+    for i, k in enumerate(rng.choice(n, 42, replace=False)):
+        kind = i % 7
+        if kind == 0:
+            raws[k] = b'\x00\x01\x00\x00zz'                                   # undecodable
+        elif kind == 1:
+            raws[k] = conv.encode_quaternion_stamped(int(stamps[k]), 'imu', q[k] * 1.5)
+        elif kind == 2:                                                      # stale
+            raws[k] = conv.encode_quaternion_stamped(int(stamps[k]) - SEC // 2, 'imu', q[k])
+        elif kind == 3:                                                      # time jump
+            raws[k] = conv.encode_quaternion_stamped(int(stamps[k]) - 5 * SEC, 'imu', q[k])
+        elif kind == 4:                                 # another layout, within tolerance
+            raws[k] = conv.encode_quaternion_stamped(int(stamps[k]), 'other', q[k] * 1.009)
+        elif kind == 5:
+            raws[k] = conv.encode_quaternion_stamped(int(stamps[k]), 'imu', [np.nan, 0, 0, 1])
+        else:
+            raws[k] = conv.encode_quaternion_stamped(int(stamps[k]), 'imu', [0, 0, 0, 0])
+    return raws, (SEC + np.arange(n) * 10**6).tolist()
+
+
+def one_by_one(engine, name, raws, times):
+    out = []
+    for raw, t in zip(raws, times):
+        try:
+            o = engine.feed(name, raw, lambda: t)
+        except Rejected:
+            continue
+        out.append((o.stamp_ns, o.attitude, engine.rpy))
+    return out
+
+
+@pytest.mark.parametrize('name', ['orientation', 'increment'])
+@pytest.mark.parametrize('seed', range(4))
+def test_feed_many_is_feed_one_by_one(name, seed):
+    raws, times = hostile_records(np.random.default_rng(seed), name, 4000)
+    single, batched = AttitudeEngine(Settings()), AttitudeEngine(Settings())
+    expected = one_by_one(single, name, raws, times)
+    got = [batched.feed_many(name, raws[lo:lo + 1500], times[lo:lo + 1500])
+           for lo in range(0, len(raws), 1500)]
+    stamps = np.concatenate([b.stamps for b in got])
+    att = np.concatenate([b.attitude for b in got])
+    rpy = np.concatenate([b.rpy for b in got])
+    assert len(att) == len(expected) > 3500
+    np.testing.assert_array_equal(stamps, [e[0] for e in expected])
+    if name == 'orientation':
+        np.testing.assert_array_equal(att, [e[1] for e in expected])
+    else:
+        np.testing.assert_allclose(att, [e[1] for e in expected], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(rpy, [e[2] for e in expected], rtol=0, atol=1e-11)
+    assert batched.stats == single.stats
+    assert batched.time_jumps == single.time_jumps > 0
+    assert batched._last_stamp == single._last_stamp
+    assert set(single.stats[name].by_reason) >= {'undecodable', 'stale', 'non_finite'}
+
+
+def test_feed_many_of_other_inputs_is_feed():
+    rng = np.random.default_rng(9)
+    v = rng.normal(size=(100, 3))
+    raws = [conv.encode_vector3_stamped(SEC + k, 'base_link' if k % 7 else 'cam', x)
+            for k, x in enumerate(v)]
+    times = list(range(100))
+    single, batched = AttitudeEngine(Settings()), AttitudeEngine(Settings())
+    single.orientation(1, [0.5, 0.5, 0.5, 0.5])
+    batched.orientation(1, [0.5, 0.5, 0.5, 0.5])
+    expected = []
+    for raw in raws:
+        try:
+            expected.append(single.feed('vector', raw, lambda: 0).vector)
+        except Rejected:
+            pass
+    got = batched.feed_many('vector', raws, times)
+    np.testing.assert_array_equal(got.vector, expected)
+    assert batched.stats == single.stats
+    assert list(got.index) == [k for k in range(100) if k % 7]
