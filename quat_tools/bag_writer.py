@@ -7,30 +7,49 @@ does. ``BagWriter`` keeps rosbags' Writer for everything that makes the bag a ba
 (schema, topics, message definitions, QoS, metadata.yaml, the MCAP summary), and stores
 the messages themselves in bulk through the Writer's own storage object:
 
-- sqlite3: one ``INSERT ... SELECT`` per block of rows, on the Writer's own connection
-  and transaction, cutting each message out of one bound blob (``substr``) at the
-  timestamps of a bound JSON array (``json_each``);
+- sqlite3: one ``INSERT ... SELECT`` per block of rows of one layout, on the Writer's own
+  connection and transaction, cutting each message out of one bound blob (``substr``)
+  at the timestamps of a bound JSON array (``json_each``);
 - MCAP: whole chunks (message records, message indexes, chunk index) built with numpy,
   in the format rosbags' McapWriter writes, appended to its file and chunk list.
 
 That reaches into rosbags' storage classes (``Sqlite3Writer.cursor``;
 ``McapWriter.bio``, ``chunk``, ``chunks``, ``channel_stats``, ``message_start_time``,
-``message_end_time``) and the Writer's counters (``counts``, ``min_timestamp``,
-``max_timestamp``), as in rosbags 0.11. ``bulk_support`` checks for exactly these before
-use; where one is missing (another rosbags), every message goes through ``Writer.write``
-instead: slower, same bag. The tests read bags written both ways back with rosbags and
-require the same messages in the same order.
+``message_end_time``, ``compression``) and the Writer's counters (``counts``,
+``min_timestamp``, ``max_timestamp``), as in rosbags 0.11. ``bulk_support`` checks for
+exactly these before use; where one is missing (another rosbags), every message goes
+through ``Writer.write`` instead: slower, the same bag. The tests read bags written both
+ways back with rosbags and with the mcap library and require the same messages in the
+same order.
 """
 
 from collections import defaultdict
 from io import BytesIO
 import json
 import struct
+from typing import NamedTuple
 
 import numpy as np
 
-_BLOCK = 32768        # input rows per bulk statement or per MCAP build step
+_BLOCK = 32768        # rows per bulk statement or per MCAP build step
 _CHUNK = 2 ** 20      # MCAP chunk size at which rosbags' McapWriter closes a chunk
+_HEAD = 1 + 8 + 2 + 4 + 8 + 8   # MCAP message record: opcode, length, channel, sequence,
+#                                 log time, publish time; then the data
+
+
+class Rows(NamedTuple):
+    """
+    Rows of messages of one layout: row i is parts[0][i] on names[0], parts[1][i], ...
+
+    bag_ns (n,) int: the bag time of row i, the same for all its parts. parts: arrays
+    (n, L_p) uint8, the serialized messages, one length per part. rank (n,) int: where
+    each row goes among all rows of one ``BagWriter.add`` call (None: in this order).
+    """
+
+    names: tuple
+    bag_ns: np.ndarray
+    parts: tuple
+    rank: np.ndarray = None
 
 
 def bulk_support(writer):
@@ -55,7 +74,7 @@ def bulk_support(writer):
 
 class BagWriter:
     """
-    A new rosbag2 bag (rosbags Writer), written in groups of rows.
+    A new rosbag2 bag (rosbags Writer), written in rows.
 
     Parameters
     ----------
@@ -74,53 +93,55 @@ class BagWriter:
         self.writer = writer
         self.connections = connections
         self.kind = bulk_support(writer) if bulk else None
-        self._chunk = _McapChunk() if self.kind == 'mcap' else None
+        self._chunk = _McapChunk(writer.storage) if self.kind == 'mcap' else None
         self._statements = {}
 
-    def add(self, names, bag_ns, parts):
+    def add(self, groups):
         """
-        Store rows of messages: for each i, parts[0][i] on names[0], parts[1][i], ...
+        Store the rows of several groups (Rows), interleaved by their ranks.
 
-        Parameters
-        ----------
-        names : sequence of str
-            The output of each part (keys of connections).
-        bag_ns : ndarray, shape (n,), int
-            The bag timestamp of row i, the same for all its parts.
-        parts : sequence of ndarray
-            Shape (n, L_p) uint8 each: the serialized messages, one fixed length per part.
-
+        Bag order is kept: the messages of a row follow each other, the rows follow
+        their ranks, and a reader gives them back in that order.
         """
-        conns = [self.connections[name] for name in names]
-        bag_ns = np.asarray(bag_ns, dtype=np.int64)
-        n = len(bag_ns)
-        if n == 0:
+        groups = [g for g in groups if len(g.bag_ns)]
+        if not groups:
+            return
+        if len(groups) == 1:
+            groups = [groups[0]._replace(rank=None)]
+        if self.kind is None:
+            self._one_by_one(groups)
             return
         w = self.writer
-        if self.kind is None:
-            for i, t in enumerate(bag_ns.tolist()):
-                for conn, part in zip(conns, parts):
-                    w.write(conn, t, part[i].tobytes())
-            return
-        for conn in conns:
-            w.counts[conn.id] += n
-        w.min_timestamp = min(w.min_timestamp, int(bag_ns.min()))
-        w.max_timestamp = max(w.max_timestamp, int(bag_ns.max()))
-        for lo in range(0, n, _BLOCK):
-            block = [p[lo:lo + _BLOCK] for p in parts]
-            if self.kind == 'sqlite3':
-                self._insert(conns, bag_ns[lo:lo + _BLOCK], block)
-            else:
-                self._chunk.add(w.storage, conns, bag_ns[lo:lo + _BLOCK], block)
+        for g in groups:
+            for name in g.names:
+                w.counts[self.connections[name].id] += len(g.bag_ns)
+            w.min_timestamp = min(w.min_timestamp, int(np.min(g.bag_ns)))
+            w.max_timestamp = max(w.max_timestamp, int(np.max(g.bag_ns)))
+        if self.kind == 'mcap':
+            self._chunk.add(self, groups)
+        elif len(groups) == 1 or not _shared_times(groups):
+            # rosbag2 readers order by timestamp (then row id): rows of different times
+            # come back in time order whichever statement stored them
+            for g in groups:
+                for lo in range(0, len(g.bag_ns), _BLOCK):
+                    self._insert(g.names, g.bag_ns[lo:lo + _BLOCK],
+                                 [p[lo:lo + _BLOCK] for p in g.parts])
+        else:
+            self._insert_in_order(groups)
 
     def flush(self):
         """Store whatever is pending (the last MCAP chunk); call before closing the writer."""
         if self._chunk is not None:
-            self._chunk.close(self.writer.storage)
+            self._chunk.close()
 
-    # -- the bulk ways -----------------------------------------------------------------
+    # -- the ways of storing -----------------------------------------------------------
 
-    def _insert(self, conns, bag_ns, parts):
+    def _one_by_one(self, groups):
+        for _, name, t, data in _in_order(groups):
+            self.writer.write(self.connections[name], t, data)
+
+    def _insert(self, names, bag_ns, parts):
+        conns = [self.connections[name] for name in names]
         sizes = tuple(p.shape[1] for p in parts)
         key = (tuple(c.id for c in conns), sizes)
         sql = self._statements.get(key)
@@ -133,74 +154,127 @@ class BagWriter:
                    '+ p.column2 + 1, p.column3) '
                    f'FROM json_each(?2) AS t CROSS JOIN (VALUES {table}) AS p')
             self._statements[key] = sql
-        blob = np.concatenate(parts, axis=1).tobytes() if len(parts) > 1 else parts[0].tobytes()
+        blob = (np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0]).tobytes()
         self.writer.storage.cursor.execute(sql, (blob, json.dumps(bag_ns.tolist())))
+
+    def _insert_in_order(self, groups):
+        rows = ((self.connections[name].id, t, data) for _, name, t, data in _in_order(groups))
+        self.writer.storage.cursor.executemany(
+            'INSERT INTO messages (topic_id, timestamp, data) VALUES(?, ?, ?)', rows)
+
+
+def _shared_times(groups):
+    """Return whether two groups have a row at the same bag time."""
+    seen = set()
+    for g in groups:
+        times = set(np.unique(g.bag_ns).tolist())
+        if seen & times:
+            return True
+        seen |= times
+    return False
+
+
+def _in_order(groups):
+    """Yield (rank, name, bag_ns, bytes) of every message of the groups, in order."""
+    rows = []
+    for g in groups:
+        rank = np.arange(len(g.bag_ns)) if g.rank is None else g.rank
+        for i, (r, t) in enumerate(zip(rank.tolist(), g.bag_ns.tolist())):
+            for j, (name, part) in enumerate(zip(g.names, g.parts)):
+                rows.append((r, j, name, t, part[i].tobytes()))
+    rows.sort(key=lambda row: row[:2])
+    for r, _, name, t, data in rows:
+        yield r, name, t, data
 
 
 class _McapChunk:
-    """The pending MCAP chunk of BagWriter: message records and their index, as arrays."""
+    """The pending MCAP chunk of a BagWriter: message records and their index, as arrays."""
 
-    _HEAD = 1 + 8 + 2 + 4 + 8 + 8     # opcode, length, channel, sequence, log and publish time
+    def __init__(self, storage):
+        self.storage = storage
+        self._clear()
 
-    def __init__(self):
-        self.records = []             # uint8 arrays, in file order
+    def _clear(self):
+        self.records = []               # uint8 arrays, in file order
         self.size = 0
-        self.index = defaultdict(list)  # channel id -> [(timestamps, offsets)]
+        self.index = defaultdict(list)  # channel id -> [(timestamps, offsets in chunk)]
         self.start = None
         self.end = None
 
-    def add(self, storage, conns, bag_ns, parts):
-        if self.start is None and storage.chunk.bio.tell():
+    def add(self, bag, groups):
+        storage = self.storage
+        if not self.records and storage.chunk.bio.tell():
             # rosbags' pending chunk holds the schema and channel records: they open ours
             self.records.append(np.frombuffer(storage.chunk.bio.getvalue(), dtype=np.uint8))
             self.size = self.records[0].size
             storage.chunk.bio = BytesIO()
-        n = len(bag_ns)
-        widths = [self._HEAD + p.shape[1] for p in parts]
-        group = sum(widths)
-        rows = np.empty((n, group), dtype=np.uint8)
-        stamps = bag_ns.astype('<u8').view(np.uint8).reshape(n, 8)
-        at = 0
-        for conn, part, width in zip(conns, parts, widths):
-            head = struct.pack('<BQHI', 0x05, width - 9, conn.id, 0)
-            rows[:, at:at + 15] = np.frombuffer(head, dtype=np.uint8)
-            rows[:, at + 15:at + 23] = stamps
-            rows[:, at + 23:at + 31] = stamps
-            rows[:, at + 31:at + width] = part
-            at += width
-        # cut into chunks at the size where rosbags' writer would close one
-        lo = 0
-        while lo < n:
-            room = max(1, -(-(_CHUNK - self.size) // group))
-            hi = min(n, lo + room)
-            base = self.size + np.arange(hi - lo, dtype=np.uint64) * group
-            at = 0
-            for conn, width in zip(conns, widths):
-                storage.channel_stats[conn.id] += hi - lo
-                self.index[conn.id].append((bag_ns[lo:hi], base + at))
-                at += width
-            self.records.append(rows[lo:hi].reshape(-1))
-            self.size += (hi - lo) * group
-            first, last = int(bag_ns[lo:hi].min()), int(bag_ns[lo:hi].max())
-            self.start = first if self.start is None else min(self.start, first)
-            self.end = last if self.end is None else max(self.end, last)
-            storage.message_start_time = min(storage.message_start_time, first)
-            storage.message_end_time = max(storage.message_end_time, last)
-            if self.size > _CHUNK:
-                self.close(storage)
-            lo = hi
+        n = sum(len(g.bag_ns) for g in groups)
+        for lo in range(0, n, _BLOCK):
+            self._add_block(bag, groups, lo, min(n, lo + _BLOCK))
 
-    def close(self, storage):
+    def _add_block(self, bag, groups, lo, hi):
+        """Add the rows of ranks lo..hi-1 (all groups together), in rank order."""
+        laid = []                       # per group: (rows in the block, ranks - lo, records)
+        width = np.zeros(hi - lo, dtype=np.int64)
+        for g in groups:
+            rank = np.arange(len(g.bag_ns)) if g.rank is None else g.rank
+            take = np.flatnonzero((rank >= lo) & (rank < hi))
+            if not len(take):
+                continue
+            records, offsets = _records(bag, g, take)
+            width[rank[take] - lo] = records.shape[1]
+            laid.append((g, take, rank[take] - lo, records, offsets))
+        start = np.cumsum(width) - width     # byte offset of every row in the block
+        data = np.empty(int(width.sum()), dtype=np.uint8)
+        for _, _, at, records, _ in laid:
+            if len(laid) == 1:
+                data = records.reshape(-1)
+            else:
+                data[start[at][:, None] + np.arange(records.shape[1])] = records
+        # cut into chunks at the size where rosbags' writer would close one
+        ends = start + width
+        first = 0
+        while first < len(width):
+            room = _CHUNK - self.size + (ends[first - 1] if first else 0)
+            last = max(first + 1, int(np.searchsorted(ends, room, side='right')) + 1)
+            last = min(last, len(width))
+            base = self.size - (start[first] if first else 0)
+            for g, take, at, _, offsets in laid:
+                inside = (at >= first) & (at < last)
+                if not inside.any():
+                    continue
+                t = np.asarray(g.bag_ns)[take[inside]]
+                for name, off in zip(g.names, offsets):
+                    cid = bag.connections[name].id
+                    self.storage.channel_stats[cid] += int(inside.sum())
+                    self.index[cid].append((t, base + start[at[inside]] + off))
+                self._times(t)
+            piece = data[start[first]:ends[last - 1]]
+            self.records.append(piece)
+            self.size += piece.size
+            if self.size > _CHUNK:
+                self.close()
+            first = last
+
+    def _times(self, t):
+        first, last = int(t.min()), int(t.max())
+        self.start = first if self.start is None else min(self.start, first)
+        self.end = last if self.end is None else max(self.end, last)
+        self.storage.message_start_time = min(self.storage.message_start_time, first)
+        self.storage.message_end_time = max(self.storage.message_end_time, last)
+
+    def close(self):
         """Write the pending chunk, its message indexes and its chunk index entry."""
         if not self.size:
             return
+        storage = self.storage
         data = np.concatenate(self.records).tobytes()
         start, end = (self.start, self.end) if self.start is not None else (2**63 - 1, 0)
         bio = storage.bio
         chunk_start = bio.tell()
         head = struct.pack('<QQQI', start, end, len(data), 0) + _string('')
-        body_len = len(head) + 8 + len(data)
-        bio.write(struct.pack('<BQ', 0x06, body_len) + head + struct.pack('<Q', len(data)))
+        bio.write(struct.pack('<BQ', 0x06, len(head) + 8 + len(data)) + head
+                  + struct.pack('<Q', len(data)))
         bio.write(data)
         chunk_end = bio.tell()
         offsets = []
@@ -219,7 +293,31 @@ class _McapChunk:
         entry.write(struct.pack('<Q', bio.tell() - chunk_end) + _string('')
                     + struct.pack('<QQ', len(data), len(data)))
         storage.chunks.append(entry)
-        self.__init__()
+        self._clear()
+
+
+def _records(bag, group, take):
+    """
+    Return the MCAP message records of rows `take` of a group, (m, W) uint8, and offsets.
+
+    Row i holds one record per part; offsets are where each part's record starts.
+    """
+    n = len(take)
+    stamps = np.asarray(group.bag_ns)[take].astype('<u8').view(np.uint8).reshape(n, 8)
+    widths = [_HEAD + p.shape[1] for p in group.parts]
+    rows = np.empty((n, sum(widths)), dtype=np.uint8)
+    offsets = []
+    at = 0
+    for name, part, width in zip(group.names, group.parts, widths):
+        cid = bag.connections[name].id
+        head = struct.pack('<BQHI', 0x05, width - 9, cid, 0)
+        rows[:, at:at + 15] = np.frombuffer(head, dtype=np.uint8)
+        rows[:, at + 15:at + 23] = stamps
+        rows[:, at + 23:at + 31] = stamps
+        rows[:, at + 31:at + width] = part[take]
+        offsets.append(at)
+        at += width
+    return rows, offsets
 
 
 def _string(text):

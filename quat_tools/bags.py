@@ -20,7 +20,7 @@ import struct
 import numpy as np
 
 from . import conversions as conv, core
-from .bag_writer import BagWriter
+from .bag_writer import BagWriter, Rows
 from .engine import AttitudeEngine, INPUTS, Settings
 
 # The node's input names, their default topics in a bag, and their message types.
@@ -169,43 +169,44 @@ def make_settings(parameters):
 _READ_BLOCK = 32768     # messages taken from the reader at a time
 
 
-def run(reader, topics, engine, on_batch, progress=None):
-    """
-    Feed every message of the mapped input topics, in bag order, to the engine.
-
-    Consecutive messages of one input go to ``AttitudeEngine.feed_many`` together (the
-    same outcome as feeding them one by one); on_batch(name, batch, bag_ns) is called
-    for each such run, with the run's bag times (ndarray int64). Returns a Summary.
-    """
-    chosen = input_connections(reader, topics)
-    summary = Summary()
-    by_topic = {topic: name for name, topic in topics.items()}
-    names = {conn.id: by_topic[conn.topic] for conn in chosen}
-    topic_of = {conn.id: conn.topic for conn in chosen}
-    stream = reader.messages(connections=chosen)
+def _read_block(reader, stream):
+    """Return the next messages of a reader's stream; BagError if the bag is damaged."""
     try:
-        while True:
-            block = list(islice(stream, _READ_BLOCK))
-            if not block:
-                break
-            conns, times, raws = zip(*block)
-            ids = np.fromiter((c.id for c in conns), dtype=np.int64, count=len(conns))
-            times = np.fromiter(times, dtype=np.int64, count=len(conns))
-            cuts = np.flatnonzero(ids[1:] != ids[:-1]) + 1
-            for lo, hi in zip([0, *cuts.tolist()], [*cuts.tolist(), len(block)]):
-                cid = int(ids[lo])
-                summary.read[topic_of[cid]] += hi - lo
-                bag_ns = times[lo:hi]
-                batch = engine.feed_many(names[cid], raws[lo:hi], bag_ns.tolist())
-                on_batch(names[cid], batch, bag_ns)
-            if progress is not None:
-                progress.update(len(block))
+        return list(islice(stream, _READ_BLOCK))
     except CORRUPT as exc:
         raise BagError(f'{reader.path}: corrupt or truncated bag ({_reason(exc)})') from None
     except Exception as exc:
         if type(exc).__module__.startswith('rosbags'):
             raise BagError(f'{reader.path}: corrupt or truncated bag ({_reason(exc)})') from None
         raise
+
+
+def run(reader, topics, engine, on_batch, progress=None):
+    """
+    Feed every message of the mapped input topics, in bag order, to the engine.
+
+    Blocks of consecutive messages go to ``AttitudeEngine.feed_many`` together (the
+    same outcome as feeding them one by one); on_batch(batch, bag_ns) is called for each
+    block, with its messages' bag times (ndarray int64). Returns a Summary.
+    """
+    chosen = input_connections(reader, topics)
+    summary = Summary()
+    by_topic = {topic: name for name, topic in topics.items()}
+    names = {conn.id: by_topic[conn.topic] for conn in chosen}
+    stream = reader.messages(connections=chosen)
+    while True:
+        block = _read_block(reader, stream)
+        if not block:
+            break
+        conns, times, raws = zip(*block)
+        ids = Counter(c.id for c in conns)
+        for conn in chosen:
+            summary.read[conn.topic] += ids[conn.id]
+        times = np.fromiter(times, dtype=np.int64, count=len(block))
+        batch = engine.feed_many([names[c.id] for c in conns], raws, times.tolist())
+        on_batch(batch, times)
+        if progress is not None:
+            progress.update(len(block))
     for name, stats in engine.stats.items():
         if stats.by_reason:
             summary.rejected[topics[name]] = dict(stats.by_reason)
@@ -266,31 +267,35 @@ def process(in_path, out_path, *, topics=None, parameters=None, storage=None, fo
             sink = BagWriter(writer, conns)
             written = Counter()
             frame = settings.base_frame
-            attitude_outputs = ['attitude'] + ['rpy'] * publish_rpy + (
-                ['attitude_matrix'] * publish_matrix)
+            attitude_outputs = ('attitude',) + ('rpy',) * publish_rpy + (
+                ('attitude_matrix',) * publish_matrix)
 
-            def on_batch(name, batch, bag_ns):
+            def on_batch(batch, bag_ns):
                 # the same serialized messages attitude_node publishes, in its order
-                if not len(batch.index):
-                    return
                 at = bag_ns[batch.index]
-                if batch.vector is not None:
-                    outputs = ['vector_rotated']
-                    parts = [conv.encode_vector3_stamped_rows(batch.stamps, frame,
-                                                              batch.vector)]
-                else:
-                    outputs = attitude_outputs
-                    parts = [conv.encode_quaternion_stamped_rows(batch.stamps, frame,
-                                                                 batch.attitude)]
-                    if publish_rpy:
-                        parts.append(conv.encode_vector3_stamped_rows(batch.stamps, frame,
-                                                                      batch.rpy))
-                    if publish_matrix:
-                        m = core.to_matrix(batch.attitude, assume_unit=True)
-                        parts.append(conv.encode_matrix_3x3_rows(m.reshape(-1, 9)))
-                sink.add(outputs, at, parts)
-                for output in outputs:
-                    written[OUTPUT_TOPICS[output]] += len(at)
+                groups = []
+                for rows in (~batch.is_vector, batch.is_vector):
+                    if not rows.any():
+                        continue
+                    stamps = batch.stamps[rows]
+                    if rows is batch.is_vector:
+                        outputs = ('vector_rotated',)
+                        parts = [conv.encode_vector3_stamped_rows(stamps, frame,
+                                                                  batch.vector[rows])]
+                    else:
+                        outputs = attitude_outputs
+                        parts = [conv.encode_quaternion_stamped_rows(stamps, frame,
+                                                                     batch.attitude[rows])]
+                        if publish_rpy:
+                            parts.append(conv.encode_vector3_stamped_rows(
+                                stamps, frame, batch.rpy[rows]))
+                        if publish_matrix:
+                            m = core.to_matrix(batch.attitude[rows], assume_unit=True)
+                            parts.append(conv.encode_matrix_3x3_rows(m.reshape(-1, 9)))
+                    groups.append(Rows(outputs, at[rows], parts, np.flatnonzero(rows)))
+                    for output in outputs:
+                        written[OUTPUT_TOPICS[output]] += int(rows.sum())
+                sink.add(groups)
 
             summary = run(reader, topics, AttitudeEngine(settings), on_batch, bar)
             sink.flush()
@@ -337,11 +342,11 @@ def attitude_stream(in_path, topics=None, parameters=None):
     recorded = {}
     t0 = reader.start_time
 
-    def on_batch(name, batch, bag_ns):
-        if batch.vector is None:
-            times.append((bag_ns[batch.index] - t0) * 1e-9)
-            att.append(batch.attitude)
-            rpy.append(batch.rpy)
+    def on_batch(batch, bag_ns):
+        rows = ~batch.is_vector
+        times.append((bag_ns[batch.index[rows]] - t0) * 1e-9)
+        att.append(batch.attitude[rows])
+        rpy.append(batch.rpy[rows])
 
     try:
         summary = run(reader, topics, engine, on_batch)

@@ -305,3 +305,14 @@ def encode_matrix_3x3_rows(m):
     out[:, :len(head)] = head
     out[:, len(head):] = np.ascontiguousarray(m).view(np.uint8).reshape(len(m), 72)
     return out
+
+
+def decode_imu_rows(raws):
+    """
+    Decode many serialized sensor_msgs/Imu at once (see _stamped_rows).
+
+    Returns (fits, stamps_ns, orientations (N, 4) as (w, x, y, z),
+    orientation_covariance[0] (N,), angular velocities (N, 3)).
+    """
+    fits, stamps, values, _ = _stamped_rows(raws, 4 + 9 + 3)
+    return fits, stamps, values[:, [3, 0, 1, 2]], values[:, 4], values[:, 13:16]

@@ -132,22 +132,55 @@ class Output(NamedTuple):
 
 class Batch(NamedTuple):
     """
-    What a run of messages of one input produced (AttitudeEngine.feed_many).
+    What a run of messages produced (AttitudeEngine.feed_many), one row per output.
 
-    index holds the positions, in the run, of the accepted messages, in order; row k of
-    the other arrays belongs to message index[k]. For attitude inputs vector is None; for
-    the vector input attitude and rpy are the attitude the vector was rotated by.
+    Row k belongs to message ``index[k]`` of the run (rows in message order); its
+    ``stamps[k]`` is the output's stamp. ``is_vector[k]`` tells a rotated vector
+    (``vector[k]``, rotated by ``attitude[k]``; ``rpy[k]`` is NaN) from a new attitude
+    (``attitude[k]`` and ``rpy[k]``; ``vector[k]`` is NaN).
     """
 
     index: np.ndarray
     stamps: np.ndarray
     attitude: np.ndarray
     rpy: np.ndarray
-    vector: np.ndarray = None
+    vector: np.ndarray
+    is_vector: np.ndarray
 
 
-# Runs shorter than this are fed message by message: below it the arrays cost more.
+def _batch(index, stamps, attitude, rpy=None, vector=None):
+    n = len(index)
+    nan = np.full((n, 3), np.nan)
+    return Batch(np.asarray(index, dtype=np.int64), np.asarray(stamps, dtype=np.int64),
+                 np.asarray(attitude, dtype=np.float64).reshape(n, 4),
+                 nan if rpy is None else rpy, nan if vector is None else vector,
+                 np.full(n, vector is not None))
+
+
+def _join(pieces, order=False):
+    """Concatenate Batch pieces (None for nothing); order: sort the rows by index."""
+    pieces = [p for p in pieces if p is not None]
+    if len(pieces) == 1:
+        return pieces[0]
+    if not pieces:
+        return _batch([], [], np.empty((0, 4)))
+    joined = Batch(*(np.concatenate(column) for column in zip(*pieces)))
+    if order:
+        joined = Batch(*(column[np.argsort(joined.index, kind='stable')]
+                         for column in joined))
+    return joined
+
+
+# Spans shorter than this are fed message by message: below it the arrays cost more.
 _MIN_BATCH = 16
+# The inputs whose runs are applied as arrays; vectors join any of their runs.
+_BATCHED = ('orientation', 'increment', 'imu')
+_CODES = {name: k for k, name in enumerate(INPUTS)}
+_VECTOR = _CODES['vector']
+# Vectors with no component beyond this rotate without any intermediate overflow, and
+# rates below this integrate over any dt <= imu_max_dt without overflow.
+_PLAIN_VECTOR = 1e300
+_PLAIN_RATE = 1e150
 
 
 class AttitudeEngine:
@@ -369,22 +402,23 @@ class AttitudeEngine:
 
     # -- many serialized messages at once --------------------------------------------
 
-    def feed_many(self, name, raws, times_ns):
+    def feed_many(self, names, raws, times_ns):
         """
-        Feed a run of serialized messages of one input, in order, as feed() would each.
+        Feed a run of serialized messages, in order, with the outcome of feed() for each.
 
-        The outcome is feed()'s for every message: the same acceptances, rejections,
-        counts, time jumps and state; the attitudes are equal bit for bit (orientation
-        and the per-message path, for every message), the RPY to rounding (1e-15), and
-        composed increments to rounding (core.AttitudeTracker.apply_increments). Runs of
-        orientations and increments are decoded and applied as arrays wherever the
-        messages are plainly acceptable (well-formed in one layout, of a norm within
-        tolerance, in stamp order); every other message goes through feed().
+        The same acceptances, rejections, counts, time jumps and state as feeding them
+        one by one; the same outputs in the same order and stamps, with attitudes from
+        orientations and all rotated vectors equal bit for bit, composed increments and
+        gyro rates to rounding (core.AttitudeTracker.apply_increments), RPY to rounding.
+        Spans of orientations, increments or IMU messages (one of these inputs, with any
+        vectors among them) are decoded and applied as arrays wherever every message is
+        plainly acceptable (well-formed in the span's layout, valid by a margin, in stamp
+        order, no time jump); every other message goes through feed() at its place.
 
         Parameters
         ----------
-        name : str
-            One of INPUTS.
+        names : str or sequence of str
+            The input (one of INPUTS) of every message, or one name for all.
         raws : sequence of bytes
             The messages as CDR.
         times_ns : sequence of int
@@ -395,63 +429,109 @@ class AttitudeEngine:
         Batch
 
         """
-        if name in ('orientation', 'increment') and len(raws) >= _MIN_BATCH:
-            return self._join(self._quaternion_run(name, raws, times_ns))
-        return self._join([self._each(name, raws, times_ns, 0, len(raws))])
+        n = len(raws)
+        if isinstance(names, str):
+            codes = np.full(n, _CODES[names])
+        else:
+            codes = np.fromiter((_CODES[name] for name in names), dtype=np.int64, count=n)
+        batched = np.isin(codes, [_CODES[name] for name in _BATCHED])
+        # cut before a message of another input than the last non-vector one, or of an
+        # input that is not batched, or after one of those
+        others = np.flatnonzero(codes != _VECTOR)
+        change = (codes[others[1:]] != codes[others[:-1]]) | ~batched[others[1:]] | (
+            ~batched[others[:-1]])
+        bounds = [0, *others[1:][change].tolist(), n]
+        pieces = []
+        for lo, hi in zip(bounds[:-1], bounds[1:]):
+            if lo == hi:
+                continue
+            kinds = codes[lo:hi][codes[lo:hi] != _VECTOR]
+            kind = INPUTS[kinds[0]] if len(kinds) else 'vector'
+            if hi - lo < _MIN_BATCH or not (kind == 'vector' or kind in _BATCHED):
+                pieces.append(self._each(codes, raws, times_ns, lo, hi))
+            else:
+                pieces.extend(self._span(kind, codes, raws, times_ns, lo, hi))
+        return _join(pieces)
 
-    def _each(self, name, raws, times_ns, lo, hi):
-        """Feed raws[lo:hi] one by one; return the pieces (Batch) of the accepted."""
+    def _each(self, codes, raws, times_ns, lo, hi):
+        """Feed raws[lo:hi] one by one; return the Batch of their outputs."""
         index, stamps, att, rpy, vec = [], [], [], [], []
+        nan3 = (np.nan,) * 3
         for k in range(lo, hi):
             t = times_ns[k]
             try:
-                out = self.feed(name, raws[k], lambda: t)
+                out = self.feed(INPUTS[codes[k]], raws[k], lambda: t)
             except Rejected:
                 continue
             index.append(k)
             stamps.append(out.stamp_ns)
             att.append(out.attitude)
-            rpy.append(self.tracker.rpy)
-            vec.append(out.vector)
+            if out.vector is None:
+                rpy.append(self.tracker.rpy)
+                vec.append(nan3)
+            else:
+                rpy.append(nan3)
+                vec.append(out.vector)
+        m = len(index)
         return Batch(np.array(index, dtype=np.int64), np.array(stamps, dtype=np.int64),
-                     np.array(att).reshape(-1, 4), np.array(rpy).reshape(-1, 3),
-                     np.array(vec).reshape(-1, 3) if name == 'vector' else None)
+                     np.array(att, dtype=np.float64).reshape(m, 4),
+                     np.array(rpy, dtype=np.float64).reshape(m, 3),
+                     np.array(vec, dtype=np.float64).reshape(m, 3),
+                     np.array([v is not nan3 for v in vec], dtype=bool))
 
-    @staticmethod
-    def _join(pieces):
-        if len(pieces) == 1:
-            return pieces[0]
-        vector = None
-        if pieces[0].vector is not None:
-            vector = np.concatenate([p.vector for p in pieces])
-        return Batch(*(np.concatenate([getattr(p, f) for p in pieces])
-                       for f in ('index', 'stamps', 'attitude', 'rpy')), vector)
-
-    def _quaternion_run(self, name, raws, times_ns):
-        fits, stamps, q = conv.decode_quaternion_stamped_rows(raws)
-        plain = fits & self.tracker.accepts(q)
-        apply = (self.tracker.set_attitudes if name == 'orientation'
-                 else self.tracker.apply_increments)
-        stats = self.stats[name]
+    def _span(self, kind, codes, raws, times_ns, lo, hi):
+        """Apply raws[lo:hi], messages of input `kind` and vectors, as arrays; pieces."""
+        at = lo + np.flatnonzero(codes[lo:hi] == _CODES[kind]) if kind != 'vector' else (
+            np.empty(0, dtype=np.int64))
+        vat = lo + np.flatnonzero(codes[lo:hi] == _VECTOR)
+        att = _Rows(self, kind, [raws[k] for k in at]) if len(at) else None
+        vec = _Rows(self, 'vector', [raws[k] for k in vat]) if len(vat) else None
         pieces = []
-        lo, n = 0, len(raws)
-        while lo < n:
-            hi = self._plain_until(name, plain, stamps, lo)
-            if hi > lo:
-                attitude, rpy = apply(q[lo:hi])
-                stats.received += hi - lo
-                stats.accepted += hi - lo
-                nonzero = stamps[lo:hi][stamps[lo:hi] != 0]
-                if len(nonzero):
-                    self._last_stamp[name] = int(nonzero[-1])
-                pieces.append(Batch(np.arange(lo, hi), stamps[lo:hi], attitude, rpy))
-            if hi < n:
-                pieces.append(self._each(name, raws, times_ns, hi, hi + 1))
-            lo = hi + 1
-        return pieces or [self._each(name, raws, times_ns, 0, 0)]
+        cur, ia, iv = lo, 0, 0
+        while cur < hi:
+            ja = att.plain_until(ia) if att else 0
+            jv = vec.plain_until(iv) if vec else 0
+            end = min(at[ja] if att and ja < len(at) else hi,
+                      vat[jv] if vec and jv < len(vat) else hi)
+            if end > cur:
+                pieces.append(self._apply(att, vec, at, vat, ia, iv, end))
+            if end >= hi:
+                break
+            pieces.append(self._each(codes, raws, times_ns, end, end + 1))
+            cur = end + 1
+            ia, iv = np.searchsorted(at, cur), np.searchsorted(vat, cur)
+        return pieces
+
+    def _apply(self, att, vec, at, vat, ia, iv, end):
+        """Apply the plain messages before run position `end`; return their Batch."""
+        ka = int(np.searchsorted(at, end))
+        kv = int(np.searchsorted(vat, end))
+        before = np.array(self.tracker.attitude)
+        if att is not None and ka > ia:
+            attitudes, rpy = att.apply(ia, ka)
+            attitude_part = _batch(at[ia:ka], att.stamps[ia:ka], attitudes, rpy)
+        else:
+            attitudes = np.empty((0, 4))
+            attitude_part = None
+        if vec is None or kv == iv:
+            return attitude_part
+        # each vector is rotated by the latest attitude before it (or the one before all)
+        latest = np.searchsorted(at[ia:ka], vat[iv:kv]) - 1
+        q = np.where((latest >= 0)[:, None], attitudes[np.maximum(latest, 0)],
+                     before) if ka > ia else np.broadcast_to(before, (kv - iv, 4))
+        rotated = core.rotate(q, vec.values[iv:kv], assume_unit=True)
+        vec.accept(iv, kv)
+        vector_part = _batch(vat[iv:kv], vec.stamps[iv:kv], q, vector=rotated)
+        if attitude_part is None:
+            return vector_part
+        return _join([attitude_part, vector_part], order=True)
 
     def _plain_until(self, name, plain, stamps, lo):
-        """Return the first index >= lo that is not plain or would be out of stamp order."""
+        """
+        Return the first index >= lo that is not plain or would be out of stamp order.
+
+        The caller has checked what else depends on the state (the IMU time reference).
+        """
         last = self._last_stamp.get(name)
         floor = np.iinfo(np.int64).min if last is None else last
         size, n = 64, len(plain)
@@ -534,3 +614,74 @@ class AttitudeEngine:
             return True
         raise Rejected(topic, 'stale', f'stamp is {back:.6g} s older than the last accepted '
                        f'one (time_jump_threshold {self.settings.time_jump_threshold:g} s)')
+
+
+class _Rows:
+    """
+    The messages of one input within a span, decoded as arrays, under the engine's rules.
+
+    ``plain`` marks the messages that feed() would accept with nothing but the ordinary
+    effect, as far as the message alone tells (layout, values, margins); stamp order and
+    the IMU's time reference, which depend on the state, are checked as the span goes.
+    """
+
+    def __init__(self, engine, name, raws):
+        self.engine, self.name = engine, name
+        settings = engine.settings
+        self.gyro = name == 'imu' and settings.imu_mode == 'angular_velocity'
+        if name == 'vector':
+            fits, self.stamps, self.values, frame = conv.decode_vector3_stamped_rows(raws)
+            own = frame in ('', settings.body_frame)
+            self.plain = fits & own & (np.abs(self.values) < _PLAIN_VECTOR).all(axis=1)
+            return
+        if name != 'imu':
+            fits, self.stamps, self.values = conv.decode_quaternion_stamped_rows(raws)
+            self.plain = fits & engine.tracker.accepts(self.values)
+            return
+        fits, self.stamps, q, cov0, omega = conv.decode_imu_rows(raws)
+        if not self.gyro:
+            self.values = q
+            self.plain = fits & (cov0 != -1.0) & engine.tracker.accepts(q)
+            return
+        self.values = omega
+        self.dt = np.empty(len(raws))
+        self.dt[0] = np.nan                    # against the time reference: see plain_until
+        self.dt[1:] = (self.stamps[1:] - self.stamps[:-1]).astype(np.float64) * 1e-9
+        self.plain = fits & (self.stamps != 0) & (np.abs(omega) < _PLAIN_RATE).all(axis=1)
+        self.plain[1:] &= (self.dt[1:] > 0.0) & (self.dt[1:] <= settings.imu_max_dt)
+
+    def plain_until(self, i):
+        """Return the first index >= i of a message that is not plainly acceptable now."""
+        if i >= len(self.stamps) or not self.plain[i]:
+            return i
+        if self.gyro:
+            ref = self.engine._imu_reference
+            dt = None if ref is None else (int(self.stamps[i]) - ref) * 1e-9
+            if dt is None or not 0.0 < dt <= self.engine.settings.imu_max_dt:
+                return i
+        return self.engine._plain_until(self.name, self.plain, self.stamps, i)
+
+    def apply(self, i, k):
+        """Apply messages i..k-1 (all plain) to the tracker; return (attitudes, rpy)."""
+        engine, tracker = self.engine, self.engine.tracker
+        if self.gyro:
+            dts = self.dt[i:k].copy()
+            dts[0] = (int(self.stamps[i]) - engine._imu_reference) * 1e-9
+            out = tracker.integrate_angular_velocities(self.values[i:k], dts)
+            engine._imu_reference = int(self.stamps[k - 1])
+        elif self.name == 'increment':
+            out = tracker.apply_increments(self.values[i:k])
+        else:
+            out = tracker.set_attitudes(self.values[i:k])
+        self.accept(i, k)
+        return out
+
+    def accept(self, i, k):
+        """Count messages i..k-1 as accepted, as feed() does."""
+        stats = self.engine.stats[self.name]
+        stats.received += k - i
+        stats.accepted += k - i
+        stamps = self.stamps[i:k]
+        nonzero = stamps[stamps != 0]
+        if len(nonzero):
+            self.engine._last_stamp[self.name] = int(nonzero[-1])

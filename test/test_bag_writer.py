@@ -44,23 +44,33 @@ def open_writer(path, storage):
     return writer, conns
 
 
-def groups(rng):
-    """Return calls of BagWriter.add: groups of three parts and single parts, of several sizes."""
-    calls = []
+def calls(rng):
+    """Return arguments of BagWriter.add: single groups and interleaved ones, some sizes."""
+    out = []
     t = 5 * SEC
-    for n in (1, 7000, 3, 40000, 1, 2, 25000):
-        bag_ns = t + np.cumsum(rng.integers(0, 3, n)) * 1000     # repeated times too
-        t = int(bag_ns[-1]) + 1
+    for n, mixed in ((1, False), (7000, False), (3, False), (40000, True), (1, True),
+                     (5000, 'shared'), (25000, False)):
+        steps = rng.integers(1, 3, n) if mixed != 'shared' else rng.integers(0, 2, n)
+        bag_ns = t + np.cumsum(steps) * 1000              # 'shared': repeated times
+        t = int(bag_ns[-1]) + 1000
         q = rng.normal(size=(n, 4))
-        att = conv.encode_quaternion_stamped_rows(bag_ns, 'world', q)
-        if n % 2:
-            calls.append((['vector_rotated'], bag_ns,
-                          [conv.encode_vector3_stamped_rows(bag_ns, 'world', q[:, :3])]))
-        else:
-            calls.append((['attitude', 'rpy', 'attitude_matrix'], bag_ns, [
-                att, conv.encode_vector3_stamped_rows(bag_ns, 'world', q[:, 1:]),
-                conv.encode_matrix_3x3_rows(np.tile(q, 3)[:, :9])]))
-    return calls
+        vectors = rng.random(n) < 0.3 if mixed else np.full(n, n % 2 == 1)
+        groups = []
+        for rows in (~vectors, vectors):
+            if not rows.any():
+                continue
+            if rows is vectors:
+                names = ('vector_rotated',)
+                parts = (conv.encode_vector3_stamped_rows(bag_ns[rows], 'world',
+                                                          q[rows, :3]),)
+            else:
+                names = ('attitude', 'rpy', 'attitude_matrix')
+                parts = (conv.encode_quaternion_stamped_rows(bag_ns[rows], 'world', q[rows]),
+                         conv.encode_vector3_stamped_rows(bag_ns[rows], 'world', q[rows, 1:]),
+                         conv.encode_matrix_3x3_rows(np.tile(q[rows], 3)[:, :9]))
+            groups.append(bag_writer.Rows(names, bag_ns[rows], parts, np.flatnonzero(rows)))
+        out.append(groups)
+    return out
 
 
 @pytest.mark.parametrize('storage', STORAGES)
@@ -74,17 +84,17 @@ def test_the_bulk_paths_are_in_use_with_the_installed_rosbags(tmp_path, storage)
 
 @pytest.mark.parametrize('storage', STORAGES)
 def test_bulk_writing_gives_the_bag_rosbags_writes_message_by_message(tmp_path, storage):
-    calls = groups(np.random.default_rng(0))
+    adds = calls(np.random.default_rng(0))
     for name, bulk in (('bulk', True), ('plain', False)):
         writer, conns = open_writer(tmp_path / name, storage)
         sink = bag_writer.BagWriter(writer, conns, bulk=bulk)
         assert (sink.kind is not None) == bulk
-        for call in calls:
-            sink.add(*call)
+        for groups in adds:
+            sink.add(groups)
         sink.flush()
         writer.close()
     bulk, plain = contents(tmp_path / 'bulk'), contents(tmp_path / 'plain')
-    assert len(bulk[0]) == sum(len(c[1]) * len(c[0]) for c in calls) > 150_000
+    assert len(bulk[0]) == sum(len(g.bag_ns) * len(g.names) for a in adds for g in a) > 1e5
     assert bulk == plain                       # the same messages, order and metadata
     if storage == 'mcap':
         summary, indexed, kinds = mcap_contents(tmp_path / 'bulk')
@@ -140,18 +150,13 @@ def test_process_gives_what_the_node_rules_give_message_by_message(tmp_path, sto
     ref, ref_meta = contents(tmp_path / 'ref')
     assert got_meta == ref_meta
     assert [m[:2] for m in got] == [m[:2] for m in ref]
+    doubles = {'/attitude': 4, '/rpy': 3, '/attitude_matrix': 9, '/vector_rotated': 3}
     for (topic, _, a), (_, _, b) in zip(got, ref):
-        if topic == '/rpy':
-            np.testing.assert_allclose(conv.decode_vector3_stamped(a)[2],
-                                       conv.decode_vector3_stamped(b)[2], rtol=0, atol=1e-12)
-        elif topic in ('/attitude', '/attitude_matrix'):
-            # increments compose as a prefix product in runs: equal to rounding
-            da = np.frombuffer(a[-72:] if topic == '/attitude_matrix' else a[-32:])
-            db = np.frombuffer(b[-72:] if topic == '/attitude_matrix' else b[-32:])
-            assert a[:-72] == b[:-72] if topic == '/attitude_matrix' else a[:-32] == b[:-32]
-            np.testing.assert_allclose(da, db, rtol=0, atol=1e-13)
-        else:
-            assert a == b
+        k = 8 * doubles[topic]
+        assert a[:-k] == b[:-k]                               # headers and layouts
+        # increments compose as a prefix product within a run: equal to rounding
+        np.testing.assert_allclose(np.frombuffer(a[-k:]), np.frombuffer(b[-k:]), rtol=0,
+                                   atol=1e-12)
     orientation_outputs = [(a, b) for (topic, t, a), (_, _, b) in zip(got, ref)
                            if topic == '/attitude' and t >= 2000 * SEC]
     assert len(orientation_outputs) > 2900

@@ -1,5 +1,6 @@
 """The batch paths give the per-message answer: tracker, CDR rows, engine.feed_many."""
 
+from bag_factory import imu as imu_msg, STORE
 import numpy as np
 import pytest
 from quat_tools import conversions as conv, core
@@ -233,3 +234,99 @@ def test_feed_many_of_other_inputs_is_feed():
     np.testing.assert_array_equal(got.vector, expected)
     assert batched.stats == single.stats
     assert list(got.index) == [k for k in range(100) if k % 7]
+
+
+def mixed_records(rng, n, body='base_link'):
+    """
+    Return (names, raws, times) of all five inputs, with trouble of each kind.
+
+    In bursts of one input (some long, some short) with vectors among them, as recorders
+    give them, and single messages of every input in between.
+    """
+    names, raws, times = [], [], []
+    t = 7 * SEC
+    ref = core.AttitudeTracker()
+    burst = 0.0
+    for k in range(n):
+        t += int(rng.integers(1, 3)) * 10**6
+        stamp = t
+        trouble = rng.random() < 0.02
+        if rng.random() < 0.03:
+            burst = rng.choice([0.1, 0.5, 0.7, 0.9, 0.98, rng.random()])
+        r = rng.random() if rng.random() < 0.2 else burst
+        if rng.random() < 0.25:
+            r = 0.5                                                   # a vector
+        if r < 0.35:
+            name = 'imu'
+            omega = rng.normal(size=3)
+            if trouble:
+                choice = rng.integers(0, 4)
+                stamp = [0, t - 3 * 10**6, t + 3 * SEC, t][choice]   # zero, stale, gap
+                if choice == 3:
+                    omega = [np.nan, 0.0, 0.0]
+            q = ref.attitude if rng.random() < 0.9 else [0.0, 0.0, 0.0, 0.0]
+            cov0 = -1.0 if rng.random() < 0.01 else 0.0
+            raw = STORE.serialize_cdr(imu_msg(stamp, omega, q, cov0), 'sensor_msgs/msg/Imu')
+        elif r < 0.6:
+            name = 'vector'
+            v = rng.normal(size=3)
+            frame = body if not trouble else rng.choice(['elsewhere', '', body])
+            if trouble and rng.random() < 0.5:
+                v = [1.7e308, 1.7e308, 0.0] if rng.random() < 0.5 else [1e308, 1e308, 0.0]
+            raw = conv.encode_vector3_stamped(stamp, frame, v)
+        elif r < 0.8:
+            name = 'increment'
+            dq = core.from_axis_angle(rng.normal(size=3), rng.uniform(0, 0.5))
+            if trouble:
+                dq = dq * rng.choice([0.0, 1.5, np.inf])
+            raw = conv.encode_quaternion_stamped(stamp, '', dq)
+        elif r < 0.97:
+            name = 'orientation'
+            q = random_unit(rng, 1)[0] * rng.choice([-1.0, 1.0])
+            if trouble:
+                stamp = t - rng.choice([5 * SEC, SEC // 2])           # time jump, stale
+            raw = conv.encode_quaternion_stamped(stamp, 'cam', q)
+        else:
+            name = 'rotation_matrix'
+            m = core.to_matrix(random_unit(rng, 1)[0]) + (0.1 if trouble else 0.0)
+            raw = conv.encode_matrix_3x3(m.reshape(-1).tolist())
+        names.append(name)
+        raws.append(raw)
+        times.append(t)
+    return names, raws, times
+
+
+@pytest.mark.parametrize('settings', [
+    Settings(),
+    Settings(increment_frame='base', imu_max_dt=0.002),
+    Settings(imu_mode='orientation', body_frame='cam'),
+])
+@pytest.mark.parametrize('seed', range(3))
+def test_feed_many_of_interleaved_inputs_is_feed_one_by_one(settings, seed):
+    names, raws, times = mixed_records(np.random.default_rng(seed), 6000, settings.body_frame)
+    single, batched = AttitudeEngine(settings), AttitudeEngine(settings)
+    expected = []
+    for name, raw, t in zip(names, raws, times):
+        try:
+            o = single.feed(name, raw, lambda: t)
+        except Rejected:
+            continue
+        expected.append((o.stamp_ns, o.attitude, o.vector))
+    got = [batched.feed_many(names[lo:lo + 2500], raws[lo:lo + 2500], times[lo:lo + 2500])
+           for lo in range(0, len(raws), 2500)]
+    is_vector = np.concatenate([b.is_vector for b in got])
+    assert list(is_vector) == [e[2] is not None for e in expected]
+    np.testing.assert_array_equal(np.concatenate([b.stamps for b in got]),
+                                  [e[0] for e in expected])
+    np.testing.assert_allclose(np.concatenate([b.attitude for b in got]),
+                               [e[1] for e in expected], rtol=0, atol=1e-12)
+    vectors = np.concatenate([b.vector for b in got])[is_vector]
+    np.testing.assert_allclose(vectors, [e[2] for e in expected if e[2] is not None],
+                               rtol=1e-12, atol=1e-11)
+    assert batched.stats == single.stats
+    assert batched.time_jumps == single.time_jumps > 0
+    assert batched._last_stamp == single._last_stamp
+    assert batched._imu_reference == single._imu_reference
+    reasons = {r for s in single.stats.values() for r in s.by_reason}
+    imu_reason = 'bad_dt' if settings.imu_mode == 'angular_velocity' else 'no_orientation'
+    assert {'stale', imu_reason, 'non_finite', 'foreign_frame', 'overflow'} <= reasons

@@ -329,7 +329,7 @@ def from_rpy(rpy):
     return np.stack(hamilton(hamilton(qz, qy), qx), axis=-1)
 
 
-def rotate(q, v):
+def rotate(q, v, assume_unit=False):
     """
     Return ``q (0, v) q*`` (MATH 2.6.3), equal to ``to_matrix(q) @ v``; normalizes q.
 
@@ -339,13 +339,16 @@ def rotate(q, v):
         Shape (..., 4), scalar-first (w, x, y, z); nonzero and finite.
     v : array_like
         Shape (..., 3), in the body frame {B}; broadcast with q.
+    assume_unit : bool
+        Skip the normalization: q is unit already (a stream's output). The result is
+        then AttitudeTracker.rotate's for the same q and v, bit for bit.
 
     Returns
     -------
     ndarray, shape (..., 3), the same vector in the base frame {A}
 
     """
-    q = normalize(q)
+    q = as_quaternion(q) if assume_unit else normalize(q)
     v = as_vector(v)
     if not np.all(np.isfinite(v)):
         raise InvalidInputError('vector has non-finite entries (NaN or Inf)', 'non_finite')

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from ._algebra import as_quaternion, components
+from ._algebra import as_array, as_quaternion, components
 from ._convert import from_matrix
 from ._errors import InvalidInputError, InvalidQuaternionError
 from ._kernels import euler_parameters, hamilton, rotate_vector, rotation_matrix, rpy_angles
@@ -260,6 +260,51 @@ class AttitudeTracker:
         """
         unit = np.stack(_unit_rows(dqs, 'increment', self._norm_tolerance), axis=-1)
         out = compose(unit, self._q, self.increment_frame)
+        return self._emit_rows(components(out))
+
+    def integrate_angular_velocities(self, omegas, dts):
+        """
+        Apply integrate_angular_velocity to each (omega, dt) in turn, vectorized.
+
+        The increments are the same Euler parameters; they are composed as in
+        apply_increments (to rounding). All rows are validated first: a bad one raises
+        InvalidInputError (naming the row) and nothing changes.
+
+        Parameters
+        ----------
+        omegas : array_like
+            Shape (N, 3), rad/s, in the increment frame.
+        dts : array_like
+            Shape (N,), s, each finite and > 0.
+
+        Returns
+        -------
+        (attitudes, rpy) as set_attitudes
+
+        """
+        w = as_array(omegas, (3,), 'angular velocity', InvalidInputError)
+        dts = np.asarray(dts, dtype=np.float64)
+        if w.ndim != 2 or dts.shape != w.shape[:1]:
+            raise InvalidInputError(f'expected omegas (N, 3) and dts (N,), got {w.shape} '
+                                    f'and {dts.shape}', 'wrong_shape')
+        c = components(w)
+        with np.errstate(over='ignore', invalid='ignore'):
+            rate = np.sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2])
+            huge = rate == math.inf                 # the squares overflowed, not omega
+            rate[huge] = np.hypot(np.hypot(c[0][huge], c[1][huge]), c[2][huge])
+            angle = rate * dts
+        bad = ~((dts > 0.0) & (dts < math.inf) & np.isfinite(angle))
+        if bad.any():
+            k = int(np.argmax(bad))
+            if not 0.0 < dts[k] < math.inf:
+                raise InvalidInputError(f'dt of row {k} must be finite and > 0, got '
+                                        f'{dts[k]!r}', 'bad_dt')
+            raise InvalidInputError(f'angular velocity of row {k} must be finite, got '
+                                    f'{w[k].tolist()}', 'non_finite')
+        # a zero rate gives angle 0: the increment (1, 0, 0, 0), as the per-sample path
+        increments = euler_parameters(c, np.where(rate > 0.0, rate, 1.0), angle, np.sin,
+                                      np.cos)
+        out = compose(np.stack(increments, axis=-1), self._q, self.increment_frame)
         return self._emit_rows(components(out))
 
     def integrate_angular_velocity(self, omega, dt):
