@@ -6,7 +6,9 @@ For each storage (sqlite3, MCAP), a bag of N QuaternionStamped messages on /orie
 that bag, alternating, best of --repeat runs each: the baseline, rosbags alone reading and
 deserializing every message, and ``bags.process`` end to end (read, the node's rules,
 write /attitude, /rpy, /attitude_matrix to a new bag). Reported in messages per second and
-as the ratio process / baseline (goal: at least 0.8). Run with ``make bench``.
+as the ratio process / baseline (goal: at least 0.8). The same then for a mixed recording
+of N messages (IMU rates at 1 kHz, vectors at 200 Hz, orientations at 10 Hz, interleaved
+as a recorder stores them). Run with ``make bench``.
 """
 
 import argparse
@@ -40,6 +42,51 @@ def write_input(path, n, storage):
             writer.write(conn, ns, store.serialize_cdr(msg, msgtype))
 
 
+def write_mixed(path, n, storage):
+    """Write a recording of n messages: IMU at 1 kHz, vectors at 200 Hz, orientation 10 Hz."""
+    store = get_typestore(Stores.ROS2_JAZZY)
+    t = store.types
+    rng = np.random.default_rng(1)
+    plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+    v3 = t['geometry_msgs/msg/Vector3']
+
+    def header(ns, frame):
+        return t['std_msgs/msg/Header'](stamp=t['builtin_interfaces/msg/Time'](
+            sec=ns // 10**9, nanosec=ns % 10**9), frame_id=frame)
+
+    types = {'/imu': 'sensor_msgs/msg/Imu', '/vector': 'geometry_msgs/msg/Vector3Stamped',
+             '/orientation': 'geometry_msgs/msg/QuaternionStamped'}
+    with Writer(path, version=9, storage_plugin=plugin) as writer:
+        conns = {topic: writer.add_connection(topic, msgtype, typestore=store)
+                 for topic, msgtype in types.items()}
+        count, k = 0, 0
+        while count < n:
+            ns = 10**9 + k * 10**6
+            omega = rng.normal(size=3)
+            msg = t['sensor_msgs/msg/Imu'](
+                header=header(ns, 'imu_link'),
+                orientation=t['geometry_msgs/msg/Quaternion'](x=0.0, y=0.0, z=0.0, w=1.0),
+                orientation_covariance=np.full(9, -1.0), angular_velocity=v3(*omega),
+                angular_velocity_covariance=np.zeros(9), linear_acceleration=v3(0.0, 0.0, 9.81),
+                linear_acceleration_covariance=np.zeros(9))
+            writer.write(conns['/imu'], ns, store.serialize_cdr(msg, types['/imu']))
+            count += 1
+            if k % 5 == 0 and count < n:
+                msg = t['geometry_msgs/msg/Vector3Stamped'](
+                    header=header(ns + 1, ''), vector=v3(*rng.normal(size=3)))
+                writer.write(conns['/vector'], ns + 1, store.serialize_cdr(msg, types['/vector']))
+                count += 1
+            if k % 100 == 50 and count < n:
+                w, x, y, z = core.from_axis_angle(rng.normal(size=3), rng.uniform(0, 3))
+                msg = t['geometry_msgs/msg/QuaternionStamped'](
+                    header=header(ns + 2, 'cam'),
+                    quaternion=t['geometry_msgs/msg/Quaternion'](x=x, y=y, z=z, w=w))
+                writer.write(conns['/orientation'], ns + 2,
+                             store.serialize_cdr(msg, types['/orientation']))
+                count += 1
+            k += 1
+
+
 def read_only(path):
     """Return the number of messages rosbags reads and deserializes."""
     store = get_typestore(Stores.ROS2_JAZZY)
@@ -61,30 +108,33 @@ def main(argv=None):
     storages = bags.STORAGES if args.storage == 'both' else (args.storage,)
     work = Path(tempfile.mkdtemp(prefix='quat_tools_bench_'))
     try:
-        for storage in storages:
-            bag = work / f'in_{storage}'
+        cases = [(storage, 'orientation', write_input) for storage in storages]
+        cases += [(storage, 'mixed', write_mixed) for storage in storages]
+        for storage, what, write in cases:
+            bag = work / f'in_{storage}_{what}'
             start = time.perf_counter()
-            write_input(bag, args.n, storage)
-            print(f'{storage}: wrote a bag of {args.n} orientation messages in '
+            write(bag, args.n, storage)
+            name = f'{storage}, {what}'
+            print(f'{name}: wrote a bag of {args.n} messages in '
                   f'{time.perf_counter() - start:.1f} s')
             t_read = t_proc = float('inf')
             for k in range(args.repeat):
                 start = time.perf_counter()
                 count = read_only(bag)
                 t_read = min(t_read, time.perf_counter() - start)
-                out = work / f'out_{storage}_{k}'
+                out = work / f'out_{k}'
                 start = time.perf_counter()
                 summary = bags.process(bag, out)
                 t_proc = min(t_proc, time.perf_counter() - start)
                 assert count == args.n == sum(summary.read.values())
-                assert sum(summary.written.values()) == 3 * args.n
+                assert not summary.rejected or what == 'mixed'
                 shutil.rmtree(out)
-            print(f'{storage}: rosbags read + deserialize only: {count / t_read:10.0f} msg/s '
+            written = sum(summary.written.values())
+            print(f'{name}: rosbags read + deserialize only: {count / t_read:10.0f} msg/s '
                   f'({t_read:.2f} s)')
-            print(f'{storage}: attitude_tool process (3 outputs per input): '
+            print(f'{name}: attitude_tool process ({written} outputs): '
                   f'{count / t_proc:10.0f} msg/s ({t_proc:.2f} s)')
-            print(f'{storage}: ratio process / read-only: {t_read / t_proc:.2f} '
-                  '(goal >= 0.8)')
+            print(f'{name}: ratio process / read-only: {t_read / t_proc:.2f} (goal >= 0.8)')
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

@@ -441,6 +441,14 @@ class AttitudeEngine:
         change = (codes[others[1:]] != codes[others[:-1]]) | ~batched[others[1:]] | (
             ~batched[others[:-1]])
         bounds = [0, *others[1:][change].tolist(), n]
+        rows = {}                   # input -> _Rows of all its messages in the run
+
+        def rows_of(name):
+            if name not in rows:
+                at = np.flatnonzero(codes == _CODES[name])
+                rows[name] = _Rows(self, name, at, [raws[k] for k in at])
+            return rows[name]
+
         pieces = []
         for lo, hi in zip(bounds[:-1], bounds[1:]):
             if lo == hi:
@@ -449,8 +457,10 @@ class AttitudeEngine:
             kind = INPUTS[kinds[0]] if len(kinds) else 'vector'
             if hi - lo < _MIN_BATCH or not (kind == 'vector' or kind in _BATCHED):
                 pieces.append(self._each(codes, raws, times_ns, lo, hi))
-            else:
-                pieces.extend(self._span(kind, codes, raws, times_ns, lo, hi))
+                continue
+            att = rows_of(kind) if kind != 'vector' else None
+            vec = rows_of('vector') if (codes[lo:hi] == _VECTOR).any() else None
+            pieces.extend(self._span(att, vec, codes, raws, times_ns, lo, hi))
         return _join(pieces)
 
     def _each(self, codes, raws, times_ns, lo, hi):
@@ -479,20 +489,24 @@ class AttitudeEngine:
                      np.array(vec, dtype=np.float64).reshape(m, 3),
                      np.array([v is not nan3 for v in vec], dtype=bool))
 
-    def _span(self, kind, codes, raws, times_ns, lo, hi):
-        """Apply raws[lo:hi], messages of input `kind` and vectors, as arrays; pieces."""
-        at = lo + np.flatnonzero(codes[lo:hi] == _CODES[kind]) if kind != 'vector' else (
-            np.empty(0, dtype=np.int64))
-        vat = lo + np.flatnonzero(codes[lo:hi] == _VECTOR)
-        att = _Rows(self, kind, [raws[k] for k in at]) if len(at) else None
-        vec = _Rows(self, 'vector', [raws[k] for k in vat]) if len(vat) else None
+    def _span(self, att, vec, codes, raws, times_ns, lo, hi):
+        """
+        Apply raws[lo:hi] as arrays: messages of one input (att) and vectors (vec).
+
+        att and vec are the _Rows of these inputs in the whole run, or None. Returns the
+        pieces (Batch) of the plain stretches and of the messages fed one by one between.
+        """
+        none = np.empty(0, dtype=np.int64)
+        at = att.at if att else none
+        vat = vec.at if vec else none
+        ia, iv = np.searchsorted(at, lo), np.searchsorted(vat, lo)
+        a_end, v_end = np.searchsorted(at, hi), np.searchsorted(vat, hi)
         pieces = []
-        cur, ia, iv = lo, 0, 0
+        cur = lo
         while cur < hi:
-            ja = att.plain_until(ia) if att else 0
-            jv = vec.plain_until(iv) if vec else 0
-            end = min(at[ja] if att and ja < len(at) else hi,
-                      vat[jv] if vec and jv < len(vat) else hi)
+            ja = att.plain_until(ia, a_end) if att else a_end
+            jv = vec.plain_until(iv, v_end) if vec else v_end
+            end = min(at[ja] if ja < a_end else hi, vat[jv] if jv < v_end else hi)
             if end > cur:
                 pieces.append(self._apply(att, vec, at, vat, ia, iv, end))
             if end >= hi:
@@ -526,15 +540,15 @@ class AttitudeEngine:
             return vector_part
         return _join([attitude_part, vector_part], order=True)
 
-    def _plain_until(self, name, plain, stamps, lo):
+    def _plain_until(self, name, plain, stamps, lo, n):
         """
-        Return the first index >= lo that is not plain or would be out of stamp order.
+        Return the first index in [lo, n) not plain or out of stamp order (n if none).
 
         The caller has checked what else depends on the state (the IMU time reference).
         """
         last = self._last_stamp.get(name)
         floor = np.iinfo(np.int64).min if last is None else last
-        size, n = 64, len(plain)
+        size = 64
         while lo < n:
             hi = min(n, lo + size)
             s = stamps[lo:hi]
@@ -625,8 +639,8 @@ class _Rows:
     the IMU's time reference, which depend on the state, are checked as the span goes.
     """
 
-    def __init__(self, engine, name, raws):
-        self.engine, self.name = engine, name
+    def __init__(self, engine, name, at, raws):
+        self.engine, self.name, self.at = engine, name, at
         settings = engine.settings
         self.gyro = name == 'imu' and settings.imu_mode == 'angular_velocity'
         if name == 'vector':
@@ -650,16 +664,16 @@ class _Rows:
         self.plain = fits & (self.stamps != 0) & (np.abs(omega) < _PLAIN_RATE).all(axis=1)
         self.plain[1:] &= (self.dt[1:] > 0.0) & (self.dt[1:] <= settings.imu_max_dt)
 
-    def plain_until(self, i):
-        """Return the first index >= i of a message that is not plainly acceptable now."""
-        if i >= len(self.stamps) or not self.plain[i]:
+    def plain_until(self, i, n):
+        """Return the first index in [i, n) of a message not plainly acceptable now (or n)."""
+        if i >= n or not self.plain[i]:
             return i
         if self.gyro:
             ref = self.engine._imu_reference
             dt = None if ref is None else (int(self.stamps[i]) - ref) * 1e-9
             if dt is None or not 0.0 < dt <= self.engine.settings.imu_max_dt:
                 return i
-        return self.engine._plain_until(self.name, self.plain, self.stamps, i)
+        return self.engine._plain_until(self.name, self.plain, self.stamps, i, n)
 
     def apply(self, i, k):
         """Apply messages i..k-1 (all plain) to the tracker; return (attitudes, rpy)."""
