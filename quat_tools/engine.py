@@ -177,6 +177,7 @@ _MIN_BATCH = 16
 _BATCHED = ('orientation', 'increment', 'imu')
 _CODES = {name: k for k, name in enumerate(INPUTS)}
 _VECTOR = _CODES['vector']
+_SPAN_CODES = {_CODES[name] for name in (*_BATCHED, 'vector')}
 # Vectors with no component beyond this rotate without any intermediate overflow, and
 # rates below this integrate over any dt <= imu_max_dt without overflow.
 _PLAIN_VECTOR = 1e300
@@ -434,13 +435,10 @@ class AttitudeEngine:
             codes = np.full(n, _CODES[names])
         else:
             codes = np.fromiter((_CODES[name] for name in names), dtype=np.int64, count=n)
-        batched = np.isin(codes, [_CODES[name] for name in _BATCHED])
-        # cut before a message of another input than the last non-vector one, or of an
-        # input that is not batched, or after one of those
-        others = np.flatnonzero(codes != _VECTOR)
-        change = (codes[others[1:]] != codes[others[:-1]]) | ~batched[others[1:]] | (
-            ~batched[others[:-1]])
-        bounds = [0, *others[1:][change].tolist(), n]
+        # spans between the messages of inputs that are not batched (rotation matrices)
+        single = np.flatnonzero(~np.isin(codes, [_CODES[name] for name in _BATCHED]) & (
+            codes != _VECTOR))
+        bounds = sorted({0, n, *single.tolist(), *(single + 1).tolist()})
         rows = {}                   # input -> _Rows of all its messages in the run
 
         def rows_of(name):
@@ -451,16 +449,12 @@ class AttitudeEngine:
 
         pieces = []
         for lo, hi in zip(bounds[:-1], bounds[1:]):
-            if lo == hi:
-                continue
-            kinds = codes[lo:hi][codes[lo:hi] != _VECTOR]
-            kind = INPUTS[kinds[0]] if len(kinds) else 'vector'
-            if hi - lo < _MIN_BATCH or not (kind == 'vector' or kind in _BATCHED):
+            present = set(codes[lo:hi].tolist())
+            if hi - lo < _MIN_BATCH or not present <= _SPAN_CODES:
                 pieces.append(self._each(codes, raws, times_ns, lo, hi))
                 continue
-            att = rows_of(kind) if kind != 'vector' else None
-            vec = rows_of('vector') if (codes[lo:hi] == _VECTOR).any() else None
-            pieces.extend(self._span(att, vec, codes, raws, times_ns, lo, hi))
+            inputs = [rows_of(INPUTS[c]) for c in sorted(present)]
+            pieces.extend(self._span(inputs, codes, raws, times_ns, lo, hi))
         return _join(pieces)
 
     def _each(self, codes, raws, times_ns, lo, hi):
@@ -489,56 +483,61 @@ class AttitudeEngine:
                      np.array(vec, dtype=np.float64).reshape(m, 3),
                      np.array([v is not nan3 for v in vec], dtype=bool))
 
-    def _span(self, att, vec, codes, raws, times_ns, lo, hi):
+    def _span(self, inputs, codes, raws, times_ns, lo, hi):
         """
-        Apply raws[lo:hi] as arrays: messages of one input (att) and vectors (vec).
+        Apply raws[lo:hi] as arrays, where plain; feed the other messages one by one.
 
-        att and vec are the _Rows of these inputs in the whole run, or None. Returns the
+        inputs are the _Rows (whole run) of the inputs present in the span. Returns the
         pieces (Batch) of the plain stretches and of the messages fed one by one between.
         """
-        none = np.empty(0, dtype=np.int64)
-        at = att.at if att else none
-        vat = vec.at if vec else none
-        ia, iv = np.searchsorted(at, lo), np.searchsorted(vat, lo)
-        a_end, v_end = np.searchsorted(at, hi), np.searchsorted(vat, hi)
         pieces = []
         cur = lo
         while cur < hi:
-            ja = att.plain_until(ia, a_end) if att else a_end
-            jv = vec.plain_until(iv, v_end) if vec else v_end
-            end = min(at[ja] if ja < a_end else hi, vat[jv] if jv < v_end else hi)
+            start = [int(np.searchsorted(r.at, cur)) for r in inputs]
+            stop = [int(np.searchsorted(r.at, hi)) for r in inputs]
+            end = hi
+            for r, i, n in zip(inputs, start, stop):
+                j = r.plain_until(i, n)
+                if j < n:
+                    end = min(end, int(r.at[j]))
             if end > cur:
-                pieces.append(self._apply(att, vec, at, vat, ia, iv, end))
+                pieces.append(self._apply(inputs, start, end))
             if end >= hi:
                 break
             pieces.append(self._each(codes, raws, times_ns, end, end + 1))
             cur = end + 1
-            ia, iv = np.searchsorted(at, cur), np.searchsorted(vat, cur)
         return pieces
 
-    def _apply(self, att, vec, at, vat, ia, iv, end):
-        """Apply the plain messages before run position `end`; return their Batch."""
-        ka = int(np.searchsorted(at, end))
-        kv = int(np.searchsorted(vat, end))
+    def _apply(self, inputs, start, end):
+        """Apply the plain messages of inputs from start (indices) to run position end."""
+        ranges = [(r, i, int(np.searchsorted(r.at, end))) for r, i in zip(inputs, start)]
+        moving = [(r, i, k) for r, i, k in ranges if r.name != 'vector' and k > i]
         before = np.array(self.tracker.attitude)
-        if att is not None and ka > ia:
-            attitudes, rpy = att.apply(ia, ka)
-            attitude_part = _batch(at[ia:ka], att.stamps[ia:ka], attitudes, rpy)
-        else:
-            attitudes = np.empty((0, 4))
-            attitude_part = None
-        if vec is None or kv == iv:
-            return attitude_part
-        # each vector is rotated by the latest attitude before it (or the one before all)
-        latest = np.searchsorted(at[ia:ka], vat[iv:kv]) - 1
-        q = np.where((latest >= 0)[:, None], attitudes[np.maximum(latest, 0)],
-                     before) if ka > ia else np.broadcast_to(before, (kv - iv, 4))
-        rotated = core.rotate(q, vec.values[iv:kv], assume_unit=True)
-        vec.accept(iv, kv)
-        vector_part = _batch(vat[iv:kv], vec.stamps[iv:kv], q, vector=rotated)
-        if attitude_part is None:
-            return vector_part
-        return _join([attitude_part, vector_part], order=True)
+        at = np.empty(0, dtype=np.int64)
+        attitudes = np.empty((0, 4))
+        pieces = []
+        if moving:
+            steps = [r.steps(i, k) for r, i, k in moving]
+            at = np.concatenate([r.at[i:k] for r, i, k in moving])
+            order = np.argsort(at, kind='stable')
+            at = at[order]
+            rows, absolute, trusted = (np.concatenate(column)[order] for column in zip(*steps))
+            attitudes, rpy = self.tracker.extend(rows, absolute, trusted)
+            stamps = np.concatenate([r.stamps[i:k] for r, i, k in moving])[order]
+            for r, i, k in moving:
+                r.accept(i, k)
+            pieces.append(_batch(at, stamps, attitudes, rpy))
+        for r, i, k in ranges:
+            if r.name != 'vector' or k == i:
+                continue
+            # each vector is rotated by the latest attitude before it (or the one before all)
+            latest = np.searchsorted(at, r.at[i:k]) - 1
+            q = np.where((latest >= 0)[:, None], attitudes[np.maximum(latest, 0)],
+                         before) if len(at) else np.broadcast_to(before, (k - i, 4))
+            rotated = core.rotate(q, r.values[i:k], assume_unit=True)
+            r.accept(i, k)
+            pieces.append(_batch(r.at[i:k], r.stamps[i:k], q, vector=rotated))
+        return _join(pieces, order=True)
 
     def _plain_until(self, name, plain, stamps, lo, n):
         """
@@ -675,23 +674,26 @@ class _Rows:
                 return i
         return self.engine._plain_until(self.name, self.plain, self.stamps, i, n)
 
-    def apply(self, i, k):
-        """Apply messages i..k-1 (all plain) to the tracker; return (attitudes, rpy)."""
-        engine, tracker = self.engine, self.engine.tracker
+    def steps(self, i, k):
+        """
+        Return messages i..k-1 (all plain) as AttitudeTracker.extend takes them.
+
+        (rows (m, 4), absolute (m,), trusted (m,)): attitudes as recorded, increments as
+        recorded, or the increments of the IMU rates over their dt.
+        """
+        m = k - i
         if self.gyro:
             dts = self.dt[i:k].copy()
-            dts[0] = (int(self.stamps[i]) - engine._imu_reference) * 1e-9
-            out = tracker.integrate_angular_velocities(self.values[i:k], dts)
-            engine._imu_reference = int(self.stamps[k - 1])
-        elif self.name == 'increment':
-            out = tracker.apply_increments(self.values[i:k])
-        else:
-            out = tracker.set_attitudes(self.values[i:k])
-        self.accept(i, k)
-        return out
+            dts[0] = (int(self.stamps[i]) - self.engine._imu_reference) * 1e-9
+            increments = core.AttitudeTracker.rate_increments(self.values[i:k], dts)
+            return increments, np.zeros(m, dtype=bool), np.ones(m, dtype=bool)
+        absolute = self.name != 'increment'
+        return self.values[i:k], np.full(m, absolute), np.zeros(m, dtype=bool)
 
     def accept(self, i, k):
-        """Count messages i..k-1 as accepted, as feed() does."""
+        """Count messages i..k-1 as accepted and applied, as feed() does."""
+        if self.gyro:
+            self.engine._imu_reference = int(self.stamps[k - 1])
         stats = self.engine.stats[self.name]
         stats.received += k - i
         stats.accepted += k - i

@@ -330,3 +330,44 @@ def test_feed_many_of_interleaved_inputs_is_feed_one_by_one(settings, seed):
     reasons = {r for s in single.stats.values() for r in s.by_reason}
     imu_reason = 'bad_dt' if settings.imu_mode == 'angular_velocity' else 'no_orientation'
     assert {'stale', imu_reason, 'non_finite', 'foreign_frame', 'overflow'} <= reasons
+
+
+@pytest.mark.parametrize('frame', ['body', 'base'])
+@pytest.mark.parametrize('n', [300, 5000])
+def test_extend_restarts_the_composition_at_every_attitude(frame, n):
+    rng = np.random.default_rng(n)
+    absolute = rng.random(n) < 0.05
+    absolute[:3] = [False, True, True]
+    rows = core.from_axis_angle(rng.normal(size=(n, 3)), rng.uniform(0, 0.4, n))
+    rows[absolute] = random_unit(rng, int(absolute.sum())) * 1.003
+    one, many = core.AttitudeTracker(frame, norm_tolerance=0.01), core.AttitudeTracker(
+        frame, norm_tolerance=0.01)
+    one.set_attitude([0.0, 0.6, 0.0, 0.8])
+    many.set_attitude([0.0, 0.6, 0.0, 0.8])
+    expected = np.array([one.set_attitude(r) if a else one.apply_increment(r)
+                         for r, a in zip(rows, absolute)])
+    att, rpy = many.extend(rows, absolute)
+    np.testing.assert_array_equal(att[absolute], expected[absolute])     # bit for bit
+    np.testing.assert_allclose(att, expected, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(rpy[-1], one.rpy, rtol=0, atol=1e-12)
+    with pytest.raises(core.InvalidQuaternionError, match='row 7'):
+        many.extend(np.vstack([rows[:7], [[0.0, 0.0, 0.0, 0.0]]]), absolute[:8])
+    np.testing.assert_array_equal(many.attitude, att[-1])
+
+
+def test_rate_increments_are_the_per_sample_increments():
+    rng = np.random.default_rng(11)
+    omegas = rng.normal(size=(500, 3))
+    omegas[3] = 0.0
+    dts = rng.uniform(1e-4, 0.1, 500)
+    one, many = core.AttitudeTracker(), core.AttitudeTracker()
+    expected = np.array([one.integrate_angular_velocity(w, dt) for w, dt in zip(omegas, dts)])
+    att, _ = many.integrate_angular_velocities(omegas, dts)
+    np.testing.assert_allclose(att, expected, rtol=0, atol=1e-13)
+    np.testing.assert_array_equal(core.AttitudeTracker.rate_increments(omegas, dts)[3],
+                                  [1.0, 0.0, 0.0, 0.0])
+    with pytest.raises(core.InvalidInputError, match='row 2') as err:
+        many.integrate_angular_velocities(omegas[:3], [0.1, 0.1, 0.0])
+    assert err.value.reason == 'bad_dt'
+    strict = core.AttitudeTracker(norm_tolerance=0.0)   # rate increments are trusted
+    assert strict.integrate_angular_velocities(omegas, dts)[0].shape == (500, 4)

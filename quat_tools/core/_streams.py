@@ -106,7 +106,7 @@ def _continuous(c, previous=None, scale=None):
     return tuple(v * sign for v in c)
 
 
-def _prefix(c, mul):
+def _prefix(c, mul, identity=IDENTITY):
     """
     Return the inclusive prefix products of a quaternion sequence under an associative mul.
 
@@ -121,6 +121,8 @@ def _prefix(c, mul):
         Shape (n,) each, the components w, x, y, z.
     mul : callable
         ``mul(a, b)`` for component tuples: the product of a followed by b.
+    identity : tuple of float
+        The identity element of mul, one value per component (pads the last lane).
 
     """
     n = len(c[0])
@@ -133,13 +135,13 @@ def _prefix(c, mul):
     steps = -(-n // lanes)
     pad = lanes * steps - n
     grid = []
-    for x, one in zip(c, IDENTITY):
+    for x, one in zip(c, identity):
         padded = np.concatenate([x, np.full(pad, one)]) if pad else x
         grid.append(np.ascontiguousarray(padded.reshape(lanes, steps).T))   # (steps, lanes)
     for t in range(1, steps):
         for g, v in zip(grid, mul(tuple(g[t - 1] for g in grid), tuple(g[t] for g in grid))):
             g[t] = v
-    totals = _prefix(tuple(g[-1] for g in grid), mul)
+    totals = _prefix(tuple(g[-1] for g in grid), mul, identity)
     offsets = tuple(tot[:-1] for tot in totals)
     rows = max(1, _BLOCK // lanes)
     for lo in range(0, steps, rows):          # lane 0 has nothing before it

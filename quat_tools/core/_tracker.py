@@ -13,7 +13,7 @@ from ._algebra import as_array, as_quaternion, components
 from ._convert import from_matrix
 from ._errors import InvalidInputError, InvalidQuaternionError
 from ._kernels import euler_parameters, hamilton, rotate_vector, rotation_matrix, rpy_angles
-from ._streams import _continuous, compose, IDENTITY, rpy_chain, rpy_chain_step
+from ._streams import _continuous, _prefix, compose, IDENTITY, rpy_chain, rpy_chain_step
 
 _FLUSH = 4096  # pending RPY samples resolved in one vectorized step at the most
 
@@ -84,18 +84,38 @@ def _acceptable(n, tol):
     return good
 
 
-def _unit_rows(qs, what, tol):
+def _unit_rows(qs, what, tol, trusted=False):
     """
     Validate and normalize rows of quaternions as _unit does each; components (4 arrays).
 
-    Raises InvalidQuaternionError for the first bad row (its index in the message).
+    Raises InvalidQuaternionError for the first bad row (its index in the message); rows
+    marked trusted are only checked for a usable norm, not against tol.
     """
     (w, x, y, z), n = _row_norms(qs, what)
-    good = _acceptable(n, tol)
+    good = _acceptable(n, tol) | (np.asarray(trusted) & _acceptable(n, None))
     if not good.all():
         k = int(np.argmin(good))
         _norm_check(float(n[k]), f'{what} row {k}', [w[k], x[k], y[k], z[k]], tol)
     return w / n, x / n, y / n, z / n
+
+
+def _restarting(mul):
+    """
+    Return the product of (restart, w, x, y, z) elements under mul: b restarts where set.
+
+    ``(f, a) * (g, b) = (max(f, g), b if g else mul(a, b))`` is associative, so a prefix
+    product of it composes increments onto the latest absolute attitude (a segmented
+    scan). Works on floats (short sequences) and on arrays.
+    """
+    def product(a, b):
+        h = mul(a[1:], b[1:])
+        g = b[0]
+        if isinstance(g, float):
+            return (max(a[0], g),) + (tuple(b[1:]) if g else tuple(h))
+        keep = g > 0.0
+        return (np.maximum(a[0], g),) + tuple(np.where(keep, bv, hv)
+                                              for bv, hv in zip(b[1:], h))
+    return product
 
 
 def _scalar_where(cond, a, b):
@@ -223,7 +243,7 @@ class AttitudeTracker:
 
         The attitudes are those set_attitude would give row by row, bit for bit
         (normalization and signs are the same operations); the RPY stream is the same
-        continuous rule (``continuous_rpy``), vectorized. All rows are validated first: a
+        continuous rule (``core.rpy_chain``), vectorized. All rows are validated first: a
         bad row raises InvalidQuaternionError (naming the row) and nothing changes.
 
         Parameters
@@ -237,8 +257,7 @@ class AttitudeTracker:
         and ndarray (N, 3), their continuous multi-turn roll, pitch, yaw
 
         """
-        return self._emit_rows(_continuous(_unit_rows(qs, 'attitude', self._norm_tolerance),
-                                           self._q))
+        return self.extend(qs, True)
 
     def apply_increments(self, dqs):
         """
@@ -258,17 +277,14 @@ class AttitudeTracker:
         (attitudes, rpy) as set_attitudes
 
         """
-        unit = np.stack(_unit_rows(dqs, 'increment', self._norm_tolerance), axis=-1)
-        out = compose(unit, self._q, self.increment_frame)
-        return self._emit_rows(components(out))
+        return self.extend(dqs, False)
 
     def integrate_angular_velocities(self, omegas, dts):
         """
         Apply integrate_angular_velocity to each (omega, dt) in turn, vectorized.
 
-        The increments are the same Euler parameters; they are composed as in
-        apply_increments (to rounding). All rows are validated first: a bad one raises
-        InvalidInputError (naming the row) and nothing changes.
+        The increments are rate_increments(omegas, dts), composed as in apply_increments
+        (to rounding). A bad row raises InvalidInputError (naming it); nothing changes.
 
         Parameters
         ----------
@@ -281,6 +297,18 @@ class AttitudeTracker:
         -------
         (attitudes, rpy) as set_attitudes
 
+        """
+        increments = self.rate_increments(omegas, dts)
+        return self.extend(increments, False, trusted=True)
+
+    @staticmethod
+    def rate_increments(omegas, dts):
+        """
+        Return the increments of constant angular velocities over dts, ndarray (N, 4).
+
+        Row k is integrate_angular_velocity's increment for (omegas[k], dts[k]): the
+        Euler parameters of the axis omega / |omega| and the angle |omega| dt (MATH 2.6.2);
+        (1, 0, 0, 0) for a zero rate. Raises InvalidInputError for the first bad row.
         """
         w = as_array(omegas, (3,), 'angular velocity', InvalidInputError)
         dts = np.asarray(dts, dtype=np.float64)
@@ -302,10 +330,53 @@ class AttitudeTracker:
             raise InvalidInputError(f'angular velocity of row {k} must be finite, got '
                                     f'{w[k].tolist()}', 'non_finite')
         # a zero rate gives angle 0: the increment (1, 0, 0, 0), as the per-sample path
-        increments = euler_parameters(c, np.where(rate > 0.0, rate, 1.0), angle, np.sin,
-                                      np.cos)
-        out = compose(np.stack(increments, axis=-1), self._q, self.increment_frame)
-        return self._emit_rows(components(out))
+        return np.stack(euler_parameters(c, np.where(rate > 0.0, rate, 1.0), angle, np.sin,
+                                         np.cos), axis=-1)
+
+    def extend(self, rows, absolute, trusted=False):
+        """
+        Apply a sequence of absolute attitudes and increments in turn, vectorized.
+
+        Row k is applied as set_attitude (where ``absolute[k]``) or as apply_increment:
+        an attitude restarts the composition, an increment composes onto whatever came
+        before (MATH 2.6.3), as a segmented prefix product. Attitudes come out bit for bit
+        as set_attitude's; composed rows agree with the per-sample path to rounding.
+
+        Parameters
+        ----------
+        rows : array_like
+            Shape (N, 4), scalar-first (w, x, y, z).
+        absolute : bool or array_like of bool
+            Shape (N,) or one value for all rows: which rows are attitudes.
+        trusted : bool or array_like of bool
+            Rows that are unit by construction (rate_increments): normalized, but not held
+            to norm_tolerance. Every other row is validated first, as the per-sample
+            methods do; a bad row raises InvalidQuaternionError and nothing changes.
+
+        Returns
+        -------
+        (attitudes, rpy) as set_attitudes
+
+        """
+        qs = as_quaternion(rows, 'rows')
+        absolute = np.broadcast_to(np.asarray(absolute, dtype=bool), qs.shape[:1])
+        what = 'attitude' if absolute.all() else 'increment' if not absolute.any() else 'row'
+        c = _unit_rows(qs, what, self._norm_tolerance, trusted)
+        if absolute.all():
+            return self._emit_rows(_continuous(c, self._q))
+        if not absolute.any():
+            out = compose(np.stack(c, axis=-1), self._q, self.increment_frame)
+            return self._emit_rows(components(out))
+        # (restart, w, x, y, z) elements; the current attitude is the first
+        seq = (np.concatenate([[0.0], absolute]),) + tuple(
+            np.concatenate([[s], x]) for s, x in zip(self._q, c))
+        mul = _restarting(hamilton if self._body else (lambda a, b: hamilton(b, a)))
+        prefix = tuple(x[1:] for x in _prefix(seq, mul, (0.0,) + IDENTITY)[1:])
+        w, x, y, z = prefix
+        scale = np.sqrt(w * w + x * x + y * y + z * z)
+        np.divide(1.0, scale, out=scale)
+        scale[absolute] = 1.0                  # attitudes as given: bit for bit
+        return self._emit_rows(_continuous(prefix, self._q, scale))
 
     def integrate_angular_velocity(self, omega, dt):
         """
