@@ -1,11 +1,11 @@
 """Bulk bag writing and the batch process, against rosbags' own writer and the node's rules."""
 
-from bag_factory import quaternion, SEC, tumble_records, write_bag
+from bag_factory import imu, quaternion, SEC, tumble_records, vector, write_bag
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 import numpy as np
 import pytest
-from quat_tools import bag_writer, bags, conversions as conv
+from quat_tools import bag_writer, bags, conversions as conv, core
 from quat_tools.engine import AttitudeEngine, Rejected, Settings
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 
@@ -106,9 +106,10 @@ def test_bulk_writing_gives_the_bag_rosbags_writes_message_by_message(tmp_path, 
         assert kinds[-1] == 'Footer'
 
 
-def reference_process(in_path, out_path, storage):
+def reference_process(in_path, out_path, storage, parameters):
     """Apply the node's rules message by message and write message by message."""
-    engine = AttitudeEngine(Settings())
+    engine = AttitudeEngine(Settings.from_values(parameters))
+    frame = engine.settings.base_frame
     writer, conns = open_writer(out_path, storage)
     with Reader(in_path) as reader:
         chosen = bags.input_connections(reader, bags.DEFAULT_INPUT_TOPICS)
@@ -120,20 +121,43 @@ def reference_process(in_path, out_path, storage):
                 continue
             if out.vector is not None:
                 writer.write(conns['vector_rotated'], bag_ns,
-                             conv.encode_vector3_stamped(out.stamp_ns, 'world', out.vector))
+                             conv.encode_vector3_stamped(out.stamp_ns, frame, out.vector))
                 continue
             writer.write(conns['attitude'], bag_ns,
-                         conv.encode_quaternion_stamped(out.stamp_ns, 'world', out.attitude))
+                         conv.encode_quaternion_stamped(out.stamp_ns, frame, out.attitude))
             writer.write(conns['rpy'], bag_ns,
-                         conv.encode_vector3_stamped(out.stamp_ns, 'world', engine.rpy))
+                         conv.encode_vector3_stamped(out.stamp_ns, frame, engine.rpy))
             writer.write(conns['attitude_matrix'], bag_ns,
                          conv.encode_matrix_3x3(engine.matrix_entries))
     writer.close()
     return engine
 
 
+def imu_records(rng, t0, n):
+    """Return IMU rates at 1 kHz with vectors and orientations among them, and trouble."""
+    records = []
+    for k in range(n):
+        t = t0 + k * 10**6
+        stamp = t
+        if k % 401 == 200:
+            stamp = 0                                          # the bag time gives dt
+        elif k % 577 == 300:
+            stamp = t + 3 * SEC                                # a gap: bad_dt, restart
+        omega = rng.normal(size=3) if k % 613 != 100 else [np.nan, 0.0, 0.0]
+        q = core.from_axis_angle([0.0, 0.0, 1.0], 0.001 * k)
+        records.append(('/imu', t, imu(stamp, omega, q, -1.0 if k % 997 == 5 else 0.0)))
+        if k % 4 == 1:
+            records.append(('/vector', t + 1, vector(rng.normal(size=3), t + 1)))
+        if k % 50 == 25:
+            records.append(('/orientation', t + 2, quaternion(q, t + 2)))
+    return records
+
+
+@pytest.mark.parametrize('parameters', [
+    {}, {'imu_mode': 'orientation', 'increment_frame': 'base', 'base_frame': 'odom'}])
 @pytest.mark.parametrize('storage', STORAGES)
-def test_process_gives_what_the_node_rules_give_message_by_message(tmp_path, storage):
+def test_process_gives_what_the_node_rules_give_message_by_message(tmp_path, storage,
+                                                                   parameters):
     records, _ = tumble_records()
     rng = np.random.default_rng(7)
     # a long run of orientations of random sign, with rejects and a stale stamp inside
@@ -143,9 +167,10 @@ def test_process_gives_what_the_node_rules_give_message_by_message(tmp_path, sto
         stamp = t + k * 10**6 - (SEC // 2 if k % 541 == 0 else 0)
         records.append(('/orientation', t + k * 10**6, quaternion(q / np.linalg.norm(q)
                                                                   if k % 97 else q, stamp)))
+    records += imu_records(rng, 3000 * SEC, 3000)
     bag = write_bag(tmp_path / 'in', records, storage=storage)
-    engine = reference_process(bag, tmp_path / 'ref', storage)
-    summary = bags.process(bag, tmp_path / 'out')
+    engine = reference_process(bag, tmp_path / 'ref', storage, parameters)
+    summary = bags.process(bag, tmp_path / 'out', parameters=parameters)
     got, got_meta = contents(tmp_path / 'out')
     ref, ref_meta = contents(tmp_path / 'ref')
     assert got_meta == ref_meta
@@ -158,11 +183,14 @@ def test_process_gives_what_the_node_rules_give_message_by_message(tmp_path, sto
         np.testing.assert_allclose(np.frombuffer(a[-k:]), np.frombuffer(b[-k:]), rtol=0,
                                    atol=1e-12)
     orientation_outputs = [(a, b) for (topic, t, a), (_, _, b) in zip(got, ref)
-                           if topic == '/attitude' and t >= 2000 * SEC]
+                           if topic == '/attitude' and 2000 * SEC <= t < 3000 * SEC]
     assert len(orientation_outputs) > 2900
     assert all(a == b for a, b in orientation_outputs)      # orientations: bit for bit
     rejected = {topic: dict(reasons) for topic, reasons in summary.rejected.items()}
     assert rejected == {f'/{name}': dict(stats.by_reason)
                         for name, stats in engine.stats.items() if stats.by_reason}
     assert rejected['/orientation']['stale'] == 5
-    assert summary.time_jumps == engine.time_jumps == 1
+    assert summary.time_jumps == engine.time_jumps > 1        # the IMU gaps jump back
+    reasons = {'bad_dt', 'non_finite'} if not parameters else {'no_orientation'}
+    assert reasons <= set(rejected['/imu'])
+    assert summary.read['/imu'] == 3000

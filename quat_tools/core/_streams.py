@@ -348,10 +348,12 @@ def rpy_chain_step(first, state):
     """
     if state is None:
         return tuple(first), (tuple(first), (0.0, 0.0, 0.0))
-    ref, turns = state
+    ref, (tr, tp, ty) = state
     second = rpy_alternative(*first)
-    chosen = (second if rpy_distance(second, ref, round) < rpy_distance(first, ref, round)
-              else first)
-    turns = tuple(t + round((c - r) / TWO_PI) for c, r, t in zip(chosen, ref, turns))
-    return (tuple(c - TWO_PI * t for c, t in zip(chosen, turns)),
-            (tuple(chosen), tuple(float(t) for t in turns)))
+    r, p, y = (second if rpy_distance(second, ref, round) < rpy_distance(first, ref, round)
+               else first)
+    tr += round((r - ref[0]) / TWO_PI)
+    tp += round((p - ref[1]) / TWO_PI)
+    ty += round((y - ref[2]) / TWO_PI)
+    return ((r - TWO_PI * tr, p - TWO_PI * tp, y - TWO_PI * ty),
+            ((r, p, y), (float(tr), float(tp), float(ty))))
