@@ -171,6 +171,43 @@ def _join(pieces, order=False):
     return joined
 
 
+_NAN3 = (np.nan, np.nan, np.nan)
+
+
+class _Outputs:
+    """The outputs of feed_many as they come: Batches, and rows of single messages."""
+
+    def __init__(self):
+        self.pieces = []
+        self.loose = []
+
+    def one(self, index, stamp, attitude, rpy, vector):
+        """Add the output of one message fed by feed()."""
+        self.loose.append((index, stamp, attitude, rpy, vector))
+
+    def add(self, batch):
+        """Add a Batch."""
+        self._close()
+        self.pieces.append(batch)
+
+    def batch(self):
+        """Return everything as one Batch, in order."""
+        self._close()
+        return _join(self.pieces)
+
+    def _close(self):
+        if self.loose:
+            index, stamps, att, rpy, vec = zip(*self.loose)
+            m = len(index)
+            self.pieces.append(Batch(
+                np.array(index, dtype=np.int64), np.array(stamps, dtype=np.int64),
+                np.array(att, dtype=np.float64).reshape(m, 4),
+                np.array(rpy, dtype=np.float64).reshape(m, 3),
+                np.array(vec, dtype=np.float64).reshape(m, 3),
+                np.array([v is not _NAN3 for v in vec], dtype=bool)))
+            self.loose = []
+
+
 # Spans shorter than this are fed message by message: below it the arrays cost more.
 _MIN_BATCH = 16
 # The inputs whose runs are applied as arrays; vectors join any of their runs.
@@ -410,11 +447,12 @@ class AttitudeEngine:
         The same acceptances, rejections, counts, time jumps and state as feeding them
         one by one; the same outputs in the same order and stamps, with attitudes from
         orientations and all rotated vectors equal bit for bit, composed increments and
-        gyro rates to rounding (core.AttitudeTracker.apply_increments), RPY to rounding.
-        Spans of orientations, increments or IMU messages (one of these inputs, with any
-        vectors among them) are decoded and applied as arrays wherever every message is
-        plainly acceptable (well-formed in the span's layout, valid by a margin, in stamp
-        order, no time jump); every other message goes through feed() at its place.
+        gyro rates to rounding (core.AttitudeTracker.extend), RPY to rounding. The
+        orientations, increments, IMU messages and vectors between rotation matrices are
+        decoded and applied as arrays wherever a message is plainly acceptable
+        (well-formed in its input's common layout, valid, in stamp order, no time jump,
+        not the first IMU message after a reset); every other message goes through
+        feed() at its place.
 
         Parameters
         ----------
@@ -444,69 +482,66 @@ class AttitudeEngine:
         def rows_of(name):
             if name not in rows:
                 at = np.flatnonzero(codes == _CODES[name])
-                rows[name] = _Rows(self, name, at, [raws[k] for k in at])
+                rows[name] = _Rows(self, name, at, [raws[k] for k in at],
+                                   np.asarray(times_ns, dtype=np.int64)[at])
             return rows[name]
 
-        pieces = []
+        out = _Outputs()
         for lo, hi in zip(bounds[:-1], bounds[1:]):
             present = set(codes[lo:hi].tolist())
             if hi - lo < _MIN_BATCH or not present <= _SPAN_CODES:
-                pieces.append(self._each(codes, raws, times_ns, lo, hi))
+                self._each(codes, raws, times_ns, lo, hi, out)
                 continue
             inputs = [rows_of(INPUTS[c]) for c in sorted(present)]
-            pieces.extend(self._span(inputs, codes, raws, times_ns, lo, hi))
-        return _join(pieces)
+            self._span(inputs, codes, raws, times_ns, lo, hi, out)
+        return out.batch()
 
-    def _each(self, codes, raws, times_ns, lo, hi):
-        """Feed raws[lo:hi] one by one; return the Batch of their outputs."""
-        index, stamps, att, rpy, vec = [], [], [], [], []
-        nan3 = (np.nan,) * 3
+    def _each(self, codes, raws, times_ns, lo, hi, out):
+        """Feed raws[lo:hi] one by one, their outputs to out (_Outputs)."""
         for k in range(lo, hi):
             t = times_ns[k]
             try:
-                out = self.feed(INPUTS[codes[k]], raws[k], lambda: t)
+                o = self.feed(INPUTS[codes[k]], raws[k], lambda: t)
             except Rejected:
                 continue
-            index.append(k)
-            stamps.append(out.stamp_ns)
-            att.append(out.attitude)
-            if out.vector is None:
-                rpy.append(self.tracker.rpy)
-                vec.append(nan3)
+            if o.vector is None:
+                out.one(k, o.stamp_ns, o.attitude, self.tracker.rpy, _NAN3)
             else:
-                rpy.append(nan3)
-                vec.append(out.vector)
-        m = len(index)
-        return Batch(np.array(index, dtype=np.int64), np.array(stamps, dtype=np.int64),
-                     np.array(att, dtype=np.float64).reshape(m, 4),
-                     np.array(rpy, dtype=np.float64).reshape(m, 3),
-                     np.array(vec, dtype=np.float64).reshape(m, 3),
-                     np.array([v is not nan3 for v in vec], dtype=bool))
+                out.one(k, o.stamp_ns, o.attitude, _NAN3, o.vector)
 
-    def _span(self, inputs, codes, raws, times_ns, lo, hi):
+    def _span(self, inputs, codes, raws, times_ns, lo, hi, out):
         """
         Apply raws[lo:hi] as arrays, where plain; feed the other messages one by one.
 
-        inputs are the _Rows (whole run) of the inputs present in the span. Returns the
-        pieces (Batch) of the plain stretches and of the messages fed one by one between.
+        inputs are the _Rows (whole run) of the inputs present in the span; the outputs
+        go to out (_Outputs), in order.
         """
-        pieces = []
         cur = lo
         while cur < hi:
             start = [int(np.searchsorted(r.at, cur)) for r in inputs]
-            stop = [int(np.searchsorted(r.at, hi)) for r in inputs]
-            end = hi
-            for r, i, n in zip(inputs, start, stop):
-                j = r.plain_until(i, n)
-                if j < n:
-                    end = min(end, int(r.at[j]))
-            if end > cur:
-                pieces.append(self._apply(inputs, start, end))
+            # the first message from cur on that is not plain, looked for in windows
+            # growing from cur (so one input's long plain stretch is not scanned again
+            # and again while another input stops every stretch early)
+            width = 256
+            while True:
+                limit = min(hi, cur + width)
+                end = limit
+                for r, i in zip(inputs, start):
+                    n = int(np.searchsorted(r.at, limit))
+                    j = r.plain_until(i, n)
+                    if j < n:
+                        end = min(end, int(r.at[j]))
+                if end < limit or limit == hi:
+                    break
+                width *= 4
+            if end - cur >= _MIN_BATCH:
+                out.add(self._apply(inputs, start, end))
+            else:                                 # too short to be worth the arrays
+                self._each(codes, raws, times_ns, cur, end, out)
             if end >= hi:
                 break
-            pieces.append(self._each(codes, raws, times_ns, end, end + 1))
+            self._each(codes, raws, times_ns, end, end + 1, out)
             cur = end + 1
-        return pieces
 
     def _apply(self, inputs, start, end):
         """Apply the plain messages of inputs from start (indices) to run position end."""
@@ -638,7 +673,7 @@ class _Rows:
     the IMU's time reference, which depend on the state, are checked as the span goes.
     """
 
-    def __init__(self, engine, name, at, raws):
+    def __init__(self, engine, name, at, raws, times_ns):
         self.engine, self.name, self.at = engine, name, at
         settings = engine.settings
         self.gyro = name == 'imu' and settings.imu_mode == 'angular_velocity'
@@ -657,10 +692,12 @@ class _Rows:
             self.plain = fits & (cov0 != -1.0) & engine.tracker.accepts(q)
             return
         self.values = omega
+        # the time of a rate: its stamp, or the clock (the bag time) for a zero stamp
+        self.t = np.where(self.stamps != 0, self.stamps, times_ns)
         self.dt = np.empty(len(raws))
         self.dt[0] = np.nan                    # against the time reference: see plain_until
-        self.dt[1:] = (self.stamps[1:] - self.stamps[:-1]).astype(np.float64) * 1e-9
-        self.plain = fits & (self.stamps != 0) & (np.abs(omega) < _PLAIN_RATE).all(axis=1)
+        self.dt[1:] = (self.t[1:] - self.t[:-1]).astype(np.float64) * 1e-9
+        self.plain = fits & (np.abs(omega) < _PLAIN_RATE).all(axis=1)
         self.plain[1:] &= (self.dt[1:] > 0.0) & (self.dt[1:] <= settings.imu_max_dt)
 
     def plain_until(self, i, n):
@@ -669,7 +706,7 @@ class _Rows:
             return i
         if self.gyro:
             ref = self.engine._imu_reference
-            dt = None if ref is None else (int(self.stamps[i]) - ref) * 1e-9
+            dt = None if ref is None else (int(self.t[i]) - ref) * 1e-9
             if dt is None or not 0.0 < dt <= self.engine.settings.imu_max_dt:
                 return i
         return self.engine._plain_until(self.name, self.plain, self.stamps, i, n)
@@ -684,7 +721,7 @@ class _Rows:
         m = k - i
         if self.gyro:
             dts = self.dt[i:k].copy()
-            dts[0] = (int(self.stamps[i]) - self.engine._imu_reference) * 1e-9
+            dts[0] = (int(self.t[i]) - self.engine._imu_reference) * 1e-9
             increments = core.AttitudeTracker.rate_increments(self.values[i:k], dts)
             return increments, np.zeros(m, dtype=bool), np.ones(m, dtype=bool)
         absolute = self.name != 'increment'
@@ -693,7 +730,7 @@ class _Rows:
     def accept(self, i, k):
         """Count messages i..k-1 as accepted and applied, as feed() does."""
         if self.gyro:
-            self.engine._imu_reference = int(self.stamps[k - 1])
+            self.engine._imu_reference = int(self.t[k - 1])
         stats = self.engine.stats[self.name]
         stats.received += k - i
         stats.accepted += k - i
