@@ -137,8 +137,8 @@ def decode_imu(raw):
     return stamp, frame, (w, x, y, z), values[4], values[13:16]
 
 
-def decode_float64_multiarray(raw):
-    """Return (dims as (size, stride) pairs, data_offset, data) of a Float64MultiArray."""
+def _multiarray_layout(raw):
+    """Return (endian, dims, data_offset, count, where the data start) of a multiarray."""
     e = _endian(raw)
     try:
         (count,) = struct.unpack_from(e + 'I', raw, 4)
@@ -157,6 +157,12 @@ def decode_float64_multiarray(raw):
         raise CdrError('truncated message') from None
     if 4 + _align(pos, 8) + 8 * n > len(raw):
         raise CdrError('truncated message')
+    return e, dims, offset, n, pos
+
+
+def decode_float64_multiarray(raw):
+    """Return (dims as (size, stride) pairs, data_offset, data) of a Float64MultiArray."""
+    e, dims, offset, n, pos = _multiarray_layout(raw)
     data, _ = _doubles(raw, e, pos, n)
     return dims, offset, data
 
@@ -316,3 +322,35 @@ def decode_imu_rows(raws):
     """
     fits, stamps, values, _ = _stamped_rows(raws, 4 + 9 + 3)
     return fits, stamps, values[:, [3, 0, 1, 2]], values[:, 4], values[:, 13:16]
+
+
+def decode_float64_multiarray_rows(raws):
+    """
+    Decode many serialized Float64MultiArray of one layout at once.
+
+    Returns (fits (N,) bool, dims, data_offset, data (N, n)): the records that fit have
+    the layout of the first well-formed one (the same bytes up to the data, so the same
+    dims, data_offset and count n), and data holds their values (zeros elsewhere).
+    """
+    n = len(raws)
+    fits = np.zeros(n, dtype=bool)
+    for ref in raws[:16]:
+        try:
+            e, dims, offset, count, pos = _multiarray_layout(ref)
+            break
+        except CdrError:
+            continue
+    else:
+        return fits, [], 0, np.zeros((n, 0))
+    at = 4 + _align(pos, 8)
+    size = len(ref)
+    values = np.zeros((n, count))
+    lengths = np.fromiter(map(len, raws), dtype=np.int64, count=n)
+    same = np.flatnonzero(lengths == size)
+    data = b''.join(raws) if len(same) == n else b''.join([raws[i] for i in same])
+    rows = np.frombuffer(data, dtype=np.uint8).reshape(len(same), size)
+    match = (rows[:, :at] == np.frombuffer(ref, dtype=np.uint8)[:at]).all(axis=1)
+    chosen = same[match]
+    fits[chosen] = True
+    values[chosen] = np.ascontiguousarray(rows[match][:, at:at + 8 * count]).view(e + 'f8')
+    return fits, dims, offset, values

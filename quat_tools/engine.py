@@ -210,11 +210,8 @@ class _Outputs:
 
 # Spans shorter than this are fed message by message: below it the arrays cost more.
 _MIN_BATCH = 16
-# The inputs whose runs are applied as arrays; vectors join any of their runs.
-_BATCHED = ('orientation', 'increment', 'imu')
 _CODES = {name: k for k, name in enumerate(INPUTS)}
 _VECTOR = _CODES['vector']
-_SPAN_CODES = {_CODES[name] for name in (*_BATCHED, 'vector')}
 # Vectors with no component beyond this rotate without any intermediate overflow, and
 # rates below this integrate over any dt <= imu_max_dt without overflow.
 _PLAIN_VECTOR = 1e300
@@ -447,11 +444,10 @@ class AttitudeEngine:
         The same acceptances, rejections, counts, time jumps and state as feeding them
         one by one; the same outputs in the same order and stamps, with attitudes from
         orientations and all rotated vectors equal bit for bit, composed increments and
-        gyro rates to rounding (core.AttitudeTracker.extend), RPY to rounding. The
-        orientations, increments, IMU messages and vectors between rotation matrices are
-        decoded and applied as arrays wherever a message is plainly acceptable
-        (well-formed in its input's common layout, valid, in stamp order, no time jump,
-        not the first IMU message after a reset); every other message goes through
+        gyro rates to rounding (core.AttitudeTracker.extend), RPY to rounding. Messages
+        are decoded and applied as arrays wherever they are plainly acceptable
+        (well-formed in their input's common layout, valid, in stamp order, no time
+        jump, not the first IMU message after a reset); every other message goes through
         feed() at its place.
 
         Parameters
@@ -473,27 +469,16 @@ class AttitudeEngine:
             codes = np.full(n, _CODES[names])
         else:
             codes = np.fromiter((_CODES[name] for name in names), dtype=np.int64, count=n)
-        # spans between the messages of inputs that are not batched (rotation matrices)
-        single = np.flatnonzero(~np.isin(codes, [_CODES[name] for name in _BATCHED]) & (
-            codes != _VECTOR))
-        bounds = sorted({0, n, *single.tolist(), *(single + 1).tolist()})
-        rows = {}                   # input -> _Rows of all its messages in the run
-
-        def rows_of(name):
-            if name not in rows:
-                at = np.flatnonzero(codes == _CODES[name])
-                rows[name] = _Rows(self, name, at, [raws[k] for k in at],
-                                   np.asarray(times_ns, dtype=np.int64)[at])
-            return rows[name]
-
         out = _Outputs()
-        for lo, hi in zip(bounds[:-1], bounds[1:]):
-            present = set(codes[lo:hi].tolist())
-            if hi - lo < _MIN_BATCH or not present <= _SPAN_CODES:
-                self._each(codes, raws, times_ns, lo, hi, out)
-                continue
-            inputs = [rows_of(INPUTS[c]) for c in sorted(present)]
-            self._span(inputs, codes, raws, times_ns, lo, hi, out)
+        if n < _MIN_BATCH:
+            self._each(codes, raws, times_ns, 0, n, out)
+            return out.batch()
+        inputs = []                 # the _Rows of every input present, whole run
+        for code in sorted(set(codes.tolist())):
+            at = np.flatnonzero(codes == code)
+            inputs.append(_Rows(self, INPUTS[code], at, [raws[k] for k in at],
+                                np.asarray(times_ns, dtype=np.int64)[at]))
+        self._span(inputs, codes, raws, times_ns, 0, n, out)
         return out.batch()
 
     def _each(self, codes, raws, times_ns, lo, hi, out):
@@ -681,6 +666,22 @@ class _Rows:
             fits, self.stamps, self.values, frame = conv.decode_vector3_stamped_rows(raws)
             own = frame in ('', settings.body_frame)
             self.plain = fits & own & (np.abs(self.values) < _PLAIN_VECTOR).all(axis=1)
+            return
+        if name == 'rotation_matrix':
+            # no header: stamped with the clock (the bag time offline), as feed() does
+            self.stamps = np.asarray(times_ns, dtype=np.int64)
+            fits, dims, offset, data = conv.decode_float64_multiarray_rows(raws)
+            sizes = [int(size) for size, _ in dims]
+            if data.shape[1] != 9 or sizes not in ([], [3, 3]) or offset != 0:
+                fits[:] = False                  # the per-message path rejects these
+            m = data[:, :9].reshape(-1, 3, 3) if fits.any() else np.zeros((len(raws), 3, 3))
+            if settings.matrix_order == 'column_major':
+                m = m.transpose(0, 2, 1)
+            self.plain = fits & core.is_rotation(m, settings.matrix_tolerance)
+            self.values = np.zeros((len(raws), 4))
+            if self.plain.any():
+                self.values[self.plain] = core.from_matrix(m[self.plain],
+                                                           atol=settings.matrix_tolerance)
             return
         if name != 'imu':
             fits, self.stamps, self.values = conv.decode_quaternion_stamped_rows(raws)

@@ -1,6 +1,6 @@
 """The batch paths give the per-message answer: tracker, CDR rows, engine.feed_many."""
 
-from bag_factory import imu as imu_msg, STORE
+from bag_factory import imu as imu_msg, matrix, STORE
 import numpy as np
 import pytest
 from quat_tools import conversions as conv, core
@@ -280,7 +280,7 @@ def mixed_records(rng, n, body='base_link'):
             if trouble:
                 dq = dq * rng.choice([0.0, 1.5, np.inf])
             raw = conv.encode_quaternion_stamped(stamp, '', dq)
-        elif r < 0.97:
+        elif r < 0.9:
             name = 'orientation'
             q = random_unit(rng, 1)[0] * rng.choice([-1.0, 1.0])
             if trouble:
@@ -289,7 +289,13 @@ def mixed_records(rng, n, body='base_link'):
         else:
             name = 'rotation_matrix'
             m = core.to_matrix(random_unit(rng, 1)[0]) + (0.1 if trouble else 0.0)
-            raw = conv.encode_matrix_3x3(m.reshape(-1).tolist())
+            m = m + rng.normal(scale=1e-7, size=(3, 3))          # within the tolerances
+            if rng.random() < 0.7:
+                raw = conv.encode_matrix_3x3(m.reshape(-1).tolist())
+            else:                          # other layouts: empty, or of the wrong size
+                values = m.reshape(-1)[:8] if trouble and rng.random() < 0.5 else m.reshape(-1)
+                raw = STORE.serialize_cdr(matrix(values, dims=()),
+                                          'std_msgs/msg/Float64MultiArray')
         names.append(name)
         raws.append(raw)
         times.append(t)
@@ -300,6 +306,7 @@ def mixed_records(rng, n, body='base_link'):
     Settings(),
     Settings(increment_frame='base', imu_max_dt=0.002),
     Settings(imu_mode='orientation', body_frame='cam'),
+    Settings(matrix_order='column_major', matrix_tolerance=1e-3),
 ])
 @pytest.mark.parametrize('seed', range(3))
 def test_feed_many_of_interleaved_inputs_is_feed_one_by_one(settings, seed):
@@ -329,7 +336,9 @@ def test_feed_many_of_interleaved_inputs_is_feed_one_by_one(settings, seed):
     assert batched._imu_reference == single._imu_reference
     reasons = {r for s in single.stats.values() for r in s.by_reason}
     imu_reason = 'bad_dt' if settings.imu_mode == 'angular_velocity' else 'no_orientation'
-    assert {'stale', imu_reason, 'non_finite', 'foreign_frame', 'overflow'} <= reasons
+    assert {'stale', imu_reason, 'non_finite', 'foreign_frame', 'overflow',
+            'not_orthonormal', 'wrong_size'} <= reasons
+    assert single.stats['rotation_matrix'].accepted > 100
 
 
 @pytest.mark.parametrize('frame', ['body', 'base'])

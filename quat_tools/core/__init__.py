@@ -20,8 +20,8 @@ Conventions, the same in every function:
 
 from ._algebra import (canonical, conjugate, inverse, left_matrix, multiply, norm, normalize,
                        right_matrix)
-from ._convert import (from_axis_angle, from_matrix, from_rpy, rotate, to_axis_angle,
-                       to_matrix, to_rpy)
+from ._convert import (from_axis_angle, from_matrix, from_rpy, is_rotation, rotate,
+                       to_axis_angle, to_matrix, to_rpy)
 from ._errors import (InvalidInputError, InvalidQuaternionError, InvalidRotationError,
                       QuatToolsError)
 from ._streams import compose, continuous_rpy, make_continuous, unwrap
@@ -31,6 +31,6 @@ __all__ = [
     'AttitudeTracker', 'InvalidInputError', 'InvalidQuaternionError', 'InvalidRotationError',
     'QuatToolsError', 'canonical',
     'compose', 'conjugate', 'continuous_rpy', 'from_axis_angle', 'from_matrix', 'from_rpy',
-    'inverse', 'left_matrix', 'make_continuous', 'multiply', 'norm', 'normalize',
+    'inverse', 'is_rotation', 'left_matrix', 'make_continuous', 'multiply', 'norm', 'normalize',
     'right_matrix', 'rotate', 'to_axis_angle', 'to_matrix', 'to_rpy', 'unwrap',
 ]

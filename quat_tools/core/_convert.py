@@ -221,6 +221,30 @@ def from_matrix(m, *, atol=1e-6, assume_valid=False):
     return out.reshape(batch + (4,))
 
 
+def is_rotation(m, atol=1e-6):
+    """
+    Return which matrices from_matrix(m, atol=atol) accepts: ndarray of bool, shape (...).
+
+    The same checks, computed the same way: finite entries, ``max |R^T R - I| <= atol``
+    and ``det R > 0``.
+
+    Parameters
+    ----------
+    m : array_like
+        Shape (..., 3, 3).
+    atol : float
+        The tolerance on ``max |R^T R - I|``.
+
+    """
+    m = as_matrix(m)
+    flat = m.reshape(-1, 9)
+    n = flat.shape[0]
+    finite, err, det = np.empty(n, dtype=bool), np.empty(n), np.empty(n)
+    with np.errstate(all='ignore'):
+        _measure_rotation(np.ascontiguousarray(flat.T), finite, err, det)
+    return (finite & (err <= atol) & (det > 0.0)).reshape(m.shape[:-2])
+
+
 def from_axis_angle(axis, angle):
     """
     Return the Euler parameters ``(cos(t/2), k sin(t/2))`` (MATH 2.6.2, 2.6.4).
