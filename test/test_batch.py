@@ -380,3 +380,35 @@ def test_rate_increments_are_the_per_sample_increments():
     assert err.value.reason == 'bad_dt'
     strict = core.AttitudeTracker(norm_tolerance=0.0)   # rate increments are trusted
     assert strict.integrate_angular_velocities(omegas, dts)[0].shape == (500, 4)
+
+
+def test_is_rotation_is_what_from_matrix_accepts():
+    rng = np.random.default_rng(12)
+    m = core.to_matrix(random_unit(rng, 600))
+    m += rng.normal(size=(600, 3, 3)) * rng.choice([0.0, 1e-9, 1e-7, 1e-6, 1e-3],
+                                                    size=(600, 1, 1))
+    m[::50] *= -1.0                                            # reflections
+    m[7, 1, 2] = np.nan
+    for atol in (1e-6, 1e-5, 1e-3):
+        expected = []
+        for x in m:
+            try:
+                core.from_matrix(x, atol=atol)
+                expected.append(True)
+            except core.InvalidRotationError:
+                expected.append(False)
+        np.testing.assert_array_equal(core.is_rotation(m, atol), expected)
+        assert 0 < sum(expected) < len(expected)
+
+
+def test_multiarray_rows_decode_exactly_what_the_message_decoder_does():
+    rng = np.random.default_rng(13)
+    v = rng.normal(size=(50, 9))
+    raws = [conv.encode_matrix_3x3(x.tolist()) for x in v]
+    raws[3] = STORE.serialize_cdr(matrix(v[3], dims=()), 'std_msgs/msg/Float64MultiArray')
+    raws[4] = raws[4][:40]
+    fits, dims, offset, data = conv.decode_float64_multiarray_rows(raws)
+    assert list(np.flatnonzero(~fits)) == [3, 4]
+    assert [tuple(d) for d in dims] == [(3, 9), (3, 3)] and offset == 0
+    for k in np.flatnonzero(fits):
+        assert tuple(data[k]) == conv.decode_float64_multiarray(raws[k])[2]
