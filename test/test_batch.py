@@ -385,8 +385,8 @@ def test_rate_increments_are_the_per_sample_increments():
 def test_is_rotation_is_what_from_matrix_accepts():
     rng = np.random.default_rng(12)
     m = core.to_matrix(random_unit(rng, 600))
-    m += rng.normal(size=(600, 3, 3)) * rng.choice([0.0, 1e-9, 1e-7, 1e-6, 1e-3],
-                                                    size=(600, 1, 1))
+    scale = rng.choice([0.0, 1e-9, 1e-7, 1e-6, 1e-3], size=(600, 1, 1))
+    m += rng.normal(size=(600, 3, 3)) * scale
     m[::50] *= -1.0                                            # reflections
     m[7, 1, 2] = np.nan
     for atol in (1e-6, 1e-5, 1e-3):
