@@ -1,6 +1,7 @@
 """The batch paths give the per-message answer: tracker, CDR rows, engine.feed_many."""
 
 from bag_factory import imu as imu_msg, matrix, STORE
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 from quat_tools import conversions as conv, core
@@ -412,3 +413,92 @@ def test_multiarray_rows_decode_exactly_what_the_message_decoder_does():
     assert [tuple(d) for d in dims] == [(3, 9), (3, 3)] and offset == 0
     for k in np.flatnonzero(fits):
         assert tuple(data[k]) == conv.decode_float64_multiarray(raws[k])[2]
+
+
+# -- generated streams (hypothesis chooses the structure, numpy the values) ---------------
+
+WEIRD = [0.0, -0.0, 5e-324, 1e-310, 1e-160, 1e-9, 1.0, -1.0, 0.5, 1e154, 1e300, -1e308,
+         np.nan, np.inf, -np.inf]
+
+
+def generated_stream(seed, bursts):
+    """Return (names, raws, times): bursts of (input, length, share of vectors, of trouble)."""
+    rng = np.random.default_rng(seed)
+    names, raws, times = [], [], []
+    t = 50 * SEC
+    last = {}
+
+    def stamp(name, trouble):
+        prev = last.get(name, t)
+        ns = t if not trouble else int(rng.choice(
+            [prev, 0, prev - SEC // 2, prev - 5 * SEC, (2**31 - 1) * SEC, t + 2 * SEC]))
+        ns = max(ns, 0)
+        if ns:
+            last[name] = ns
+        return ns
+
+    def weird(n):
+        return [float(rng.choice(WEIRD)) for _ in range(n)]
+
+    for name, length, vectors, troubles in bursts:
+        for _ in range(length):
+            t += int(rng.integers(0, 3)) * 10**6
+            kind = 'vector' if rng.random() < vectors else name
+            bad = rng.random() < troubles
+            if kind == 'vector':
+                v = weird(3) if bad else rng.normal(size=3).tolist()
+                raw = conv.encode_vector3_stamped(stamp(kind, bad), rng.choice(
+                    ['', 'base_link', 'cam']) if bad else 'base_link', v)
+            elif kind in ('orientation', 'increment'):
+                q = weird(4) if bad else random_unit(rng, 1)[0].tolist()
+                raw = conv.encode_quaternion_stamped(stamp(kind, bad), 'x', q)
+            elif kind == 'imu':
+                omega = weird(3) if bad else rng.normal(size=3).tolist()
+                q = weird(4) if bad else random_unit(rng, 1)[0].tolist()
+                raw = STORE.serialize_cdr(imu_msg(stamp(kind, bad), omega, q, 0.0),
+                                          'sensor_msgs/msg/Imu')
+            else:
+                m = core.to_matrix(random_unit(rng, 1)[0]).reshape(-1)
+                raw = conv.encode_matrix_3x3((np.array(weird(9)) if bad else m).tolist())
+            if bad and rng.random() < 0.2:
+                raw = raw[:int(rng.integers(1, len(raw)))]             # truncated
+            names.append(kind)
+            raws.append(raw)
+            times.append(t)
+    return names, raws, times
+
+
+burst = st.tuples(st.sampled_from(['orientation', 'increment', 'imu', 'rotation_matrix']),
+                  st.integers(1, 120), st.sampled_from([0.0, 0.2, 0.5]),
+                  st.sampled_from([0.0, 0.0, 0.02, 0.3]))
+
+
+@settings(max_examples=80, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), bursts=st.lists(burst, min_size=1, max_size=8),
+       cut=st.integers(1, 400))
+def test_feed_many_is_feed_for_generated_streams(seed, bursts, cut):
+    names, raws, times = generated_stream(seed, bursts)
+    single, batched = AttitudeEngine(Settings()), AttitudeEngine(Settings())
+    expected = []
+    for name, raw, t in zip(names, raws, times):
+        try:
+            o = single.feed(name, raw, lambda: t)
+        except Rejected:
+            continue
+        expected.append((o.stamp_ns, o.attitude, o.vector))
+    got = [batched.feed_many(names[lo:lo + cut], raws[lo:lo + cut], times[lo:lo + cut])
+           for lo in range(0, len(raws), cut)]
+    stamps = np.concatenate([b.stamps for b in got])
+    is_vector = np.concatenate([b.is_vector for b in got])
+    assert list(is_vector) == [e[2] is not None for e in expected]
+    np.testing.assert_array_equal(stamps, [e[0] for e in expected])
+    np.testing.assert_allclose(np.concatenate([b.attitude for b in got]).reshape(-1, 4),
+                               np.array([e[1] for e in expected]).reshape(-1, 4),
+                               rtol=0, atol=1e-12)
+    vectors = np.concatenate([b.vector for b in got]).reshape(-1, 3)[is_vector]
+    np.testing.assert_allclose(vectors, np.array([e[2] for e in expected if e[2] is not None]
+                                                 ).reshape(-1, 3), rtol=1e-12, atol=1e-11)
+    assert batched.stats == single.stats
+    assert batched.time_jumps == single.time_jumps
+    assert batched._last_stamp == single._last_stamp
+    assert batched._imu_reference == single._imu_reference
