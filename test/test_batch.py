@@ -468,25 +468,6 @@ def generated_stream(seed, bursts):
     return names, raws, times
 
 
-def assert_same_stream(got, expected, restarts):
-    """
-    Assert two attitude streams equal to rounding, signs included but where undecidable.
-
-    A step of (nearly) exactly 180 degrees leaves the next output at dot ~ 0 with the one
-    before it: which of q and -q continues the stream is then decided by rounding, and a
-    prefix product rounds otherwise than a step-by-step product. So the signs of the two
-    streams may part at such steps, and only there; they meet again at a restart (a time
-    jump resets both to the same initial attitude) or at the next such step.
-    """
-    np.testing.assert_allclose(np.minimum(np.abs(got - expected).max(axis=1),
-                                          np.abs(got + expected).max(axis=1)), 0.0,
-                               rtol=0, atol=1e-12)
-    flipped = np.einsum('ij,ij->i', got, expected) < 0.0
-    changes = np.flatnonzero(np.diff(np.r_[False, flipped]))
-    steps = np.abs(np.einsum('ij,ij->i', expected[1:], expected[:-1]))
-    assert all(k > 0 and (steps[k - 1] < 1e-9 or restarts[k]) for k in changes), changes
-
-
 burst = st.tuples(st.sampled_from(['orientation', 'increment', 'imu', 'rotation_matrix']),
                   st.integers(1, 120), st.sampled_from([0.0, 0.2, 0.5]),
                   st.sampled_from([0.0, 0.0, 0.02, 0.3]))
@@ -504,16 +485,17 @@ def test_feed_many_is_feed_for_generated_streams(seed, bursts, cut):
             o = single.feed(name, raw, lambda: t)
         except Rejected:
             continue
-        expected.append((o.stamp_ns, o.attitude, o.vector, o.time_jump))
+        expected.append((o.stamp_ns, o.attitude, o.vector))
     got = [batched.feed_many(names[lo:lo + cut], raws[lo:lo + cut], times[lo:lo + cut])
            for lo in range(0, len(raws), cut)]
     stamps = np.concatenate([b.stamps for b in got])
     is_vector = np.concatenate([b.is_vector for b in got])
     assert list(is_vector) == [e[2] is not None for e in expected]
     np.testing.assert_array_equal(stamps, [e[0] for e in expected])
-    assert_same_stream(np.concatenate([b.attitude for b in got]).reshape(-1, 4),
-                       np.array([e[1] for e in expected]).reshape(-1, 4),
-                       [e[3] for e in expected])
+    # signs included: at a step of exactly 180 degrees both paths keep the candidate
+    np.testing.assert_allclose(np.concatenate([b.attitude for b in got]).reshape(-1, 4),
+                               np.array([e[1] for e in expected]).reshape(-1, 4),
+                               rtol=0, atol=1e-12)
     vectors = np.concatenate([b.vector for b in got]).reshape(-1, 3)[is_vector]
     np.testing.assert_allclose(vectors, np.array([e[2] for e in expected if e[2] is not None]
                                                  ).reshape(-1, 3), rtol=1e-12, atol=1e-11)

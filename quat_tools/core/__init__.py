@@ -13,7 +13,8 @@ Conventions, the same in every function:
 - q and -q are the same rotation (the double cover). Conversions that must pick one
   (from_matrix) return the canonical sign: ``w > 0``, or when ``w == 0`` the first
   nonzero of x, y, z positive. Streams (make_continuous, compose, AttitudeTracker) never
-  use the canonical sign: they stay continuous, ``dot(q_k, q_{k-1}) >= 0``.
+  use the canonical sign: they stay continuous, ``dot(q_k, q_{k-1}) >= 0``; at a tie
+  (``|dot| <= 1e-12``, a step of 180 degrees) the candidate is kept as it is.
 - Bad input raises: InvalidQuaternionError / InvalidRotationError (both ValueError), with
   the measured evidence in the message. Nothing is silently guessed.
 """

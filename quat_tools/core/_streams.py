@@ -46,7 +46,8 @@ def make_continuous(qs, previous=None):
     Return each row of qs or its negative, so that consecutive rows agree in sign.
 
     q and -q are the same rotation; a continuous stream keeps ``dot(q_k, q_{k-1}) >= 0``
-    instead of forcing w >= 0 (which flips the sign at 180 degrees).
+    instead of forcing w >= 0 (which flips the sign at 180 degrees). A row at a tie
+    (``|dot| <= TIE``, a step of 180 degrees) is kept as given.
 
     Parameters
     ----------
@@ -68,7 +69,14 @@ def make_continuous(qs, previous=None):
     return np.stack(_continuous(components(qs), previous), axis=-1).reshape(qs.shape)
 
 
-def _continuous(c, previous=None, scale=None):
+# Consecutive outputs at |dot| <= TIE are a step of 180 degrees (to 1e-12): there q and -q
+# are equally near the previous output, and the dot's sign is rounding noise. Such a tie
+# keeps the candidate as it is (an input as given, a product as computed), never flips,
+# so every path that computes the candidate to rounding takes the same sign.
+TIE = 1e-12
+
+
+def _continuous(c, previous=None, scale=None, given=True):
     """
     Return the components of a sign-continuous stream (see make_continuous).
 
@@ -80,15 +88,20 @@ def _continuous(c, previous=None, scale=None):
         The last output before the stream.
     scale : ndarray, optional
         Shape (n,), a positive factor applied to every row on the way (a normalization).
+    given : bool or ndarray of bool
+        Shape (n,) or one value: rows that are candidates as given (inputs); the others
+        are raw products of a chain (compose), whose candidate carries the sign chosen
+        for the row before.
 
     """
     n = len(c[0])
     w, x, y, z = c
-    # The rule of AttitudeTracker, row by row: row k is negated when its dot with the
-    # output before it is negative. With d_k = dot(row k, row k-1) as given, that output
-    # is row k-1 times its sign s_{k-1}, so s_k = -s_{k-1} if d_k < 0, s_{k-1} if
-    # d_k > 0, and +1 (the row as given) if d_k == 0; vectorized as parities of negative
-    # dots counted from the last zero dot.
+    # The rule of AttitudeTracker, row by row: a candidate is negated when its dot with
+    # the output before it is below -TIE. With d_k = dot(row k, row k-1) as given, that
+    # output is row k-1 times its sign s_{k-1}, so s_k = -s_{k-1} if d_k < -TIE and
+    # s_{k-1} if d_k > TIE; at a tie, +1 for a row as given and s_{k-1} for a product
+    # (its candidate is s_{k-1} times the row). Vectorized as parities of the negative
+    # dots counted from the last restart (a tie of a row as given).
     dots = np.empty(n)
     dots[1:] = w[1:] * w[:-1]
     dots[1:] += x[1:] * x[:-1]
@@ -97,8 +110,14 @@ def _continuous(c, previous=None, scale=None):
     if n:
         dots[0] = (w[0] * previous[0] + x[0] * previous[1] + y[0] * previous[2]
                    + z[0] * previous[3]) if previous is not None else 0.0
-    negatives = np.cumsum(dots < 0.0, dtype=np.int64)
-    restart = np.maximum.accumulate(np.where(dots == 0.0, np.arange(n), -1))
+    if scale is not None:
+        dots[1:] *= scale[1:] * scale[:-1]
+        dots[:1] *= scale[:1]
+    negatives = np.cumsum(dots < -TIE, dtype=np.int64)
+    restarts = (np.abs(dots) <= TIE) & given
+    if n and previous is None:
+        restarts[0] = True
+    restart = np.maximum.accumulate(np.where(restarts, np.arange(n), -1))
     before = np.where(restart >= 0, negatives[np.maximum(restart, 0)], 0)
     sign = 1.0 - 2.0 * ((negatives - before) & 1)
     if scale is not None:
@@ -193,7 +212,7 @@ def compose(increments, start=None, frame='body'):
     inv_norm = w * w + x * x + y * y + z * z
     np.sqrt(inv_norm, out=inv_norm)
     np.divide(1.0, inv_norm, out=inv_norm)
-    return np.stack(_continuous(prefix, q0, inv_norm), axis=-1)
+    return np.stack(_continuous(prefix, q0, inv_norm, given=False), axis=-1)
 
 
 def unwrap(angles, previous=None):

@@ -13,7 +13,8 @@ from ._algebra import as_array, as_quaternion, components
 from ._convert import from_matrix
 from ._errors import InvalidInputError, InvalidQuaternionError
 from ._kernels import euler_parameters, hamilton, rotate_vector, rotation_matrix, rpy_angles
-from ._streams import _continuous, _prefix, compose, IDENTITY, rpy_chain, rpy_chain_step
+from ._streams import (_continuous, _prefix, compose, IDENTITY, rpy_chain, rpy_chain_step,
+                       TIE)
 
 _FLUSH = 4096  # pending RPY samples resolved in one vectorized step at the most
 
@@ -134,8 +135,8 @@ class AttitudeTracker:
     (``apply_increment``, ``integrate_angular_velocity``) compose onto it: right-multiply
     when ``increment_frame='body'``, left-multiply when ``'base'`` (MATH 2.6.3). Every
     update returns the new attitude, unit norm and sign-continuous with the previous
-    output (``dot >= 0``; never the canonical w >= 0). Bad input raises and leaves the
-    state untouched.
+    output (``dot >= 0``, a tie at 180 degrees kept as computed; never the canonical
+    w >= 0). Bad input raises and leaves the state untouched.
 
     Parameters
     ----------
@@ -376,7 +377,7 @@ class AttitudeTracker:
         scale = np.sqrt(w * w + x * x + y * y + z * z)
         np.divide(1.0, scale, out=scale)
         scale[absolute] = 1.0                  # attitudes as given: bit for bit
-        return self._emit_rows(_continuous(prefix, self._q, scale))
+        return self._emit_rows(_continuous(prefix, self._q, scale, given=absolute))
 
     def integrate_angular_velocity(self, omega, dt):
         """
@@ -441,7 +442,7 @@ class AttitudeTracker:
 
     def _emit(self, q):
         p = self._q
-        if q[0] * p[0] + q[1] * p[1] + q[2] * p[2] + q[3] * p[3] < 0.0:
+        if q[0] * p[0] + q[1] * p[1] + q[2] * p[2] + q[3] * p[3] < -TIE:
             q = (-q[0], -q[1], -q[2], -q[3])
         self._q = q
         pending = self._pending
