@@ -199,12 +199,12 @@ def encode_vector3_stamped(stamp_ns, frame_id, v):
 
 # layout rows (3, stride 9), cols (3, stride 3), data_offset 0, then 9 float64
 _MATRIX = struct.Struct('<4sI I5s3xII I5s3xII I I 4x 9d')
+_MATRIX_LAYOUT = (_ENCAPSULATION_LE, 2, 5, b'rows\x00', 3, 9, 5, b'cols\x00', 3, 3, 0, 9)
 
 
 def encode_matrix_3x3(m):
     """Return a serialized Float64MultiArray of a 3x3 matrix, row-major, 3x3 layout."""
-    return _MATRIX.pack(_ENCAPSULATION_LE, 2, 5, b'rows\x00', 3, 9, 5, b'cols\x00', 3, 3, 0, 9,
-                        *m)
+    return _MATRIX.pack(*_MATRIX_LAYOUT, *m)
 
 
 # -- serialized messages in bulk (numpy) ---------------------------------------------------
@@ -214,6 +214,32 @@ def encode_matrix_3x3(m):
 # such rows all at once; a record whose layout differs from the first well-formed one is
 # reported as not fitting, for the per-message functions above to handle. For records that
 # fit, the values are exactly those of the per-message functions.
+
+def _first_layout(raws, layout):
+    """Return (record, layout(record)) of the first well-formed of raws[:16], or None."""
+    for ref in raws[:16]:
+        try:
+            return ref, layout(ref)
+        except CdrError:
+            continue
+    return None
+
+
+def _same_layout(raws, ref, key):
+    """
+    Return (indices, rows) of the records of raws that have ref's layout.
+
+    That is, its length and its bytes at the positions key (what fixes the layout);
+    rows (m, len(ref)) uint8 are those records.
+    """
+    n = len(raws)
+    lengths = np.fromiter(map(len, raws), dtype=np.int64, count=n)
+    same = np.flatnonzero(lengths == len(ref))
+    data = b''.join(raws) if len(same) == n else b''.join([raws[i] for i in same])
+    rows = np.frombuffer(data, dtype=np.uint8).reshape(len(same), len(ref))
+    match = (rows[:, key] == np.frombuffer(ref, dtype=np.uint8)[key]).all(axis=1)
+    return same[match], rows[match]
+
 
 def _stamped_rows(raws, count):
     """
@@ -226,27 +252,20 @@ def _stamped_rows(raws, count):
     fits = np.zeros(n, dtype=bool)
     stamps = np.zeros(n, dtype=np.int64)
     values = np.zeros((n, count))
-    frame = ''
-    for ref in raws[:16]:                   # the layout of the first well-formed record
-        try:
-            e = _endian(ref)
-            _, frame, pos = _header(ref, e)
-            _doubles(ref, e, pos, count)
-            break
-        except CdrError:
-            continue
-    else:
-        return fits, stamps, values, frame
-    size = len(ref)
+
+    def layout(raw):
+        e = _endian(raw)
+        _, frame, pos = _header(raw, e)
+        _doubles(raw, e, pos, count)
+        return e, frame, pos
+
+    first = _first_layout(raws, layout)
+    if first is None:
+        return fits, stamps, values, ''
+    ref, (e, frame, pos) = first
     at = 4 + _align(pos, 8)
-    lengths = np.fromiter(map(len, raws), dtype=np.int64, count=n)
-    same = np.flatnonzero(lengths == size)
-    data = b''.join(raws) if len(same) == n else b''.join([raws[i] for i in same])
-    rows = np.frombuffer(data, dtype=np.uint8).reshape(len(same), size)
-    key = np.r_[0:4, 12:4 + pos]             # encapsulation, frame_id length and text
-    match = (rows[:, key] == np.frombuffer(ref, dtype=np.uint8)[key]).all(axis=1)
-    chosen = same[match]
-    rows = rows[match]
+    # encapsulation, frame_id length and text
+    chosen, rows = _same_layout(raws, ref, np.r_[0:4, 12:4 + pos])
     fits[chosen] = True
     sec = np.ascontiguousarray(rows[:, 4:8]).view(e + 'i4')[:, 0].astype(np.int64)
     nanosec = np.ascontiguousarray(rows[:, 8:12]).view(e + 'u4')[:, 0].astype(np.int64)
@@ -304,9 +323,7 @@ def encode_vector3_stamped_rows(stamps_ns, frame_id, v):
 def encode_matrix_3x3_rows(m):
     """Return rows (N, L) uint8: encode_matrix_3x3 of each row of m (N, 9), row-major."""
     m = np.asarray(m, dtype='<f8')
-    head = np.frombuffer(_MATRIX.pack(_ENCAPSULATION_LE, 2, 5, b'rows\x00', 3, 9, 5,
-                                      b'cols\x00', 3, 3, 0, 9, *([0.0] * 9))[:-72],
-                         dtype=np.uint8)
+    head = np.frombuffer(_MATRIX.pack(*_MATRIX_LAYOUT, *([0.0] * 9))[:-72], dtype=np.uint8)
     out = np.empty((len(m), _MATRIX.size), dtype=np.uint8)
     out[:, :len(head)] = head
     out[:, len(head):] = np.ascontiguousarray(m).view(np.uint8).reshape(len(m), 72)
@@ -334,23 +351,13 @@ def decode_float64_multiarray_rows(raws):
     """
     n = len(raws)
     fits = np.zeros(n, dtype=bool)
-    for ref in raws[:16]:
-        try:
-            e, dims, offset, count, pos = _multiarray_layout(ref)
-            break
-        except CdrError:
-            continue
-    else:
+    first = _first_layout(raws, _multiarray_layout)
+    if first is None:
         return fits, [], 0, np.zeros((n, 0))
+    ref, (e, dims, offset, count, pos) = first
     at = 4 + _align(pos, 8)
-    size = len(ref)
     values = np.zeros((n, count))
-    lengths = np.fromiter(map(len, raws), dtype=np.int64, count=n)
-    same = np.flatnonzero(lengths == size)
-    data = b''.join(raws) if len(same) == n else b''.join([raws[i] for i in same])
-    rows = np.frombuffer(data, dtype=np.uint8).reshape(len(same), size)
-    match = (rows[:, :at] == np.frombuffer(ref, dtype=np.uint8)[:at]).all(axis=1)
-    chosen = same[match]
+    chosen, rows = _same_layout(raws, ref, np.s_[:at])
     fits[chosen] = True
-    values[chosen] = np.ascontiguousarray(rows[match][:, at:at + 8 * count]).view(e + 'f8')
+    values[chosen] = np.ascontiguousarray(rows[:, at:at + 8 * count]).view(e + 'f8')
     return fits, dims, offset, values
