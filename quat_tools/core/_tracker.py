@@ -458,10 +458,8 @@ class AttitudeTracker:
         if not len(attitudes):
             return attitudes, np.empty((0, 3))
         self._settle()
-        rpy, self._rpy_state = rpy_chain(rpy_angles(c, np.arctan2, np.hypot, np.where),
-                                         self._rpy_state)
+        rpy = self._rpy_stream(c)
         self._q = tuple(attitudes[-1].tolist())
-        self._rpy = tuple(rpy[-1].tolist())
         return attitudes, rpy
 
     def _settle(self):
@@ -475,7 +473,11 @@ class AttitudeTracker:
         pending.clear()
 
     def _flush(self):
-        c = components(np.array(self._pending))
+        self._rpy_stream(components(np.array(self._pending)))
+
+    def _rpy_stream(self, c):
+        """Continue the RPY chain through the outputs c (components); their RPY (n, 3)."""
         rpy, self._rpy_state = rpy_chain(rpy_angles(c, np.arctan2, np.hypot, np.where),
                                          self._rpy_state)
         self._rpy = tuple(rpy[-1].tolist())
+        return rpy
