@@ -474,10 +474,10 @@ class AttitudeEngine:
             self._each(codes, raws, times_ns, 0, n, out)
             return out.batch()
         inputs = []                 # the _Rows of every input present, whole run
+        times = np.asarray(times_ns, dtype=np.int64)
         for code in sorted(set(codes.tolist())):
             at = np.flatnonzero(codes == code)
-            inputs.append(_Rows(self, INPUTS[code], at, [raws[k] for k in at],
-                                np.asarray(times_ns, dtype=np.int64)[at]))
+            inputs.append(_Rows(self, INPUTS[code], at, [raws[k] for k in at], times[at]))
         self._span(inputs, codes, raws, times_ns, 0, n, out)
         return out.batch()
 
@@ -532,7 +532,7 @@ class AttitudeEngine:
         """Apply the plain messages of inputs from start (indices) to run position end."""
         ranges = [(r, i, int(np.searchsorted(r.at, end))) for r, i in zip(inputs, start)]
         moving = [(r, i, k) for r, i, k in ranges if r.name != 'vector' and k > i]
-        before = np.array(self.tracker.attitude)
+        before = self.tracker.attitude
         at = np.empty(0, dtype=np.int64)
         attitudes = np.empty((0, 4))
         pieces = []
@@ -659,6 +659,7 @@ class _Rows:
     """
 
     def __init__(self, engine, name, at, raws, times_ns):
+        # times_ns: ndarray int64, the clock of each message (its bag time offline)
         self.engine, self.name, self.at = engine, name, at
         settings = engine.settings
         self.gyro = name == 'imu' and settings.imu_mode == 'angular_velocity'
@@ -669,7 +670,7 @@ class _Rows:
             return
         if name == 'rotation_matrix':
             # no header: stamped with the clock (the bag time offline), as feed() does
-            self.stamps = np.asarray(times_ns, dtype=np.int64)
+            self.stamps = times_ns
             fits, dims, offset, data = conv.decode_float64_multiarray_rows(raws)
             sizes = [int(size) for size, _ in dims]
             if data.shape[1] != 9 or sizes not in ([], [3, 3]) or offset != 0:
@@ -706,11 +707,15 @@ class _Rows:
         if i >= n or not self.plain[i]:
             return i
         if self.gyro:
-            ref = self.engine._imu_reference
-            dt = None if ref is None else (int(self.t[i]) - ref) * 1e-9
+            dt = self._dt_to_reference(i)
             if dt is None or not 0.0 < dt <= self.engine.settings.imu_max_dt:
                 return i
         return self.engine._plain_until(self.name, self.plain, self.stamps, i, n)
+
+    def _dt_to_reference(self, i):
+        """Return rate i's dt from the engine's IMU time reference (None: no reference)."""
+        ref = self.engine._imu_reference
+        return None if ref is None else (int(self.t[i]) - ref) * 1e-9
 
     def steps(self, i, k):
         """
@@ -722,7 +727,7 @@ class _Rows:
         m = k - i
         if self.gyro:
             dts = self.dt[i:k].copy()
-            dts[0] = (int(self.t[i]) - self.engine._imu_reference) * 1e-9
+            dts[0] = self._dt_to_reference(i)
             increments = core.AttitudeTracker.rate_increments(self.values[i:k], dts)
             return increments, np.zeros(m, dtype=bool), np.ones(m, dtype=bool)
         absolute = self.name != 'increment'
