@@ -51,6 +51,10 @@ class Rows(NamedTuple):
     parts: tuple
     rank: np.ndarray = None
 
+    def ranks(self):
+        """Return the rank of every row (its position when rank is None)."""
+        return np.arange(len(self.bag_ns)) if self.rank is None else self.rank
+
 
 def bulk_support(writer):
     """Return 'sqlite3' or 'mcap' when writer's storage can take bulk rows, else None."""
@@ -137,7 +141,7 @@ class BagWriter:
     # -- the ways of storing -----------------------------------------------------------
 
     def _one_by_one(self, groups):
-        for _, name, t, data in _in_order(groups):
+        for name, t, data in _in_order(groups):
             self.writer.write(self.connections[name], t, data)
 
     def _insert(self, names, bag_ns, parts):
@@ -158,7 +162,7 @@ class BagWriter:
         self.writer.storage.cursor.execute(sql, (blob, json.dumps(bag_ns.tolist())))
 
     def _insert_in_order(self, groups):
-        rows = ((self.connections[name].id, t, data) for _, name, t, data in _in_order(groups))
+        rows = ((self.connections[name].id, t, data) for name, t, data in _in_order(groups))
         self.writer.storage.cursor.executemany(
             'INSERT INTO messages (topic_id, timestamp, data) VALUES(?, ?, ?)', rows)
 
@@ -175,16 +179,15 @@ def _shared_times(groups):
 
 
 def _in_order(groups):
-    """Yield (rank, name, bag_ns, bytes) of every message of the groups, in order."""
+    """Yield (name, bag_ns, bytes) of every message of the groups, in order."""
     rows = []
     for g in groups:
-        rank = np.arange(len(g.bag_ns)) if g.rank is None else g.rank
-        for i, (r, t) in enumerate(zip(rank.tolist(), g.bag_ns.tolist())):
+        for i, (r, t) in enumerate(zip(g.ranks().tolist(), g.bag_ns.tolist())):
             for j, (name, part) in enumerate(zip(g.names, g.parts)):
                 rows.append((r, j, name, t, part[i].tobytes()))
     rows.sort(key=lambda row: row[:2])
-    for r, _, name, t, data in rows:
-        yield r, name, t, data
+    for _, _, name, t, data in rows:
+        yield name, t, data
 
 
 class _McapChunk:
@@ -217,7 +220,7 @@ class _McapChunk:
         laid = []                       # per group: (rows in the block, ranks - lo, records)
         width = np.zeros(hi - lo, dtype=np.int64)
         for g in groups:
-            rank = np.arange(len(g.bag_ns)) if g.rank is None else g.rank
+            rank = g.ranks()
             take = np.flatnonzero((rank >= lo) & (rank < hi))
             if not len(take):
                 continue
@@ -225,20 +228,20 @@ class _McapChunk:
             width[rank[take] - lo] = records.shape[1]
             laid.append((g, take, rank[take] - lo, records, offsets))
         start = np.cumsum(width) - width     # byte offset of every row in the block
-        data = np.empty(int(width.sum()), dtype=np.uint8)
-        for _, _, at, records, _ in laid:
-            if len(laid) == 1:
-                data = records.reshape(-1)
-            else:
+        if len(laid) == 1:                   # the rows are in rank order already
+            data = laid[0][3].reshape(-1)
+        else:
+            data = np.empty(int(width.sum()), dtype=np.uint8)
+            for _, _, at, records, _ in laid:
                 data[start[at][:, None] + np.arange(records.shape[1])] = records
         # cut into chunks at the size where rosbags' writer would close one
         ends = start + width
         first = 0
         while first < len(width):
-            room = _CHUNK - self.size + (ends[first - 1] if first else 0)
+            room = _CHUNK - self.size + start[first]
             last = max(first + 1, int(np.searchsorted(ends, room, side='right')) + 1)
             last = min(last, len(width))
-            base = self.size - (start[first] if first else 0)
+            base = self.size - start[first]       # chunk offset = block offset + base
             for g, take, at, _, offsets in laid:
                 inside = (at >= first) & (at < last)
                 if not inside.any():
