@@ -5,7 +5,7 @@ from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 from quat_tools import conversions as conv, core
-from quat_tools.engine import AttitudeEngine, Rejected, Settings
+from quat_tools.engine import AttitudeEngine, Batch, Rejected, Settings
 
 SEC = 10**9
 
@@ -181,15 +181,51 @@ def hostile_records(rng, name, n):
     return raws, (SEC + np.arange(n) * 10**6).tolist()
 
 
-def one_by_one(engine, name, raws, times):
+def one_by_one(engine, names, raws, times):
+    """Feed every message with feed(); return its outputs (stamp, attitude, rpy, vector)."""
+    names = [names] * len(raws) if isinstance(names, str) else names
     out = []
-    for raw, t in zip(raws, times):
+    for name, raw, t in zip(names, raws, times):
         try:
             o = engine.feed(name, raw, lambda: t)
         except Rejected:
             continue
-        out.append((o.stamp_ns, o.attitude, engine.rpy))
+        out.append((o.stamp_ns, o.attitude, engine.rpy, o.vector))
     return out
+
+
+def in_pieces(engine, names, raws, times, cut):
+    """Feed every message with feed_many, cut messages at a time; return one Batch."""
+    names = [names] * len(raws) if isinstance(names, str) else names
+    got = [engine.feed_many(names[lo:lo + cut], raws[lo:lo + cut], times[lo:lo + cut])
+           for lo in range(0, len(raws), cut)]
+    return Batch(*(np.concatenate(column) for column in zip(*got)))
+
+
+def assert_feed_many_is_feed(settings, names, raws, times, cut):
+    """
+    Assert feed_many gives what feed gives message by message; return both engines.
+
+    The same outputs in order (stamps, kinds, attitudes and signs to rounding, vectors),
+    the same counts and reasons, time jumps, last stamps and IMU time reference.
+    """
+    single, batched = AttitudeEngine(settings), AttitudeEngine(settings)
+    expected = one_by_one(single, names, raws, times)
+    got = in_pieces(batched, names, raws, times, cut)
+    assert list(got.is_vector) == [e[3] is not None for e in expected]
+    np.testing.assert_array_equal(got.stamps, [e[0] for e in expected])
+    # signs included: at a step of exactly 180 degrees both paths keep the candidate
+    np.testing.assert_allclose(got.attitude, np.array([e[1] for e in expected]).reshape(-1, 4),
+                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        got.vector[got.is_vector],
+        np.array([e[3] for e in expected if e[3] is not None]).reshape(-1, 3),
+        rtol=1e-12, atol=1e-11)
+    assert batched.stats == single.stats
+    assert batched.time_jumps == single.time_jumps
+    assert batched._last_stamp == single._last_stamp
+    assert batched._imu_reference == single._imu_reference
+    return single, batched
 
 
 @pytest.mark.parametrize('name', ['orientation', 'increment'])
@@ -198,11 +234,8 @@ def test_feed_many_is_feed_one_by_one(name, seed):
     raws, times = hostile_records(np.random.default_rng(seed), name, 4000)
     single, batched = AttitudeEngine(Settings()), AttitudeEngine(Settings())
     expected = one_by_one(single, name, raws, times)
-    got = [batched.feed_many(name, raws[lo:lo + 1500], times[lo:lo + 1500])
-           for lo in range(0, len(raws), 1500)]
-    stamps = np.concatenate([b.stamps for b in got])
-    att = np.concatenate([b.attitude for b in got])
-    rpy = np.concatenate([b.rpy for b in got])
+    got = in_pieces(batched, name, raws, times, 1500)
+    stamps, att, rpy = got.stamps, got.attitude, got.rpy
     assert len(att) == len(expected) > 3500
     np.testing.assert_array_equal(stamps, [e[0] for e in expected])
     if name == 'orientation':
@@ -312,29 +345,8 @@ def mixed_records(rng, n, body='base_link'):
 @pytest.mark.parametrize('seed', range(3))
 def test_feed_many_of_interleaved_inputs_is_feed_one_by_one(settings, seed):
     names, raws, times = mixed_records(np.random.default_rng(seed), 6000, settings.body_frame)
-    single, batched = AttitudeEngine(settings), AttitudeEngine(settings)
-    expected = []
-    for name, raw, t in zip(names, raws, times):
-        try:
-            o = single.feed(name, raw, lambda: t)
-        except Rejected:
-            continue
-        expected.append((o.stamp_ns, o.attitude, o.vector))
-    got = [batched.feed_many(names[lo:lo + 2500], raws[lo:lo + 2500], times[lo:lo + 2500])
-           for lo in range(0, len(raws), 2500)]
-    is_vector = np.concatenate([b.is_vector for b in got])
-    assert list(is_vector) == [e[2] is not None for e in expected]
-    np.testing.assert_array_equal(np.concatenate([b.stamps for b in got]),
-                                  [e[0] for e in expected])
-    np.testing.assert_allclose(np.concatenate([b.attitude for b in got]),
-                               [e[1] for e in expected], rtol=0, atol=1e-12)
-    vectors = np.concatenate([b.vector for b in got])[is_vector]
-    np.testing.assert_allclose(vectors, [e[2] for e in expected if e[2] is not None],
-                               rtol=1e-12, atol=1e-11)
-    assert batched.stats == single.stats
-    assert batched.time_jumps == single.time_jumps > 0
-    assert batched._last_stamp == single._last_stamp
-    assert batched._imu_reference == single._imu_reference
+    single, _ = assert_feed_many_is_feed(settings, names, raws, times, 2500)
+    assert single.time_jumps > 0
     reasons = {r for s in single.stats.values() for r in s.by_reason}
     imu_reason = 'bad_dt' if settings.imu_mode == 'angular_velocity' else 'no_orientation'
     assert {'stale', imu_reason, 'non_finite', 'foreign_frame', 'overflow',
@@ -478,28 +490,4 @@ burst = st.tuples(st.sampled_from(['orientation', 'increment', 'imu', 'rotation_
        cut=st.integers(1, 400))
 def test_feed_many_is_feed_for_generated_streams(seed, bursts, cut):
     names, raws, times = generated_stream(seed, bursts)
-    single, batched = AttitudeEngine(Settings()), AttitudeEngine(Settings())
-    expected = []
-    for name, raw, t in zip(names, raws, times):
-        try:
-            o = single.feed(name, raw, lambda: t)
-        except Rejected:
-            continue
-        expected.append((o.stamp_ns, o.attitude, o.vector))
-    got = [batched.feed_many(names[lo:lo + cut], raws[lo:lo + cut], times[lo:lo + cut])
-           for lo in range(0, len(raws), cut)]
-    stamps = np.concatenate([b.stamps for b in got])
-    is_vector = np.concatenate([b.is_vector for b in got])
-    assert list(is_vector) == [e[2] is not None for e in expected]
-    np.testing.assert_array_equal(stamps, [e[0] for e in expected])
-    # signs included: at a step of exactly 180 degrees both paths keep the candidate
-    np.testing.assert_allclose(np.concatenate([b.attitude for b in got]).reshape(-1, 4),
-                               np.array([e[1] for e in expected]).reshape(-1, 4),
-                               rtol=0, atol=1e-12)
-    vectors = np.concatenate([b.vector for b in got]).reshape(-1, 3)[is_vector]
-    np.testing.assert_allclose(vectors, np.array([e[2] for e in expected if e[2] is not None]
-                                                 ).reshape(-1, 3), rtol=1e-12, atol=1e-11)
-    assert batched.stats == single.stats
-    assert batched.time_jumps == single.time_jumps
-    assert batched._last_stamp == single._last_stamp
-    assert batched._imu_reference == single._imu_reference
+    assert_feed_many_is_feed(Settings(), names, raws, times, cut)
