@@ -4,7 +4,7 @@ Benchmark of ``attitude_tool process`` against rosbags reading the same bag, in 
 For each storage (sqlite3, MCAP), a bag of N QuaternionStamped messages on /orientation
 (random signs, a multi-turn tumble) is written once with rosbags; then, side by side on
 that bag, alternating, best of --repeat runs each: the baseline, rosbags alone reading and
-deserializing every message, and ``bags.process`` end to end (read, the node's rules,
+deserializing every message, and ``processing.process`` end to end (read, the node's rules,
 write /attitude, /rpy, /attitude_matrix to a new bag). Reported in messages per second and
 as the ratio process / baseline (goal: at least 0.8). The same then for a mixed recording
 of N messages (IMU rates at 1 kHz, vectors at 200 Hz, orientations at 10 Hz, interleaved
@@ -18,7 +18,9 @@ import tempfile
 import time
 
 import numpy as np
-from quat_tools import bags, core
+from quat_tools import core
+from quat_tools.bag import processing, reading
+from quat_tools.parameters import Settings
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import get_typestore, Stores
 
@@ -102,10 +104,10 @@ def main(argv=None):
     """Write the bags, run both sides, print messages per second and the ratios."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
     parser.add_argument('-n', type=int, default=10**6, help='messages (default 1e6)')
-    parser.add_argument('--storage', choices=(*bags.STORAGES, 'both'), default='both')
+    parser.add_argument('--storage', choices=(*reading.STORAGES, 'both'), default='both')
     parser.add_argument('--repeat', type=int, default=3, help='runs of each side (best)')
     args = parser.parse_args(argv)
-    storages = bags.STORAGES if args.storage == 'both' else (args.storage,)
+    storages = reading.STORAGES if args.storage == 'both' else (args.storage,)
     work = Path(tempfile.mkdtemp(prefix='quat_tools_bench_'))
     try:
         cases = [(storage, 'orientation', write_input) for storage in storages]
@@ -124,7 +126,7 @@ def main(argv=None):
                 t_read = min(t_read, time.perf_counter() - start)
                 out = work / f'out_{k}'
                 start = time.perf_counter()
-                summary = bags.process(bag, out)
+                summary = processing.process(bag, out, Settings())
                 t_proc = min(t_proc, time.perf_counter() - start)
                 assert count == args.n == sum(summary.read.values())
                 assert not summary.rejected or what == 'mixed'

@@ -1,13 +1,14 @@
 # Defaults of attitude_node; use with: --ros-args --params-file attitude_node.yaml
-# ('/**' matches the node under any name or namespace.)
+# ('/**' matches the node under any name or namespace.) Generated from
+# quat_tools/parameters.py: python -m quat_tools.parameters > this file
 /**:
   ros__parameters:
     base_frame: world              # frame_id of the outputs, the base frame {A}
     body_frame: base_link          # the body frame {B}
     increment_frame: body          # body: q <- q * dq (right-multiply); base: q <- dq * q
-    initial_attitude: [1.0, 0.0, 0.0, 0.0]   # [w, x, y, z], at start and after ~/reset
+    initial_attitude: [1.0, 0.0, 0.0, 0.0] # [w, x, y, z], at start and after ~/reset
     norm_tolerance: 0.01           # reject input quaternions with | |q| - 1 | above this
-    matrix_tolerance: 1.0e-5       # reject matrices with max |R^T R - I| above this
+    matrix_tolerance: 1.0e-05      # reject matrices with max |R^T R - I| above this
     matrix_order: row_major        # or column_major (many camera drivers)
     imu_mode: angular_velocity     # or orientation (Imu.orientation as absolute attitude)
     imu_max_dt: 1.0                # s; a longer gyro gap is rejected and restarts dt

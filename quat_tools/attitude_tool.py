@@ -1,15 +1,18 @@
 """
 attitude_tool: attitude_node's job on recordings (process, replay, plot).
 
-Errors with the files are one line on stderr and exit code 2, never a traceback.
+Expected failures (a missing or damaged bag, a refused parameter, a missing optional
+package) are one line on stderr and exit code 2; anything else is a bug and shows its
+traceback.
 """
 
 import argparse
 from pathlib import Path
 import sys
 
-from .bags import (BagError, DEFAULT_INPUT_TOPICS, parse_parameter, process,
-                   PROCESS_PARAMETERS, STORAGES)
+from .bag.reading import BagError, DEFAULT_INPUT_TOPICS, MissingDependency, need, STORAGES
+from .inputs import INPUTS
+from .parameters import OFFLINE, offline_settings, ParameterError, parse_assignment
 
 EXIT_ERROR = 2
 EXIT_INTERRUPTED = 130
@@ -19,11 +22,12 @@ def _add_input_options(parser):
     group = parser.add_argument_group("input topics (the node's inputs, as named in the bag)")
     for name, topic in DEFAULT_INPUT_TOPICS.items():
         group.add_argument(f"--{name.replace('_', '-')}-topic", dest=f'topic_{name}',
-                           default=topic, metavar='TOPIC', help=f'default {topic}')
+                           default=topic, metavar='TOPIC',
+                           help=f'{INPUTS[name].msgtype}, default {topic}')
     parser.add_argument('-p', '--param', dest='params', action='append', default=[],
                         metavar='NAME:=VALUE',
                         help='an attitude_node parameter, e.g. -p increment_frame:=base; '
-                        f"known: {', '.join(PROCESS_PARAMETERS)}")
+                        f"known: {', '.join(OFFLINE)}")
 
 
 def _add_output_options(parser, progress=True):
@@ -31,6 +35,16 @@ def _add_output_options(parser, progress=True):
     if progress:
         parser.add_argument('--progress', action='store_true',
                             help='show a progress bar even when stderr is not a terminal')
+
+
+def _rate(text):
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a number: {text!r}') from None
+    if not value >= 0.0:
+        raise argparse.ArgumentTypeError(f'must be >= 0, got {text}')
+    return value
 
 
 def build_parser():
@@ -54,12 +68,12 @@ def build_parser():
                        description='Publish the messages of IN_BAG in bag order with the '
                        'recorded timing, reliable and keep-all.')
     r.add_argument('in_bag', metavar='IN_BAG')
-    r.add_argument('--rate', type=float, default=1.0,
+    r.add_argument('--rate', type=_rate, default=1.0,
                    help='time scale of the recorded timing; 0: as fast as flow control '
                    'allows (default 1)')
     r.add_argument('--clock', action='store_true', help='publish the bag time on /clock')
     r.add_argument('--topics', nargs='+', metavar='TOPIC', help='only these topics')
-    r.add_argument('--wait-subscribers', type=float, default=0.0, metavar='SECONDS',
+    r.add_argument('--wait-subscribers', type=_rate, default=0.0, metavar='SECONDS',
                    help='first wait up to SECONDS for a subscriber on every topic '
                    '(and on /clock with --clock)')
     _add_output_options(r)
@@ -78,7 +92,7 @@ def build_parser():
 def _progress_factory(args):
     if args.quiet or not (getattr(args, 'progress', False) or sys.stderr.isatty()):
         return None
-    from tqdm import tqdm
+    tqdm = need('tqdm').tqdm
 
     def make(total):
         return tqdm(total=total, unit='msg', file=sys.stderr, dynamic_ncols=True)
@@ -89,8 +103,8 @@ def _topics(args):
     return {name: getattr(args, f'topic_{name}') for name in DEFAULT_INPUT_TOPICS}
 
 
-def _parameters(args):
-    return dict(parse_parameter(text) for text in args.params)
+def _settings(args):
+    return offline_settings(dict(parse_assignment(text) for text in args.params))
 
 
 def main(argv=None):
@@ -99,29 +113,32 @@ def main(argv=None):
     say = (lambda *a: None) if args.quiet else print
     try:
         if args.command == 'process':
-            summary = process(args.in_bag, args.out_bag, topics=_topics(args),
-                              parameters=_parameters(args), storage=args.storage,
-                              force=args.force, progress=_progress_factory(args))
+            from .bag.processing import process
+            summary = process(args.in_bag, args.out_bag, _settings(args),
+                              topics=_topics(args), storage=args.storage, force=args.force,
+                              progress=_progress_factory(args))
             for line in summary.lines():
                 say(line)
             say(f'wrote {args.out_bag}')
         elif args.command == 'replay':
-            from .replay import replay
-            if args.rate < 0:
-                raise ValueError(f'--rate must be >= 0, got {args.rate}')
+            from .bag.replay import replay
             count = replay(args.in_bag, rate=args.rate, clock=args.clock, topics=args.topics,
                            wait_subscribers=args.wait_subscribers,
                            progress=_progress_factory(args), log=say)
             say(f'published {count} messages')
         else:
-            from .plot import plot
+            from .bag.plot import plot
+            settings = _settings(args)
             out = Path(args.output)
             if out.exists() and not args.force:
                 raise BagError(f'{out}: exists; not overwritten without --force')
-            data = plot(args.in_bag, out, topics=_topics(args), parameters=_parameters(args))
+            data = plot(args.in_bag, out, settings, topics=_topics(args))
             say(f"wrote {out}: {len(data['times_s'])} attitudes, "
                 f"{sum(len(t) for t, _ in data['inputs'].values())} recorded")
-    except (BagError, ValueError) as exc:
+    except ParameterError as exc:
+        print(f'attitude_tool: error: invalid parameter: {exc}', file=sys.stderr)
+        return EXIT_ERROR
+    except (BagError, MissingDependency) as exc:
         print(f'attitude_tool: error: {exc}', file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:

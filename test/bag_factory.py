@@ -4,19 +4,14 @@ from pathlib import Path
 
 import numpy as np
 from quat_tools import core
+from quat_tools.inputs import INPUTS
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import get_typestore, Stores
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 T = STORE.types
 SEC = 10**9
-TYPES = {
-    'orientation': 'geometry_msgs/msg/QuaternionStamped',
-    'increment': 'geometry_msgs/msg/QuaternionStamped',
-    'rotation_matrix': 'std_msgs/msg/Float64MultiArray',
-    'imu': 'sensor_msgs/msg/Imu',
-    'vector': 'geometry_msgs/msg/Vector3Stamped',
-}
+TYPES = {name: source.msgtype for name, source in INPUTS.items()}
 
 
 def header(ns, frame=''):

@@ -10,19 +10,20 @@ import os
 from pathlib import Path
 import signal
 import subprocess
-import sys
 import tempfile
 import time
 
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+from helpers import BIN, ROOT, ros_env  # noqa: F401 (re-exported for the ROS tests)
+from quat_tools.attitude_node import message_class
+from quat_tools.inputs import INPUTS as INPUT_KINDS
+from quat_tools.outputs import OUTPUTS as OUTPUT_KINDS
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-BIN = Path(sys.executable).parent
-ROOT = Path(__file__).resolve().parents[1]
 RELIABLE_ALL = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                           history=HistoryPolicy.KEEP_ALL, depth=1000)
 _counter = itertools.count()
@@ -31,16 +32,6 @@ _counter = itertools.count()
 def unique_namespace(prefix='t'):
     """Return a namespace no other test of this run uses."""
     return f'/{prefix}{os.getpid()}_{next(_counter)}'
-
-
-def ros_env():
-    """Return the environment for a ROS process: loopback discovery, the run's domain."""
-    env = dict(os.environ)
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env.setdefault('ROS_DOMAIN_ID', '73')
-    env['PYTHONUNBUFFERED'] = '1'
-    env['RCUTILS_COLORIZED_OUTPUT'] = '0'
-    return env
 
 
 class NodeProcess:
@@ -100,10 +91,8 @@ class NodeProcess:
 class Client:
     """A test node in this process: publishers to the node's inputs, outputs recorded."""
 
-    INPUTS = {'orientation': QuaternionStamped, 'rotation_matrix': Float64MultiArray,
-              'increment': QuaternionStamped, 'imu': Imu, 'vector': Vector3Stamped}
-    OUTPUTS = {'attitude': QuaternionStamped, 'rpy': Vector3Stamped,
-               'attitude_matrix': Float64MultiArray, 'vector_rotated': Vector3Stamped}
+    INPUTS = {name: message_class(i.msgtype) for name, i in INPUT_KINDS.items()}
+    OUTPUTS = {o.name: message_class(o.msgtype) for o in OUTPUT_KINDS}
 
     def __init__(self, context, namespace, qos=RELIABLE_ALL, inputs=None, outputs=None):
         self.node = rclpy.create_node(f'client{next(_counter)}', namespace=namespace,

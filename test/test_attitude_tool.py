@@ -6,19 +6,12 @@ import sys
 
 from bag_factory import (imu, matrix, quaternion, read_bag, SEC, tumble_records, vector,
                          write_bag)
+from helpers import tool
 import numpy as np
 import pytest
-from quat_tools import bags, core
-from ros_harness import BIN, ros_env
+from quat_tools import core
+from quat_tools.bag import reading
 from scipy.spatial.transform import Rotation
-
-TOOL = str(BIN / 'attitude_tool')
-
-
-def tool(*args, timeout=300):
-    """Run the real console script; return the CompletedProcess."""
-    return subprocess.run([TOOL, *map(str, args)], capture_output=True, text=True,
-                          timeout=timeout, env=ros_env())
 
 
 def q_of(msg):
@@ -43,7 +36,7 @@ def test_process_writes_the_nodes_stream(tmp_path, storage):
     out = tmp_path / 'out'
     run = tool('process', bag, out)
     assert run.returncode == 0, run.stderr
-    assert bags.storage_of(out) == storage
+    assert reading.storage_of(out) == storage
     data = read_bag(out)
     att = data['/attitude']
     rpy = data['/rpy']
@@ -97,7 +90,7 @@ def test_process_storage_option_and_parameters(tmp_path):
                'increment_frame:=base', '-p', f'initial_attitude:=[{", ".join(map(str, start))}]',
                '-p', 'base_frame:=odom', '-p', 'publish_matrix:=false')
     assert run.returncode == 0, run.stderr
-    assert bags.storage_of(tmp_path / 'out') == 'mcap'
+    assert reading.storage_of(tmp_path / 'out') == 'mcap'
     data = read_bag(tmp_path / 'out')
     assert '/attitude_matrix' not in data
     expected = core.compose(np.tile(inc, (5, 1)), start=start, frame='base')

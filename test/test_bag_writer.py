@@ -5,8 +5,11 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 import numpy as np
 import pytest
-from quat_tools import bag_writer, bags, conversions as conv, core
-from quat_tools.engine import AttitudeEngine, Rejected, Settings
+from quat_tools import conversions as conv, core
+from quat_tools.bag import processing, reading, writer as bag_writer
+from quat_tools.engine import AttitudeEngine, Rejected
+from quat_tools.outputs import OUTPUTS
+from quat_tools.parameters import Settings
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 
 STORAGES = ['sqlite3', 'mcap']
@@ -34,13 +37,13 @@ def mcap_contents(path):
     return summary, indexed, kinds
 
 
-def open_writer(path, storage):
+def open_writer(path, storage, names=None):
     plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
     writer = Writer(path, version=9, storage_plugin=plugin)
     writer.open()
-    conns = {name: writer.add_connection(bags.OUTPUT_TOPICS[name], msgtype,
-                                         typestore=bags.typestore())
-             for name, msgtype in bags.OUTPUT_TYPES.items()}
+    conns = {o.name: writer.add_connection(processing.OUTPUT_TOPICS[o.name], o.msgtype,
+                                           typestore=reading.typestore())
+             for o in OUTPUTS if names is None or o.name in names}
     return writer, conns
 
 
@@ -108,11 +111,15 @@ def test_bulk_writing_gives_the_bag_rosbags_writes_message_by_message(tmp_path, 
 
 def reference_process(in_path, out_path, storage, parameters):
     """Apply the node's rules message by message and write message by message."""
-    engine = AttitudeEngine(Settings.from_values(parameters))
-    frame = engine.settings.base_frame
-    writer, conns = open_writer(out_path, storage)
+    settings = Settings(**parameters)
+    engine = AttitudeEngine(settings)
+    frame = settings.base_frame
+    # the outputs a node with these parameters publishes, named here, not from the table
+    names = ['attitude', 'vector_rotated'] + ['rpy'] * settings.publish_rpy + [
+        'attitude_matrix'] * settings.publish_matrix
+    writer, conns = open_writer(out_path, storage, names)
     with Reader(in_path) as reader:
-        chosen = bags.input_connections(reader, bags.DEFAULT_INPUT_TOPICS)
+        chosen = reading.input_connections(reader, reading.DEFAULT_INPUT_TOPICS)
         name = {c.id: c.topic.lstrip('/') for c in chosen}
         for conn, bag_ns, raw in reader.messages(connections=chosen):
             try:
@@ -125,10 +132,12 @@ def reference_process(in_path, out_path, storage, parameters):
                 continue
             writer.write(conns['attitude'], bag_ns,
                          conv.encode_quaternion_stamped(out.stamp_ns, frame, out.attitude))
-            writer.write(conns['rpy'], bag_ns,
-                         conv.encode_vector3_stamped(out.stamp_ns, frame, engine.rpy))
-            writer.write(conns['attitude_matrix'], bag_ns,
-                         conv.encode_matrix_3x3(engine.matrix_entries))
+            if settings.publish_rpy:
+                writer.write(conns['rpy'], bag_ns,
+                             conv.encode_vector3_stamped(out.stamp_ns, frame, out.rpy))
+            if settings.publish_matrix:
+                writer.write(conns['attitude_matrix'], bag_ns,
+                             conv.encode_matrix_3x3(out.matrix))
     writer.close()
     return engine
 
@@ -154,7 +163,8 @@ def imu_records(rng, t0, n):
 
 
 @pytest.mark.parametrize('parameters', [
-    {}, {'imu_mode': 'orientation', 'increment_frame': 'base', 'base_frame': 'odom'}])
+    {}, {'imu_mode': 'orientation', 'increment_frame': 'base', 'base_frame': 'odom'},
+    {'publish_rpy': False}, {'publish_matrix': False, 'publish_rpy': False}])
 @pytest.mark.parametrize('storage', STORAGES)
 def test_process_gives_what_the_node_rules_give_message_by_message(tmp_path, storage,
                                                                    parameters):
@@ -170,7 +180,7 @@ def test_process_gives_what_the_node_rules_give_message_by_message(tmp_path, sto
     records += imu_records(rng, 3000 * SEC, 3000)
     bag = write_bag(tmp_path / 'in', records, storage=storage)
     engine = reference_process(bag, tmp_path / 'ref', storage, parameters)
-    summary = bags.process(bag, tmp_path / 'out', parameters=parameters)
+    summary = processing.process(bag, tmp_path / 'out', Settings(**parameters))
     got, got_meta = contents(tmp_path / 'out')
     ref, ref_meta = contents(tmp_path / 'ref')
     assert got_meta == ref_meta
@@ -191,6 +201,7 @@ def test_process_gives_what_the_node_rules_give_message_by_message(tmp_path, sto
                         for name, stats in engine.stats.items() if stats.by_reason}
     assert rejected['/orientation']['stale'] == 5
     assert summary.time_jumps == engine.time_jumps > 1        # the IMU gaps jump back
-    reasons = {'bad_dt', 'non_finite'} if not parameters else {'no_orientation'}
+    reasons = ({'no_orientation'} if parameters.get('imu_mode') == 'orientation'
+               else {'bad_dt', 'non_finite'})
     assert reasons <= set(rejected['/imu'])
     assert summary.read['/imu'] == 3000

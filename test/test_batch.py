@@ -5,7 +5,10 @@ from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 from quat_tools import conversions as conv, core
-from quat_tools.engine import AttitudeEngine, Batch, Rejected, Settings
+from quat_tools.batch import Batch
+from quat_tools.engine import AttitudeEngine, Rejected
+from quat_tools.inputs import NAMES
+from quat_tools.parameters import Settings
 
 SEC = 10**9
 
@@ -190,7 +193,7 @@ def one_by_one(engine, names, raws, times):
             o = engine.feed(name, raw, lambda: t)
         except Rejected:
             continue
-        out.append((o.stamp_ns, o.attitude, engine.rpy, o.vector))
+        out.append((o.stamp_ns, o.attitude, o.rpy, o.vector))
     return out
 
 
@@ -223,8 +226,9 @@ def assert_feed_many_is_feed(settings, names, raws, times, cut):
         rtol=1e-12, atol=1e-11)
     assert batched.stats == single.stats
     assert batched.time_jumps == single.time_jumps
-    assert batched._last_stamp == single._last_stamp
-    assert batched._imu_reference == single._imu_reference
+    assert ({n: batched.last_stamp(n) for n in NAMES}
+            == {n: single.last_stamp(n) for n in NAMES})
+    assert batched.imu_reference == single.imu_reference
     return single, batched
 
 
@@ -245,7 +249,7 @@ def test_feed_many_is_feed_one_by_one(name, seed):
     np.testing.assert_allclose(rpy, [e[2] for e in expected], rtol=0, atol=1e-11)
     assert batched.stats == single.stats
     assert batched.time_jumps == single.time_jumps > 0
-    assert batched._last_stamp == single._last_stamp
+    assert batched.last_stamp(name) == single.last_stamp(name)
     assert set(single.stats[name].by_reason) >= {'undecodable', 'stale', 'non_finite'}
 
 
@@ -256,8 +260,9 @@ def test_feed_many_of_other_inputs_is_feed():
             for k, x in enumerate(v)]
     times = list(range(100))
     single, batched = AttitudeEngine(Settings()), AttitudeEngine(Settings())
-    single.orientation(1, [0.5, 0.5, 0.5, 0.5])
-    batched.orientation(1, [0.5, 0.5, 0.5, 0.5])
+    start = conv.encode_quaternion_stamped(1, '', [0.5, 0.5, 0.5, 0.5])
+    single.feed('orientation', start, lambda: 0)
+    batched.feed('orientation', start, lambda: 0)
     expected = []
     for raw in raws:
         try:

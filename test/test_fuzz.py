@@ -16,7 +16,9 @@ from hypothesis import given, HealthCheck, Phase, settings
 from hypothesis import strategies as st
 import numpy as np
 import pytest
-from quat_tools import bags, core
+from quat_tools import core
+from quat_tools.bag import processing
+from quat_tools.parameters import Settings
 from ros_harness import imu_msg, matrix_msg, quaternion_msg, vector_msg
 
 SEC = 10**9
@@ -212,7 +214,7 @@ def test_process_survives_and_accounts_for_bags_of_hostile_input(tmp_path_factor
                 conns[topic] = writer.add_connection(topic, TYPES[topic[1:]], typestore=STORE)
             raw = msg if isinstance(msg, bytes) else STORE.serialize_cdr(msg, TYPES[topic[1:]])
             writer.write(conns[topic], bag_ns, raw)
-    summary = bags.process(bag, tmp / 'out')
+    summary = processing.process(bag, tmp / 'out', Settings())
     assert dict(summary.read) == {f'/{t}': n for t, n in sent.items()}
     rejected = {t: sum(r.values()) for t, r in summary.rejected.items()}
     out = read_bag(tmp / 'out')

@@ -74,7 +74,7 @@ def test_replay_errors(tmp_path):
     assert run.returncode == 2 and 'topics not in the bag' in run.stderr
     run = subprocess.run([TOOL, 'replay', str(bag), '--rate', '-1'], capture_output=True,
                          text=True, env=ros_env(), timeout=60)
-    assert run.returncode == 2 and '--rate must be >= 0' in run.stderr
+    assert run.returncode == 2 and 'argument --rate: must be >= 0, got -1' in run.stderr
 
 
 def test_live_and_offline_give_the_same_stream(tmp_path, start_node, make_client):

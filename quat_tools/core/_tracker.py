@@ -222,9 +222,16 @@ class AttitudeTracker:
         self._pending = [start]
         return np.array(start)
 
-    def set_attitude(self, q):
-        """Replace the state by an absolute attitude q, shape (4,), (w, x, y, z)."""
-        return self._emit(_unit(q, 'attitude', self._norm_tolerance))
+    def set_attitude(self, q, assume_unit=False):
+        """
+        Replace the state by an absolute attitude q, shape (4,), (w, x, y, z).
+
+        q is validated and normalized (norm_tolerance); with ``assume_unit`` it is taken
+        as it is: a unit quaternion that unit_quaternion returned, so that a caller that
+        validated first does not pay twice.
+        """
+        q = tuple(q) if assume_unit else _unit(q, 'attitude', self._norm_tolerance)
+        return self._emit(q)
 
     def set_matrix(self, m):
         """
@@ -234,9 +241,10 @@ class AttitudeTracker:
         """
         return self._emit(tuple(from_matrix(m, atol=self._matrix_atol).tolist()))
 
-    def apply_increment(self, dq):
+    def apply_increment(self, dq, assume_unit=False):
         """Compose an incremental rotation dq, shape (4,), in the increment frame."""
-        return self._compose(_unit(dq, 'increment', self._norm_tolerance))
+        dq = tuple(dq) if assume_unit else _unit(dq, 'increment', self._norm_tolerance)
+        return self._compose(dq)
 
     def set_attitudes(self, qs):
         """

@@ -2,23 +2,25 @@
 
 import numpy as np
 
-from .bags import attitude_stream
+from .processing import attitude_stream
+from .reading import need
 
 COMPONENTS = ('w', 'x', 'y', 'z')
 COLOURS = ('tab:blue', 'tab:orange', 'tab:green', 'tab:red')
 
 
-def plot(in_path, out_png, *, topics=None, parameters=None, title=None):
+def plot(in_path, out_png, settings, *, topics=None, title=None):
     """
     Write a PNG: input quaternion components, the continuous output, continuous RPY.
 
-    Returns the stream dict of ``bags.attitude_stream``.
+    settings: quat_tools.parameters.Settings. Returns the stream dict of
+    ``processing.attitude_stream``.
     """
-    import matplotlib
+    matplotlib = need('matplotlib')
     matplotlib.use('Agg')
     from matplotlib import pyplot as plt
 
-    data = attitude_stream(in_path, topics, parameters)
+    data = attitude_stream(in_path, settings, topics)
     fig, axes = plt.subplots(3, 1, figsize=(11, 10), sharex=True, constrained_layout=True)
     ax_in, ax_out, ax_rpy = axes
     fig.suptitle(title or f'attitude of {in_path}')

@@ -56,8 +56,35 @@ class Rows(NamedTuple):
         return np.arange(len(self.bag_ns)) if self.rank is None else self.rank
 
 
+# The rosbags releases whose storage internals the bulk paths are written and tested for.
+BULK_ROSBAGS = ((0, 11), (0, 12))
+
+
+def rosbags_version():
+    """Return the installed rosbags version as a tuple of ints ((0,) if unknown)."""
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        text = version('rosbags')
+    except PackageNotFoundError:
+        return (0,)
+    parts = []
+    for piece in text.split('.'):
+        digits = ''.join(c for c in piece if c.isdigit())
+        if not digits:
+            break
+        parts.append(int(digits))
+    return tuple(parts)
+
+
 def bulk_support(writer):
-    """Return 'sqlite3' or 'mcap' when writer's storage can take bulk rows, else None."""
+    """
+    Return 'sqlite3' or 'mcap' when writer's storage can take bulk rows, else None.
+
+    Only for the rosbags releases in BULK_ROSBAGS, and only where the internals named in
+    the module docstring are all there.
+    """
+    if not BULK_ROSBAGS[0] <= rosbags_version()[:2] < BULK_ROSBAGS[1]:
+        return None
     if not all(hasattr(writer, a) for a in ('counts', 'min_timestamp', 'max_timestamp')):
         return None
     storage = writer.storage

@@ -7,17 +7,16 @@ nothing is dropped on the way; with ``clock`` the bag time is published on ``/cl
 before each message, for nodes running with ``use_sim_time``.
 """
 
-import importlib
 import time
 
-from .bags import BagError, open_reader
+from .reading import BagError, need, open_reader
 
 
 def message_class(msgtype):
-    """Return the rclpy message class of a type name like 'geometry_msgs/msg/Imu'."""
+    """Return the rclpy message class of a type name, or raise BagError."""
+    from ..attitude_node import message_class as find
     try:
-        package, kind, name = msgtype.split('/')
-        return getattr(importlib.import_module(f'{package}.{kind}'), name)
+        return find(msgtype)
     except (ValueError, ImportError, AttributeError):
         raise BagError(f'message type {msgtype} is not available to rclpy here') from None
 
@@ -46,10 +45,10 @@ def replay(in_path, *, rate=1.0, clock=False, topics=None, wait_subscribers=0.0,
         Where to say what happens.
 
     """
-    import rclpy
+    rclpy = need('rclpy')
     from rclpy.duration import Duration
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from rosgraph_msgs.msg import Clock
+    Clock = need('rosgraph_msgs.msg').Clock
     if rate < 0:
         raise ValueError(f'rate must be >= 0, got {rate}')
     reader = open_reader(in_path)

@@ -1,0 +1,216 @@
+"""
+Offline processing of rosbag2 recordings with exactly the node's rules.
+
+The recorded bytes go to the engine (``AttitudeEngine.feed_many``, the outcome of ``feed``
+for each message) exactly as the live node's do, and the outputs are the bytes the node
+publishes (``quat_tools.outputs``), so ``process`` gives the stream attitude_node would
+have published. Nothing here imports rclpy.
+"""
+
+from collections import Counter
+from dataclasses import dataclass, field
+import os
+from pathlib import Path
+import shutil
+
+import numpy as np
+
+from . import reading
+from .reading import BagError, DEFAULT_INPUT_TOPICS, STORAGES
+from .writer import BagWriter, Rows
+from .. import conversions as conv
+from ..engine import AttitudeEngine
+from ..outputs import OutputPolicy, OUTPUTS
+
+OUTPUT_TOPICS = {o.name: f'/{o.name}' for o in OUTPUTS}
+
+
+@dataclass
+class Summary:
+    """What a run did: messages read, written, rejected (by topic and reason), time jumps."""
+
+    read: Counter = field(default_factory=Counter)
+    written: Counter = field(default_factory=Counter)
+    rejected: dict = field(default_factory=dict)
+    time_jumps: int = 0
+
+    def lines(self):
+        """Return the summary as printable lines."""
+        def counts(counter):
+            return ', '.join(f'{t} {n}' for t, n in sorted(counter.items())) or 'none'
+        out = [f'read {sum(self.read.values())} messages: {counts(self.read)}',
+               f'wrote {sum(self.written.values())} messages: {counts(self.written)}']
+        total = sum(sum(r.values()) for r in self.rejected.values())
+        out.append(f'rejected {total} messages' + (':' if total else ''))
+        for topic, reasons in sorted(self.rejected.items()):
+            for reason, n in sorted(reasons.items()):
+                out.append(f'  {topic}: {reason} {n}')
+        out.append(f'time jumps (resets): {self.time_jumps}')
+        return out
+
+
+def run(reader, topics, engine, on_batch, progress=None):
+    """
+    Feed every message of the mapped input topics, in bag order, to the engine.
+
+    Blocks of consecutive messages go to ``AttitudeEngine.feed_many`` together (the
+    same outcome as feeding them one by one); on_batch(batch, bag_ns) is called for each
+    block, with its messages' bag times (ndarray int64). Returns a Summary.
+    """
+    chosen = reading.input_connections(reader, topics)
+    summary = Summary()
+    by_topic = {topic: name for name, topic in topics.items()}
+    names = {conn.id: by_topic[conn.topic] for conn in chosen}
+    stream = reader.messages(connections=chosen)
+    while True:
+        block = reading.read_block(reader, stream)
+        if not block:
+            break
+        conns, times, raws = zip(*block)
+        ids = Counter(c.id for c in conns)
+        for conn in chosen:
+            summary.read[conn.topic] += ids[conn.id]
+        times = np.fromiter(times, dtype=np.int64, count=len(block))
+        batch = engine.feed_many([names[c.id] for c in conns], raws, times.tolist())
+        on_batch(batch, times)
+        if progress is not None:
+            progress.update(len(block))
+    for name, stats in engine.stats.items():
+        if stats.by_reason:
+            summary.rejected[topics[name]] = dict(stats.by_reason)
+    summary.time_jumps = engine.time_jumps
+    return summary
+
+
+def process(in_path, out_path, settings, *, topics=None, storage=None, force=False,
+            progress=None):
+    """
+    Process a bag like attitude_node would and write its outputs to a new bag.
+
+    Parameters
+    ----------
+    in_path, out_path : path-like
+        The input bag; the output bag (must not exist unless force).
+    settings : quat_tools.parameters.Settings
+        The node's parameters (frames, increment_frame, tolerances, outputs, ...).
+    topics : dict, optional
+        {input name: topic}, default DEFAULT_INPUT_TOPICS.
+    storage : 'sqlite3' or 'mcap', optional
+        Output storage; default: as the input.
+    force : bool
+        Replace an existing output.
+    progress : callable, optional
+        progress(total) returning an object with update(n) and close().
+
+    Returns
+    -------
+    Summary
+
+    """
+    rosbag2 = reading.need('rosbags.rosbag2')
+    topics = {**DEFAULT_INPUT_TOPICS, **(topics or {})}
+    out_path = Path(out_path)
+    if out_path.exists() and not force:
+        raise BagError(f'{out_path}: exists; not overwritten without --force')
+    reader = reading.open_reader(in_path)
+    storage = storage or reading.storage_of(in_path)
+    if storage not in STORAGES:
+        raise BagError(f'unknown storage {storage!r}; use one of {list(STORAGES)}')
+    partial = out_path.with_name(f'.{out_path.name}.partial-{os.getpid()}')
+    shutil.rmtree(partial, ignore_errors=True)
+    bar = progress(reading.message_total(reader, topics)) if progress else None
+    policy = OutputPolicy(settings)
+    try:
+        store = reading.typestore()
+        plugin = (rosbag2.StoragePlugin.MCAP if storage == 'mcap'
+                  else rosbag2.StoragePlugin.SQLITE3)
+        with rosbag2.Writer(partial, version=9, storage_plugin=plugin) as writer:
+            conns = {o.name: writer.add_connection(OUTPUT_TOPICS[o.name], o.msgtype,
+                                                   typestore=store)
+                     for o in OUTPUTS if o.name in policy.names}
+            sink = BagWriter(writer, conns)
+            written = Counter()
+
+            def on_batch(batch, bag_ns):
+                # the same serialized messages attitude_node publishes, in its order
+                at = bag_ns[batch.index]
+                groups = policy.rows(batch)
+                sink.add([Rows(g.names, at[g.rows], g.parts, g.rows) for g in groups])
+                for g in groups:
+                    for name in g.names:
+                        written[OUTPUT_TOPICS[name]] += len(g.rows)
+
+            summary = run(reader, topics, AttitudeEngine(settings), on_batch, bar)
+            sink.flush()
+            summary.written = written
+    except BaseException:
+        shutil.rmtree(partial, ignore_errors=True)
+        raise
+    finally:
+        reader.close()
+        if bar is not None:
+            bar.close()
+    if out_path.exists():
+        shutil.rmtree(out_path) if out_path.is_dir() else out_path.unlink()
+    _finish(partial, out_path)
+    return summary
+
+
+def _finish(partial, out_path):
+    """Move the finished bag into place, its files renamed after the final name."""
+    for f in partial.iterdir():
+        if f.stem == partial.name:
+            f.rename(partial / f'{out_path.name}{f.suffix}')
+    meta = partial / 'metadata.yaml'
+    if meta.exists():
+        meta.write_text(meta.read_text().replace(partial.name, out_path.name))
+    partial.rename(out_path)
+
+
+def attitude_stream(in_path, settings, topics=None):
+    """
+    Return the recorded inputs and the node's outputs of a bag, as arrays (for plots).
+
+    Returns
+    -------
+    dict with 't0' (ns), 'summary', 'inputs' {topic: (times_s, quaternions (N, 4))} of
+    recorded absolute attitudes, and 'times_s', 'attitude' (N, 4), 'rpy' (N, 3) of the
+    outputs.
+
+    """
+    topics = {**DEFAULT_INPUT_TOPICS, **(topics or {})}
+    reader = reading.open_reader(in_path)
+    engine = AttitudeEngine(settings)
+    times, att, rpy = [], [], []
+    recorded = {}
+    t0 = reader.start_time
+
+    def on_batch(batch, bag_ns):
+        rows = ~batch.is_vector
+        times.append((bag_ns[batch.index[rows]] - t0) * 1e-9)
+        att.append(batch.attitude[rows])
+        rpy.append(batch.rpy[rows])
+
+    try:
+        summary = run(reader, topics, engine, on_batch)
+        decoders = {topics['orientation']: conv.decode_quaternion_stamped,
+                    topics['imu']: conv.decode_imu}
+        absolute = [c for c in reader.connections if c.topic in decoders]
+        for conn, bag_ns, raw in reader.messages(connections=absolute):
+            try:
+                q = decoders[conn.topic](raw)[2]
+            except conv.CdrError:
+                continue                     # counted as undecodable by the run above
+            recorded.setdefault(conn.topic, ([], []))
+            recorded[conn.topic][0].append((bag_ns - t0) * 1e-9)
+            recorded[conn.topic][1].append(q)
+    finally:
+        reader.close()
+    return {
+        't0': t0, 'summary': summary,
+        'inputs': {k: (np.array(v[0]), np.array(v[1], dtype=float).reshape(-1, 4))
+                   for k, v in recorded.items()},
+        'times_s': np.concatenate(times) if times else np.empty(0),
+        'attitude': np.concatenate(att) if att else np.empty((0, 4)),
+        'rpy': np.concatenate(rpy) if rpy else np.empty((0, 3)),
+    }

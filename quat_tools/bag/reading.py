@@ -1,0 +1,111 @@
+"""Opening rosbag2 bags with rosbags, and reading their input topics in blocks."""
+
+import importlib
+from itertools import islice
+from pathlib import Path
+import sqlite3
+import struct
+
+from ..inputs import INPUTS
+
+DEFAULT_INPUT_TOPICS = {name: f'/{name}' for name in INPUTS}
+STORAGES = ('sqlite3', 'mcap')
+READ_BLOCK = 32768     # messages taken from the reader at a time
+
+
+class BagError(Exception):
+    """A bag that cannot be used: missing, not a bag, corrupt, or of the wrong types."""
+
+
+class MissingDependency(Exception):
+    """An optional package that a command needs is not installed."""
+
+
+_EXTRAS = {'rosbags': 'bags', 'tqdm': 'bags', 'matplotlib': 'bags', 'rclpy': 'ros',
+           'rosgraph_msgs': 'ros'}
+
+
+def need(module):
+    """Import and return a module of an optional extra, or raise MissingDependency."""
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        top = module.split('.')[0]
+        raise MissingDependency(
+            f'{top} is not installed ({exc}); install the extra: '
+            f"pip install 'quat_tools[{_EXTRAS.get(top, 'bags')}]'") from None
+
+
+def typestore():
+    """Return the rosbags type store of ROS 2 Jazzy."""
+    typesys = need('rosbags.typesys')
+    return typesys.get_typestore(typesys.Stores.ROS2_JAZZY)
+
+
+def storage_of(path):
+    """Return 'mcap' or 'sqlite3', the storage of the bag at path."""
+    path = Path(path)
+    files = [path] if path.is_file() else list(path.iterdir())
+    return 'mcap' if any(f.suffix == '.mcap' for f in files) else 'sqlite3'
+
+
+def open_reader(path):
+    """Return an open rosbags Reader, or raise BagError with a one-line reason."""
+    reader_class = need('rosbags.rosbag2').Reader
+    path = Path(path)
+    if not path.exists():
+        raise BagError(f'{path}: no such file or directory')
+    try:
+        reader = reader_class(path)
+        reader.open()
+    except Exception as exc:                      # rosbags raises many kinds for bad files
+        raise BagError(f'{path}: not a readable rosbag2 bag ({_reason(exc)})') from None
+    return reader
+
+
+def _reason(exc):
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else ''
+    return f'{type(exc).__name__}: {text}' if text else type(exc).__name__
+
+
+# Errors that reading or decoding a damaged bag can raise, inside rosbags or beneath it.
+CORRUPT = (sqlite3.Error, struct.error, ValueError, KeyError, IndexError, EOFError, OSError,
+           AssertionError, TypeError)
+
+
+def input_connections(reader, topics):
+    """
+    Return the connections of the mapped topics present in the bag.
+
+    topics: {input name: topic}. Raises BagError when a mapped topic has a message type
+    other than its input's.
+    """
+    by_topic = {topic: name for name, topic in topics.items()}
+    chosen = []
+    for conn in reader.connections:
+        name = by_topic.get(conn.topic)
+        if name is None:
+            continue
+        if conn.msgtype != INPUTS[name].msgtype:
+            raise BagError(f'topic {conn.topic} has message type {conn.msgtype}, '
+                           f'expected {INPUTS[name].msgtype} for the {name} input')
+        chosen.append(conn)
+    return chosen
+
+
+def message_total(reader, topics):
+    """Return how many messages the mapped input topics hold (for a progress bar)."""
+    wanted = set(topics.values())
+    return sum(c.msgcount for c in reader.connections if c.topic in wanted)
+
+
+def read_block(reader, stream):
+    """Return the next messages of a reader's stream; BagError if the bag is damaged."""
+    try:
+        return list(islice(stream, READ_BLOCK))
+    except CORRUPT as exc:
+        raise BagError(f'{reader.path}: corrupt or truncated bag ({_reason(exc)})') from None
+    except Exception as exc:
+        if type(exc).__module__.startswith('rosbags'):
+            raise BagError(f'{reader.path}: corrupt or truncated bag ({_reason(exc)})') from None
+        raise

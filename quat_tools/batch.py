@@ -1,0 +1,304 @@
+"""
+The batch path of the engine: a run of serialized messages applied as arrays.
+
+``feed_many(engine, names, raws, times)`` gives exactly the outcome of ``engine.feed`` for
+each message in turn: the same acceptances, rejections, counts, time jumps and state; the
+same outputs in the same order and stamps, with attitudes from orientations and matrices
+and all rotated vectors equal bit for bit, composed increments and gyro rates to rounding
+(core.AttitudeTracker.extend), RPY to rounding. Messages are decoded and applied as arrays
+wherever they are plainly acceptable (``inputs.Input.decode_rows``: well-formed in their
+input's common layout, valid, in stamp order, no time jump, not the first IMU message after
+a reset); every other message goes through ``engine.feed`` at its place.
+
+The planner reads the engine's state and commits what it applied through the engine's
+public interface only (``last_stamp``, ``imu_reference``, ``accepted_run``, ``tracker``).
+"""
+
+from typing import NamedTuple
+
+import numpy as np
+
+from . import core
+from .inputs import dt_fits, INPUTS, NAMES, Rejected
+
+# Spans shorter than this are fed message by message: below it the arrays cost more.
+MIN_BATCH = 16
+_CODES = {name: k for k, name in enumerate(NAMES)}
+_NAN3 = (np.nan, np.nan, np.nan)
+
+
+class Batch(NamedTuple):
+    """
+    What a run of messages produced, one row per output.
+
+    Row k belongs to message ``index[k]`` of the run (rows in message order); its
+    ``stamps[k]`` is the output's stamp. ``is_vector[k]`` tells a rotated vector
+    (``vector[k]``, rotated by ``attitude[k]``; ``rpy[k]`` is NaN) from a new attitude
+    (``attitude[k]`` and ``rpy[k]``; ``vector[k]`` is NaN).
+    """
+
+    index: np.ndarray
+    stamps: np.ndarray
+    attitude: np.ndarray
+    rpy: np.ndarray
+    vector: np.ndarray
+    is_vector: np.ndarray
+
+
+def _batch(index, stamps, attitude, rpy=None, vector=None):
+    n = len(index)
+    nan = np.full((n, 3), np.nan)
+    return Batch(np.asarray(index, dtype=np.int64), np.asarray(stamps, dtype=np.int64),
+                 np.asarray(attitude, dtype=np.float64).reshape(n, 4),
+                 nan if rpy is None else rpy, nan if vector is None else vector,
+                 np.full(n, vector is not None))
+
+
+def _join(pieces, order=False):
+    """Concatenate Batch pieces; order: sort the rows by index."""
+    if len(pieces) == 1:
+        return pieces[0]
+    if not pieces:
+        return _batch([], [], np.empty((0, 4)))
+    joined = Batch(*(np.concatenate(column) for column in zip(*pieces)))
+    if order:
+        joined = Batch(*(column[np.argsort(joined.index, kind='stable')]
+                         for column in joined))
+    return joined
+
+
+class _Outputs:
+    """The outputs of feed_many as they come: Batches, and rows of single messages."""
+
+    def __init__(self):
+        self.pieces = []
+        self.loose = []
+
+    def one(self, index, out):
+        """Add the Output of message index, fed by engine.feed()."""
+        if out.vector is None:
+            self.loose.append((index, out.stamp_ns, out.attitude, out.rpy, _NAN3))
+        else:
+            self.loose.append((index, out.stamp_ns, out.attitude, _NAN3, out.vector))
+
+    def add(self, batch):
+        """Add a Batch."""
+        self._close()
+        self.pieces.append(batch)
+
+    def batch(self):
+        """Return everything as one Batch, in order."""
+        self._close()
+        return _join(self.pieces)
+
+    def _close(self):
+        if self.loose:
+            index, stamps, att, rpy, vec = zip(*self.loose)
+            m = len(index)
+            self.pieces.append(Batch(
+                np.array(index, dtype=np.int64), np.array(stamps, dtype=np.int64),
+                np.array(att, dtype=np.float64).reshape(m, 4),
+                np.array(rpy, dtype=np.float64).reshape(m, 3),
+                np.array(vec, dtype=np.float64).reshape(m, 3),
+                np.array([v is not _NAN3 for v in vec], dtype=bool)))
+            self.loose = []
+
+
+def feed_many(engine, names, raws, times_ns):
+    """
+    Feed a run of serialized messages to engine, in order (see the module docstring).
+
+    Parameters
+    ----------
+    engine : quat_tools.engine.AttitudeEngine
+        The engine whose state the run continues.
+    names : str or sequence of str
+        The input (one of inputs.NAMES) of every message, or one name for all.
+    raws : sequence of bytes
+        The messages as CDR.
+    times_ns : sequence of int
+        The clock for each message (its bag time offline), as feed's ``now``.
+
+    Returns
+    -------
+    Batch
+
+    """
+    n = len(raws)
+    if isinstance(names, str):
+        codes = np.full(n, _CODES[names])
+    else:
+        codes = np.fromiter((_CODES[name] for name in names), dtype=np.int64, count=n)
+    plan = _Plan(engine, codes, raws, times_ns)
+    if n < MIN_BATCH:
+        plan.each(0, n)
+    else:
+        times = np.asarray(times_ns, dtype=np.int64)
+        for code in sorted(set(codes.tolist())):
+            at = np.flatnonzero(codes == code)
+            plan.inputs.append(_Rows(engine, NAMES[code], at, [raws[k] for k in at],
+                                     times[at]))
+        plan.span(0, n)
+    return plan.out.batch()
+
+
+class _Plan:
+    """One feed_many call: the run, the decoded inputs present in it, the outputs."""
+
+    def __init__(self, engine, codes, raws, times_ns):
+        self.engine, self.codes, self.raws, self.times_ns = engine, codes, raws, times_ns
+        self.inputs = []               # the _Rows of every input present, whole run
+        self.out = _Outputs()
+
+    def each(self, lo, hi):
+        """Feed raws[lo:hi] one by one through engine.feed."""
+        feed = self.engine.feed
+        for k in range(lo, hi):
+            t = self.times_ns[k]
+            try:
+                self.out.one(k, feed(NAMES[self.codes[k]], self.raws[k], lambda: t))
+            except Rejected:
+                continue
+
+    def span(self, lo, hi):
+        """Apply raws[lo:hi] as arrays, where plain; feed the other messages one by one."""
+        cur = lo
+        while cur < hi:
+            start = [int(np.searchsorted(r.at, cur)) for r in self.inputs]
+            # the first message from cur on that is not plain, looked for in windows
+            # growing from cur (so one input's long plain stretch is not scanned again
+            # and again while another input stops every stretch early)
+            width = 256
+            while True:
+                limit = min(hi, cur + width)
+                end = limit
+                for r, i in zip(self.inputs, start):
+                    m = int(np.searchsorted(r.at, limit))
+                    j = r.plain_until(i, m)
+                    if j < m:
+                        end = min(end, int(r.at[j]))
+                if end < limit or limit == hi:
+                    break
+                width *= 4
+            if end - cur >= MIN_BATCH:
+                self.out.add(self.apply(start, end))
+            else:                                 # too short to be worth the arrays
+                self.each(cur, end)
+            if end >= hi:
+                break
+            self.each(end, end + 1)
+            cur = end + 1
+
+    def apply(self, start, end):
+        """Apply the plain messages of the inputs from start (indices) to run position end."""
+        tracker = self.engine.tracker
+        ranges = [(r, i, int(np.searchsorted(r.at, end))) for r, i in zip(self.inputs, start)]
+        moving = [(r, i, k) for r, i, k in ranges if r.effect != 'vector' and k > i]
+        before = tracker.attitude
+        at = np.empty(0, dtype=np.int64)
+        attitudes = np.empty((0, 4))
+        pieces = []
+        if moving:
+            steps = [r.steps(i, k) for r, i, k in moving]
+            at = np.concatenate([r.at[i:k] for r, i, k in moving])
+            order = np.argsort(at, kind='stable')
+            at = at[order]
+            rows, absolute, trusted = (np.concatenate(column)[order] for column in zip(*steps))
+            attitudes, rpy = tracker.extend(rows, absolute, trusted)
+            stamps = np.concatenate([r.block.stamps[i:k] for r, i, k in moving])[order]
+            for r, i, k in moving:
+                r.accept(i, k)
+            pieces.append(_batch(at, stamps, attitudes, rpy))
+        for r, i, k in ranges:
+            if r.effect != 'vector' or k == i:
+                continue
+            # each vector is rotated by the latest attitude before it (or the one before all)
+            latest = np.searchsorted(at, r.at[i:k]) - 1
+            q = np.where((latest >= 0)[:, None], attitudes[np.maximum(latest, 0)],
+                         before) if len(at) else np.broadcast_to(before, (k - i, 4))
+            rotated = core.rotate(q, r.block.values[i:k], assume_unit=True)
+            r.accept(i, k)
+            pieces.append(_batch(r.at[i:k], r.block.stamps[i:k], q, vector=rotated))
+        return _join(pieces, order=True)
+
+
+class _Rows:
+    """
+    The messages of one input in the run, decoded (inputs.Block), under the engine's rules.
+
+    ``block.plain`` marks the messages that feed() would accept with nothing but the
+    ordinary effect, as far as the message alone tells; stamp order and the IMU's time
+    reference, which depend on the engine's state, are checked as the span goes.
+    """
+
+    def __init__(self, engine, name, at, raws, times_ns):
+        self.engine, self.name, self.at = engine, name, at
+        settings = engine.settings
+        source = INPUTS[name]
+        self.effect = source.effect(settings)
+        self.block = block = source.decode_rows(raws, times_ns, settings, engine.tracker)
+        self.plain = block.plain
+        if self.effect == 'rate':
+            t = block.times
+            self.dt = np.empty(len(raws))
+            self.dt[0] = np.nan                # against the time reference: see plain_until
+            self.dt[1:] = (t[1:] - t[:-1]).astype(np.float64) * 1e-9
+            self.plain = self.plain.copy()
+            self.plain[1:] &= dt_fits(self.dt[1:], settings.imu_max_dt)
+
+    def plain_until(self, i, n):
+        """Return the first index in [i, n) of a message not plainly acceptable now (or n)."""
+        if i >= n or not self.plain[i]:
+            return i
+        if self.effect == 'rate':
+            dt = self._dt_to_reference(i)
+            if dt is None or not dt_fits(dt, self.engine.settings.imu_max_dt):
+                return i
+        return self._in_order_until(i, n)
+
+    def _in_order_until(self, lo, n):
+        """Return the first index in [lo, n) not plain or out of stamp order (n if none)."""
+        last = self.engine.last_stamp(self.name)
+        floor = np.iinfo(np.int64).min if last is None else last
+        stamps, plain = self.block.stamps, self.plain
+        size = 64
+        while lo < n:
+            hi = min(n, lo + size)
+            s = stamps[lo:hi]
+            nonzero = s != 0
+            latest = np.maximum.accumulate(np.where(nonzero, s, floor))
+            before = np.empty_like(latest)
+            before[0] = floor
+            before[1:] = np.maximum(latest[:-1], floor)
+            bad = ~plain[lo:hi] | (nonzero & (s < before))
+            if bad.any():
+                return lo + int(np.argmax(bad))
+            floor = max(floor, int(latest[-1]))
+            lo, size = hi, size * 2
+        return n
+
+    def _dt_to_reference(self, i):
+        """Return rate i's dt from the engine's IMU time reference (None: no reference)."""
+        ref = self.engine.imu_reference
+        return None if ref is None else (int(self.block.times[i]) - ref) * 1e-9
+
+    def steps(self, i, k):
+        """
+        Return messages i..k-1 (all plain) as AttitudeTracker.extend takes them.
+
+        (rows (m, 4), absolute (m,), trusted (m,)): attitudes as recorded, increments as
+        recorded, or the increments of the IMU rates over their dt.
+        """
+        m = k - i
+        values = self.block.values[i:k]
+        if self.effect == 'rate':
+            dts = self.dt[i:k].copy()
+            dts[0] = self._dt_to_reference(i)
+            increments = core.AttitudeTracker.rate_increments(values, dts)
+            return increments, np.zeros(m, dtype=bool), np.ones(m, dtype=bool)
+        return values, np.full(m, self.effect == 'attitude'), np.zeros(m, dtype=bool)
+
+    def accept(self, i, k):
+        """Count messages i..k-1 as accepted and applied, as feed() does."""
+        reference = int(self.block.times[k - 1]) if self.effect == 'rate' else None
+        self.engine.accepted_run(self.name, self.block.stamps[i:k], reference)

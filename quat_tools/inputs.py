@@ -1,0 +1,263 @@
+"""
+The inputs of attitude_node: one definition per kind, free of ROS.
+
+Each input is one class here, and everything about it is in that class: its name (the
+node's relative topic name, the bag tool's default topic), its message type, its decoder
+for one serialized message and for a block of them, its checks for one message and, side by
+side, the same checks as a row mask for a block, and how an accepted message moves the
+tracker (``effect``). ``INPUTS`` lists them; the engine, the node's subscriptions, the bag
+tool's topic table and the docs take them from there.
+
+Where a rule is one comparison, it is written once as a function of scalars or arrays
+alike (``own_frame``, ``gives_orientation``, ``matrix_layout_fits``, ``dt_fits``), and
+both paths call it. The per-message check raises ``Rejected`` (or a core error) with the
+evidence; the row mask marks the rows that are *plainly* acceptable, which the batch path
+applies as arrays; every other row goes through the per-message check at its place, so a
+mask that is too strict costs speed, never a different answer.
+"""
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from . import conversions as conv, core
+
+# Vectors with no component beyond this rotate without any intermediate overflow, and
+# rates below this integrate over any dt <= imu_max_dt without overflow (the batch path
+# takes rows within these plainly; the per-message check decides the others).
+PLAIN_VECTOR = 1e300
+PLAIN_RATE = 1e150
+
+
+class Rejected(Exception):
+    """A message the engine refused; nothing changed. ``reason`` is a stable count key."""
+
+    def __init__(self, topic, reason, detail):
+        super().__init__(f'{topic}: {reason}: {detail}')
+        self.topic = topic
+        self.reason = reason
+        self.detail = detail
+
+
+class Block(NamedTuple):
+    """
+    The messages of one input in a block, decoded as arrays.
+
+    ``stamps`` (n,) int64 header stamps (the clock for inputs without a header); ``values``
+    (n, k) float64 what the tracker takes (quaternions (w, x, y, z), vectors, rates);
+    ``plain`` (n,) bool the rows the message alone shows plainly acceptable; ``times``
+    (n,) int64 the time of each row for the IMU dt (its stamp, or the clock if zero).
+    """
+
+    stamps: np.ndarray
+    values: np.ndarray
+    plain: np.ndarray
+    times: np.ndarray
+
+
+# -- the rules written once, for one message and for arrays -------------------------------
+
+def own_frame(frame_id, body_frame):
+    """Return whether a vector's frame_id is acceptable: empty or body_frame."""
+    return frame_id in ('', body_frame)
+
+
+def gives_orientation(covariance0):
+    """REP 145: orientation_covariance[0] == -1 means the IMU gives no orientation."""
+    return covariance0 != -1.0
+
+
+def matrix_layout_fits(count, sizes, data_offset):
+    """Return whether a Float64MultiArray is a 3x3 matrix: 9 values, dims [] or [3, 3]."""
+    return count == 9 and list(sizes) in ([], [3, 3]) and data_offset == 0
+
+
+def dt_fits(dt, max_dt):
+    """Return whether a gyro step dt (s; float or array) is integrated: 0 < dt <= max_dt."""
+    return (dt > 0.0) & (dt <= max_dt)
+
+
+# -- the inputs ---------------------------------------------------------------------------
+
+class Input:
+    """The interface of an input kind (see the module docstring)."""
+
+    name = ''
+    msgtype = ''
+    description = ''
+
+    def effect(self, settings):
+        """Return how an accepted message moves the tracker: attitude, increment, rate, vector."""
+        raise NotImplementedError
+
+    def decode(self, raw, settings, tracker, now):
+        """
+        Decode and check one serialized message; return (stamp_ns, value, time_ns).
+
+        Raises conv.CdrError for bytes that are not a message of this type, Rejected or a
+        core.QuatToolsError for a message the rules refuse. value is what the tracker
+        takes: a unit quaternion for attitude and increment, a vector, a rate. time_ns is
+        the row's time for the IMU dt: its stamp, or the clock ``now()`` if that is zero.
+        """
+        raise NotImplementedError
+
+    def decode_rows(self, raws, times_ns, settings, tracker):
+        """Decode a block of serialized messages; return a Block (see there)."""
+        raise NotImplementedError
+
+
+class _QuaternionInput(Input):
+    msgtype = 'geometry_msgs/msg/QuaternionStamped'
+
+    def decode(self, raw, settings, tracker, now):
+        stamp, _, q = conv.decode_quaternion_stamped(raw)
+        return stamp, tracker.unit_quaternion(q, self.name), stamp
+
+    def decode_rows(self, raws, times_ns, settings, tracker):
+        fits, stamps, values = conv.decode_quaternion_stamped_rows(raws)
+        return Block(stamps, values, fits & tracker.accepts(values), stamps)
+
+
+class Orientation(_QuaternionInput):
+    """An absolute attitude; replaces the state."""
+
+    name = 'orientation'
+    description = 'absolute attitude; replaces the state'
+
+    def effect(self, settings):
+        return 'attitude'
+
+
+class Increment(_QuaternionInput):
+    """An incremental rotation, composed in increment_frame."""
+
+    name = 'increment'
+    description = 'incremental rotation, composed in increment_frame'
+
+    def effect(self, settings):
+        return 'increment'
+
+
+class RotationMatrix(Input):
+    """An absolute attitude as the 9 values of R (Float64MultiArray, no header)."""
+
+    name = 'rotation_matrix'
+    msgtype = 'std_msgs/msg/Float64MultiArray'
+    description = 'absolute attitude as the 9 values of R, in matrix_order'
+
+    def effect(self, settings):
+        return 'attitude'
+
+    def decode(self, raw, settings, tracker, now):
+        dims, offset, data = conv.decode_float64_multiarray(raw)
+        sizes = [int(size) for size, _ in dims]
+        if len(data) != 9:
+            raise Rejected(self.name, 'wrong_size',
+                           f'expected 9 values of a 3x3 matrix, got {len(data)}')
+        if not matrix_layout_fits(len(data), sizes, offset):
+            raise Rejected(self.name, 'wrong_layout',
+                           f'layout must be empty or 3x3 with data_offset 0, got dims '
+                           f'{sizes} and data_offset {offset}')
+        m = np.array(data, dtype=np.float64).reshape(3, 3)
+        if settings.matrix_order == 'column_major':
+            m = m.T
+        q = core.from_matrix(m, atol=settings.matrix_tolerance)
+        # no header: stamped with the clock (the node clock live, the bag time offline)
+        t = now()
+        return t, tuple(q.tolist()), t
+
+    def decode_rows(self, raws, times_ns, settings, tracker):
+        fits, dims, offset, data = conv.decode_float64_multiarray_rows(raws)
+        sizes = [int(size) for size, _ in dims]
+        if not matrix_layout_fits(data.shape[1], sizes, offset):
+            fits[:] = False                  # the per-message check rejects these
+        n = len(raws)
+        m = data[:, :9].reshape(-1, 3, 3) if fits.any() else np.zeros((n, 3, 3))
+        if settings.matrix_order == 'column_major':
+            m = m.transpose(0, 2, 1)
+        plain = fits & core.is_rotation(m, settings.matrix_tolerance)
+        values = np.zeros((n, 4))
+        if plain.any():
+            values[plain] = core.from_matrix(m[plain], atol=settings.matrix_tolerance)
+        return Block(times_ns, values, plain, times_ns)
+
+
+class Imu(Input):
+    """A sensor_msgs/Imu: its gyro rate, or its orientation (imu_mode)."""
+
+    name = 'imu'
+    msgtype = 'sensor_msgs/msg/Imu'
+    description = ('angular_velocity integrated over the stamps (imu_mode angular_velocity),'
+                   ' or the orientation as an absolute attitude (imu_mode orientation)')
+
+    def effect(self, settings):
+        return 'rate' if settings.imu_mode == 'angular_velocity' else 'attitude'
+
+    def decode(self, raw, settings, tracker, now):
+        stamp, _, q, cov0, omega = conv.decode_imu(raw)
+        if settings.imu_mode == 'orientation':
+            if not gives_orientation(cov0):
+                raise Rejected(self.name, 'no_orientation',
+                               'orientation_covariance[0] == -1: the IMU gives no '
+                               'orientation (REP 145); use imu_mode angular_velocity')
+            return stamp, tracker.unit_quaternion(q, 'imu orientation'), stamp
+        if not all(map(math.isfinite, omega)):
+            raise Rejected(self.name, 'non_finite',
+                           f'angular velocity has non-finite entries: {list(omega)}')
+        # the time of a rate: its stamp, or the clock for a zero stamp
+        return stamp, tuple(omega), (stamp if stamp else now())
+
+    def decode_rows(self, raws, times_ns, settings, tracker):
+        fits, stamps, q, cov0, omega = conv.decode_imu_rows(raws)
+        if settings.imu_mode == 'orientation':
+            return Block(stamps, q, fits & gives_orientation(cov0) & tracker.accepts(q),
+                         stamps)
+        times = np.where(stamps != 0, stamps, times_ns)
+        plain = fits & (np.abs(omega) < PLAIN_RATE).all(axis=1)
+        return Block(stamps, omega, plain, times)
+
+    @staticmethod
+    def step_problem(omega, dt, max_dt):
+        """Return why a rate cannot be integrated over dt (s), as (reason, detail), or None."""
+        if not dt_fits(dt, max_dt):
+            return 'bad_dt', f'dt = {dt:.6g} s is not in (0, imu_max_dt = {max_dt:g}]'
+        if not math.isfinite(math.hypot(*omega) * dt):
+            return 'non_finite', (f'|angular velocity| * dt overflows float64: '
+                                  f'{list(omega)}, dt = {dt:.6g} s')
+        return None
+
+
+class Vector(Input):
+    """A body-frame vector, rotated into the base frame."""
+
+    name = 'vector'
+    msgtype = 'geometry_msgs/msg/Vector3Stamped'
+    description = ('a body-frame vector, rotated into the base frame; a non-empty frame_id '
+                   'other than body_frame is rejected')
+
+    def effect(self, settings):
+        return 'vector'
+
+    def decode(self, raw, settings, tracker, now):
+        stamp, frame, v = conv.decode_vector3_stamped(raw)
+        if not own_frame(frame, settings.body_frame):
+            raise Rejected(self.name, 'foreign_frame', f'frame_id {frame!r} is not '
+                           f'body_frame {settings.body_frame!r}')
+        if not all(map(math.isfinite, v)):
+            raise Rejected(self.name, 'non_finite', f'vector has non-finite entries: '
+                           f'{list(v)}')
+        if not math.isfinite(math.hypot(*v)):
+            raise Rejected(self.name, 'overflow', f'the length of {list(v)} overflows '
+                           'float64, so its rotation would')
+        return stamp, tuple(v), stamp
+
+    def decode_rows(self, raws, times_ns, settings, tracker):
+        fits, stamps, values, frame = conv.decode_vector3_stamped_rows(raws)
+        plain = fits & own_frame(frame, settings.body_frame) & (
+            np.abs(values) < PLAIN_VECTOR).all(axis=1)
+        return Block(stamps, values, plain, stamps)
+
+
+INPUTS = {i.name: i for i in (Orientation(), RotationMatrix(), Increment(), Imu(), Vector())}
+NAMES = tuple(INPUTS)

@@ -1,0 +1,320 @@
+"""
+The parameters of attitude_node and attitude_tool: one table, free of ROS.
+
+Every parameter is one ``Parameter`` row of ``PARAMETERS``: its name, default, type,
+description, choices or range, whether it is read-only, and who uses it (``engine``: the
+input rules; ``outputs``: what is published and how; ``node``: the live node only, such as
+its QoS). Everything else is derived from this table:
+
+- the node's parameter descriptors (``attitude_node``),
+- ``Settings``, the validated values the engine and the outputs read,
+- the validation itself (``Parameter.check``; one ``ParameterError`` with the reason), so
+  the node, at start and at run time, and ``attitude_tool -p`` accept and refuse exactly
+  the same values with the same reason,
+- the parsing of ``-p name:=value`` on attitude_tool's command line (``parse_assignment``),
+- ``config/attitude_node.yaml`` (``yaml_text``; a test proves the file equals it).
+"""
+
+from dataclasses import dataclass
+import math
+import re
+
+ENGINE, OUTPUTS, NODE = 'engine', 'outputs', 'node'
+KINDS = ('string', 'bool', 'integer', 'double', 'double_array')
+
+
+class ParameterError(ValueError):
+    """A parameter value that is refused; the message is the reason, ``name`` the parameter."""
+
+    def __init__(self, name, reason):
+        super().__init__(reason)
+        self.name = name
+
+
+@dataclass(frozen=True)
+class Range:
+    """An interval of numbers; ``low_open``/``high_open``: that end is excluded."""
+
+    low: float
+    high: float
+    low_open: bool = False
+    high_open: bool = False
+
+    def __contains__(self, x):
+        above = x > self.low if self.low_open else x >= self.low
+        below = x < self.high if self.high_open else x <= self.high
+        return above and below
+
+    def __str__(self):
+        return (f"{'(' if self.low_open else '['}{self.low:g}, {self.high:g}"
+                f"{')' if self.high_open else ']'}")
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One parameter: the single definition of its name, type, default and constraints."""
+
+    name: str
+    default: object
+    kind: str
+    description: str
+    used_by: str
+    choices: tuple = ()
+    bounds: Range = None
+    size: int = None
+    read_only: bool = False
+    comment: str = ''           # the note beside it in config/attitude_node.yaml
+
+    @property
+    def offline(self):
+        """Return whether attitude_tool takes this parameter (engine and outputs do)."""
+        return self.used_by != NODE
+
+    def constraints(self):
+        """Return the constraints in words ('' when there are none beyond the type)."""
+        if self.choices:
+            return f'one of {list(self.choices)}'
+        if self.bounds is not None:
+            return f'in {self.bounds}'
+        if self.size:
+            return f'{self.size} finite numbers, not all zero'
+        return ''
+
+    def check(self, value):
+        """
+        Return value converted to this parameter's type, or raise ParameterError.
+
+        Integers are taken for doubles (a command line gives ``1`` for ``1.0``); booleans
+        are never numbers.
+        """
+        if self.kind == 'string':
+            if not isinstance(value, str):
+                self._refuse(value, 'a string')
+            if self.choices and value not in self.choices:
+                self._refuse(value, f'one of {list(self.choices)}')
+            return value
+        if self.kind == 'bool':
+            if not isinstance(value, bool):
+                self._refuse(value, 'true or false')
+            return value
+        if self.kind == 'double_array':
+            return self._array(value)
+        number = self._number(value)
+        if self.bounds is not None and not (math.isfinite(number) and number in self.bounds):
+            self._refuse(value, f'finite and in {self.bounds}')
+        return number
+
+    def _number(self, value):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            self._refuse(value, 'an integer' if self.kind == 'integer' else 'a number')
+        if self.kind == 'integer':
+            if not isinstance(value, int):
+                self._refuse(value, 'an integer')
+            return value
+        return float(value)
+
+    def _array(self, value):
+        if isinstance(value, (str, bytes)) or not hasattr(value, '__len__'):
+            self._refuse(value, f'a list of {self.size} numbers')
+        items = list(value)
+        if len(items) != self.size or any(
+                isinstance(v, bool) or not isinstance(v, (int, float)) for v in items):
+            self._refuse(value, f'a list of {self.size} numbers')
+        floats = tuple(float(v) for v in items)
+        if not all(map(math.isfinite, floats)) or not any(floats):
+            self._refuse(value, f'{self.size} finite numbers, not all zero')
+        return floats
+
+    def _refuse(self, value, expected):
+        raise ParameterError(self.name, f'{self.name} must be {expected}, got {value!r}')
+
+
+PARAMETERS = (
+    Parameter('base_frame', 'world', 'string',
+              'frame_id of the outputs: the base frame {A}', OUTPUTS,
+              comment='frame_id of the outputs, the base frame {A}'),
+    Parameter('body_frame', 'base_link', 'string',
+              'the body frame {B}; a vector input with another non-empty frame_id is '
+              'rejected', ENGINE, comment='the body frame {B}'),
+    Parameter('increment_frame', 'body', 'string',
+              'frame of increment and gyro input: body (right-multiply) or base '
+              '(left-multiply)', ENGINE, choices=('body', 'base'),
+              comment='body: q <- q * dq (right-multiply); base: q <- dq * q'),
+    Parameter('initial_attitude', (1.0, 0.0, 0.0, 0.0), 'double_array',
+              'attitude at start and after ~/reset, [w, x, y, z] (normalized)', ENGINE,
+              size=4, comment='[w, x, y, z], at start and after ~/reset'),
+    Parameter('norm_tolerance', 0.01, 'double',
+              'an input quaternion with | |q| - 1 | above this is rejected, at or below '
+              'it normalized', ENGINE, bounds=Range(0.0, 1.0),
+              comment='reject input quaternions with | |q| - 1 | above this'),
+    Parameter('matrix_tolerance', 1e-5, 'double',
+              'a rotation matrix with max |R^T R - I| above this is rejected', ENGINE,
+              bounds=Range(0.0, 1.0), comment='reject matrices with max |R^T R - I| above this'),
+    Parameter('matrix_order', 'row_major', 'string',
+              'order of the 9 values on rotation_matrix', ENGINE,
+              choices=('row_major', 'column_major'), comment='or column_major (many camera '
+              'drivers)'),
+    Parameter('imu_mode', 'angular_velocity', 'string',
+              'angular_velocity: integrate the gyro; orientation: use Imu.orientation as an '
+              'absolute attitude', ENGINE, choices=('angular_velocity', 'orientation'),
+              comment='or orientation (Imu.orientation as absolute attitude)'),
+    Parameter('imu_max_dt', 1.0, 'double',
+              'largest gyro integration step in s; a larger gap is rejected (and restarts '
+              'dt)', ENGINE, bounds=Range(0.0, 3600.0, low_open=True),
+              comment='s; a longer gyro gap is rejected and restarts dt'),
+    Parameter('time_jump_threshold', 1.0, 'double',
+              'a stamp older than the last one of its topic by more than this (s) resets '
+              'the node (a restarted source, a bag loop); older by this or less is rejected '
+              'as stale', ENGINE, bounds=Range(0.0, 1e9, low_open=True),
+              comment="s; a larger jump back in a topic's stamps resets"),
+    Parameter('publish_rpy', True, 'bool', 'publish continuous roll, pitch, yaw on rpy',
+              OUTPUTS),
+    Parameter('publish_matrix', True, 'bool', 'publish R on attitude_matrix', OUTPUTS),
+    Parameter('qos_reliability', 'reliable', 'string', 'reliability of inputs and outputs',
+              NODE, choices=('reliable', 'best_effort'), read_only=True,
+              comment='or best_effort (read-only)'),
+    Parameter('qos_history', 'keep_all', 'string',
+              'history of inputs and outputs: keep_all (default: a lost increment corrupts '
+              'the composed attitude for good) or keep_last', NODE,
+              choices=('keep_all', 'keep_last'), read_only=True,
+              comment='or keep_last (read-only)'),
+    Parameter('qos_depth', 1000, 'integer',
+              'queue depth of inputs and outputs (keep_last; the resource limit with '
+              'keep_all)', NODE, bounds=Range(1, 1_000_000), read_only=True,
+              comment='(read-only)'),
+)
+BY_NAME = {p.name: p for p in PARAMETERS}
+OFFLINE = tuple(p.name for p in PARAMETERS if p.offline)
+
+
+def parameter(name):
+    """Return the Parameter of a name, or raise ParameterError naming the known ones."""
+    try:
+        return BY_NAME[name]
+    except KeyError:
+        raise ParameterError(name, f'unknown parameter {name!r}; known: '
+                             f'{list(BY_NAME)}') from None
+
+
+class Settings:
+    """
+    A complete, validated set of parameter values, read as attributes.
+
+    ``Settings(**values)`` starts from the defaults, checks every given value
+    (``Parameter.check``) and raises ParameterError for the first refused one; unknown
+    names are refused too. Immutable: ``replace(**changes)`` returns a new Settings.
+    """
+
+    __slots__ = ('_values',)
+
+    def __init__(self, **values):
+        checked = {p.name: p.default for p in PARAMETERS}
+        for name, value in values.items():
+            checked[name] = parameter(name).check(value)
+        object.__setattr__(self, '_values', checked)
+
+    def __getattr__(self, name):
+        try:
+            return self._values[name]
+        except KeyError:
+            raise AttributeError(name) from None
+
+    def __setattr__(self, name, value):
+        raise AttributeError('Settings are immutable: use replace()')
+
+    def __eq__(self, other):
+        return isinstance(other, Settings) and self._values == other._values
+
+    def __hash__(self):
+        return hash(tuple(self._values.items()))
+
+    def __repr__(self):
+        changed = ', '.join(f'{n}={v!r}' for n, v in self._values.items()
+                            if v != BY_NAME[n].default)
+        return f'Settings({changed})'
+
+    def replace(self, **changes):
+        """Return these settings with some values changed (checked as in the constructor)."""
+        return Settings(**{**self._values, **changes})
+
+    def as_dict(self):
+        """Return {name: value} of every parameter."""
+        return dict(self._values)
+
+
+def offline_settings(values):
+    """
+    Return Settings for attitude_tool from {name: value}; ParameterError if refused.
+
+    The node-only parameters (its QoS) have no meaning offline and are refused by name.
+    """
+    for name in values:
+        if not parameter(name).offline:
+            raise ParameterError(name, f'{name} is a parameter of the live node only; '
+                                 f'offline: {list(OFFLINE)}')
+    return Settings(**values)
+
+
+_INTEGER = re.compile(r'[-+]?[0-9]+')
+_FLOAT = re.compile(r'[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?|[-+]?\.(inf|Inf|INF)'
+                    r'|\.(nan|NaN|NAN)')
+_TRUE, _FALSE = ('true', 'True', 'TRUE'), ('false', 'False', 'FALSE')
+
+
+def _scalar(text):
+    """Return a YAML scalar as rcl reads one from ``-p name:=value``."""
+    text = text.strip()
+    if text in _TRUE or text in _FALSE:
+        return text in _TRUE
+    if _INTEGER.fullmatch(text):
+        return int(text)
+    if _FLOAT.fullmatch(text):
+        return float(text.replace('.inf', 'inf').replace('.Inf', 'inf').replace(
+            '.INF', 'inf').replace('.nan', 'nan').replace('.NaN', 'nan').replace('.NAN', 'nan'))
+    if len(text) >= 2 and text[0] == text[-1] and text[0] in '\'"':
+        return text[1:-1]
+    return text
+
+
+def parse_assignment(text):
+    """
+    Parse ``name:=value`` as the node's ``--ros-args -p`` would; return (name, value).
+
+    The value is YAML as rcl reads it: ``true``/``false``, integers, floats, ``[a, b, ...]``
+    lists, or a string (quoted or not). Raises ParameterError for text without ``:=``.
+    """
+    if ':=' not in text:
+        raise ParameterError(text, f'expected name:=value, got {text!r}')
+    name, raw = text.split(':=', 1)
+    raw = raw.strip()
+    if raw.startswith('[') and raw.endswith(']'):
+        inner = raw[1:-1].strip()
+        return name, [_scalar(v) for v in inner.split(',')] if inner else []
+    return name, _scalar(raw)
+
+
+def _yaml_value(value):
+    if isinstance(value, bool):
+        return 'true' if value else 'false'
+    if isinstance(value, tuple):
+        return '[' + ', '.join(_yaml_value(v) for v in value) + ']'
+    if isinstance(value, float):
+        text = repr(value)
+        return text.replace('e-', '.0e-') if 'e' in text and '.' not in text else text
+    return str(value)
+
+
+def yaml_text():
+    """Return the contents of config/attitude_node.yaml: every default, from the table."""
+    lines = ['# Defaults of attitude_node; use with: --ros-args --params-file attitude_node.yaml',
+             "# ('/**' matches the node under any name or namespace.) Generated from",
+             '# quat_tools/parameters.py: python -m quat_tools.parameters > this file',
+             '/**:', '  ros__parameters:']
+    for p in PARAMETERS:
+        entry = f'    {p.name}: {_yaml_value(p.default)}'
+        lines.append(f'{entry:<34} # {p.comment}' if p.comment else entry)
+    return '\n'.join(lines) + '\n'
+
+
+if __name__ == '__main__':
+    print(yaml_text(), end='')
