@@ -1,5 +1,5 @@
 # quat_tools: the entry points for a newcomer. Everything installs into .venv by itself.
-#   make test   install (once) and run the whole test suite
+#   make test   install (once) and run the whole test suite (ROS-free part, then ROS part)
 #   make demo   install (once) and run the main job on built-in data
 #   make bench  install (once) and run the benchmarks, printing ratios to the baselines
 #   make soak   install (once) and run attitude_node under mixed load for 60 s, checked
@@ -28,8 +28,12 @@ $(STAMP): setup.py setup.cfg package.xml | $(PY)
 
 install: $(STAMP)
 
+# The ROS-free part first, on an interpreter where rclpy and the ROS message packages are
+# made unimportable (test/no_ros.py): the core and the bag tools must need none of them.
+# Then the ROS part: real nodes over real DDS.
 test: $(STAMP)
-	$(PY) -m pytest test
+	PYTHONPATH=test $(PY) -m pytest -p no_ros -m "not ros" test
+	$(PY) -m pytest -m ros test
 
 lint: $(STAMP)
 	$(PY) -m pytest -m linter test

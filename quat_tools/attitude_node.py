@@ -14,8 +14,7 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType, SetParametersResult)
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType, SetParametersResult
 import rclpy
 from rclpy.clock import JumpThreshold
 from rclpy.duration import Duration
@@ -57,20 +56,16 @@ def descriptor(p):
     """
     Return the ParameterDescriptor of a quat_tools.parameters.Parameter.
 
-    The range goes into ``floating_point_range`` / ``integer_range`` where it is closed
-    (rclpy ranges include both ends) and always into ``additional_constraints`` in words.
-    Typing is dynamic so that the table's check decides, with the same reasons as
-    attitude_tool (it takes ``1`` for a double, as ``-p imu_max_dt:=1`` gives).
+    The table's check is the one validator, at start and at run time, so the node refuses
+    exactly what attitude_tool refuses and with the same reason: the choices or range go
+    into ``additional_constraints`` in words, not into rclpy's ``floating_point_range``
+    (which rclpy would check first, with its own reason, and which cannot say ``> 0``),
+    and typing is dynamic (the table takes ``1`` for a double, as ``-p imu_max_dt:=1``
+    gives it; a string where a number belongs is refused by the table).
     """
-    closed = p.bounds is not None and not (p.bounds.low_open or p.bounds.high_open)
-    floats = [FloatingPointRange(from_value=float(p.bounds.low), to_value=float(p.bounds.high),
-                                 step=0.0)] if closed and p.kind == 'double' else []
-    ints = [IntegerRange(from_value=int(p.bounds.low), to_value=int(p.bounds.high), step=1)
-            ] if closed and p.kind == 'integer' else []
     return ParameterDescriptor(
         description=p.description, type=_TYPES[p.kind], read_only=p.read_only,
-        additional_constraints=p.constraints(), dynamic_typing=True,
-        floating_point_range=floats, integer_range=ints)
+        additional_constraints=p.constraints(), dynamic_typing=True)
 
 
 def _ros_value(value):
@@ -94,7 +89,8 @@ class AttitudeNode(Node):
         self._engine = AttitudeEngine(self._settings)
         self._policy = OutputPolicy(self._settings)
         self._warned = {}
-        self._outputs = 0
+        self._outputs = 0             # attitude outputs published
+        self._vector_outputs = 0      # rotated vectors published
         self._outputs_at_last_report = 0
         self._rejected_at_last_report = 0
         self._last_report = time.monotonic()
@@ -197,6 +193,8 @@ class AttitudeNode(Node):
                 publishers[name].publish(message)
             if out.vector is None:
                 self._outputs += 1
+            else:
+                self._vector_outputs += 1
         return callback
 
     def _now_ns(self):
@@ -261,7 +259,8 @@ class AttitudeNode(Node):
             if s.last_rejection:
                 values.append((f'{topic} last rejection', s.last_rejection))
         values += [('time jumps', self._engine.time_jumps),
-                   ('output rate (Hz)', f'{rate:.1f}'), ('outputs', self._outputs)]
+                   ('output rate (Hz)', f'{rate:.1f}'), ('outputs', self._outputs),
+                   ('vector outputs', self._vector_outputs)]
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values]
         msg = DiagnosticArray()
         msg.header.stamp = self.get_clock().now().to_msg()

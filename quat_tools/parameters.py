@@ -126,7 +126,10 @@ class Parameter:
         return floats
 
     def _refuse(self, value, expected):
-        raise ParameterError(self.name, f'{self.name} must be {expected}, got {value!r}')
+        # sequences as lists, whichever sequence type carried them (rclpy gives arrays)
+        shown = list(value) if hasattr(value, '__len__') and not isinstance(
+            value, (str, bytes)) else value
+        raise ParameterError(self.name, f'{self.name} must be {expected}, got {shown!r}')
 
 
 PARAMETERS = (

@@ -1,12 +1,27 @@
 """Fixtures: one rclpy context per test session; nodes and clients cleaned up by fixtures."""
 
 import os
+from pathlib import Path
 
 import pytest
 
 # Every ROS process of the suite stays on loopback, in the run's own domain.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', '73')
+
+ROS_MODULE = 'pytestmark = pytest.mark.ros'
+
+
+def pytest_ignore_collect(collection_path, config):
+    """
+    With ``-m "not ros"``, do not import the modules whose every test is a ROS test.
+
+    Deselecting them by their marker would import them first, and on a machine without
+    rclpy (the core and the bag tools need none) that import fails.
+    """
+    if 'not ros' not in config.getoption('markexpr') or collection_path.suffix != '.py':
+        return None
+    return ROS_MODULE in Path(collection_path).read_text() or None
 
 
 @pytest.fixture(scope='session')

@@ -11,6 +11,7 @@ from rosbags.typesys import get_typestore, Stores
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+pytestmark = pytest.mark.ros           # rclpy's own serializer is the oracle here
 FRAMES = ['', 'a', 'ab', 'abc', 'abcd', 'base_link', 'imu_link_0', 'odom', 'wörld', 'x' * 17]
 RNG = np.random.default_rng(60)
 

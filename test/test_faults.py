@@ -53,7 +53,11 @@ def test_a_publisher_that_dies_and_comes_back(start_node, make_client):
 
 
 def test_two_publishers_on_one_topic(start_node, make_client):
-    node = start_node()
+    # The two processes interleave as their start-up and the scheduler let them: from
+    # fully interleaved to one after the other. A threshold above the whole span of the
+    # stamps (2 s) makes every late one stale, never a time jump, whatever the order; the
+    # checks below hold for every interleaving, against the node's own counts.
+    node = start_node({'time_jump_threshold': 10.0})
     c = make_client(node.namespace, inputs=[], outputs=['attitude'])
     diagnostics = []
     c.node.create_subscription(DiagnosticArray, '/diagnostics', diagnostics.append, 10)
@@ -68,16 +72,19 @@ def test_two_publishers_on_one_topic(start_node, make_client):
             for s in msg.status:
                 if node.namespace in s.name:
                     v = {kv.key: kv.value for kv in s.values}
-                    return tuple(int(v[f'increment {k}']) for k in ('received', 'accepted',
-                                                                    'rejected'))
-        return (0, 0, 0)
+                    return tuple(int(v[key]) for key in (
+                        'increment received', 'increment accepted', 'increment rejected',
+                        'outputs', 'time jumps')) + (int(v.get(
+                            'increment rejected (stale)', 0)),)
+        return (0,) * 6
 
-    c.spin_until(lambda: counts()[0] == 400, timeout=20, what='400 increments counted')
-    received, accepted, rejected = counts()
+    c.spin_until(lambda: counts()[0] == 400, timeout=60, what='400 increments counted')
+    received, accepted, rejected, outputs, jumps, stale = counts()
     assert accepted + rejected == received == 400
+    assert stale == rejected and jumps == 0
     c.wait_for('attitude', accepted)
-    c.executor.spin_once(timeout_sec=0.2)
-    assert len(c.received['attitude']) == accepted
+    # the node's own count of what it published, taken after all 400 were received
+    assert outputs == len(c.received['attitude']) == accepted
     q = quats(c)
     np.testing.assert_allclose(q, yaw_stream(accepted), atol=1e-12)    # no step lost
     assert node.stop() == 0

@@ -11,7 +11,6 @@ diagnostics account for every message (received = accepted + rejected = sent).
 
 from bag_factory import imu as bag_imu, matrix as bag_matrix, quaternion as bag_quaternion
 from bag_factory import read_bag, vector as bag_vector
-from diagnostic_msgs.msg import DiagnosticArray
 from hypothesis import given, HealthCheck, Phase, settings
 from hypothesis import strategies as st
 import numpy as np
@@ -19,7 +18,6 @@ import pytest
 from quat_tools import core
 from quat_tools.bag import processing
 from quat_tools.parameters import Settings
-from ros_harness import imu_msg, matrix_msg, quaternion_msg, vector_msg
 
 SEC = 10**9
 WEIRD = [0.0, -0.0, 5e-324, 1e-310, 1e-160, 1e-9, 1.0, -1.0, 0.5, 1e154, 1e300, -1e308,
@@ -106,12 +104,15 @@ def draw_message(draw, stamps, make):
     return topic, make['vector'](v, stamps.draw(draw, topic), frame)
 
 
-LIVE = {
-    'quaternion': lambda q, ns: quaternion_msg(q, ns=ns),
-    'matrix': lambda values, dims: matrix_msg(values, dims=dims),
-    'imu': lambda omega, q, ns, cov0: imu_msg(omega, q, ns=ns, cov0=cov0),
-    'vector': lambda v, ns, frame: vector_msg(v, ns=ns, frame=frame),
-}
+def live_builders():
+    """Return the rclpy message constructors (imported here: the module is ROS-free)."""
+    from ros_harness import imu_msg, matrix_msg, quaternion_msg, vector_msg
+    return {
+        'quaternion': lambda q, ns: quaternion_msg(q, ns=ns),
+        'matrix': lambda values, dims: matrix_msg(values, dims=dims),
+        'imu': lambda omega, q, ns, cov0: imu_msg(omega, q, ns=ns, cov0=cov0),
+        'vector': lambda v, ns, frame: vector_msg(v, ns=ns, frame=frame),
+    }
 
 
 def check_attitudes(quaternions):
@@ -122,6 +123,7 @@ def check_attitudes(quaternions):
 
 @pytest.fixture
 def fuzz_target(start_node, make_client):
+    from diagnostic_msgs.msg import DiagnosticArray
     node = start_node()
     client = make_client(node.namespace, outputs=['attitude', 'vector_rotated'])
     client.diagnostics = []
@@ -130,6 +132,7 @@ def fuzz_target(start_node, make_client):
     client.wait_for_node()
     client.sent = dict.fromkeys(client.pub, 0)
     client.stamps = Stamps()
+    client.builders = live_builders()
     return node, client
 
 
@@ -141,7 +144,7 @@ def fuzz_target(start_node, make_client):
 def test_the_live_node_survives_and_accounts_for_hostile_input(fuzz_target, data):
     node, c = fuzz_target
     # all drawn first: an example hypothesis abandons while drawing has sent nothing
-    batch = [draw_message(data.draw, c.stamps, LIVE) for _ in range(100)]
+    batch = [draw_message(data.draw, c.stamps, c.builders) for _ in range(100)]
     for topic, msg in batch:
         c.pub[topic].publish(msg)
         c.sent[topic] += 1
@@ -169,9 +172,10 @@ def test_the_live_node_survives_and_accounts_for_hostile_input(fuzz_target, data
     n_att = sum(accepted[t] for t in ('orientation', 'increment', 'rotation_matrix', 'imu'))
     c.wait_for('attitude', n_att, timeout=30)
     c.wait_for('vector_rotated', accepted['vector'], timeout=30)
-    c.executor.spin_once(timeout_sec=0.2)
-    assert len(c.received['attitude']) == n_att           # nothing for a rejected message
-    assert len(c.received['vector_rotated']) == accepted['vector']
+    # nothing for a rejected message: the node's own count of what it published (taken
+    # after every message was received) equals what arrived here
+    assert int(v['outputs']) == len(c.received['attitude']) == n_att
+    assert int(v['vector outputs']) == len(c.received['vector_rotated']) == accepted['vector']
     check_attitudes([(m.quaternion.w, m.quaternion.x, m.quaternion.y, m.quaternion.z)
                      for m in c.received['attitude']])
     assert np.all(np.isfinite([(m.vector.x, m.vector.y, m.vector.z)

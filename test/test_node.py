@@ -1,6 +1,8 @@
 """attitude_node over real DDS: the node is its own process, the test talks to it."""
 
+import re
 import signal
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
@@ -43,8 +45,11 @@ def test_orientation_in_continuous_attitude_rpy_and_matrix_out(node_and_client):
     rpy = c.wait_for('rpy', len(truth))
     mats = c.wait_for('attitude_matrix', len(truth))
     out = np.array([q_of(m) for m in att])
-    # same rotations, continuous sign, unit norm, the input's stamps, base_frame
-    expected = truth * np.sign(np.sum(out * truth, axis=1))[:, None]
+    # same rotations, continuous sign, unit norm, the input's stamps, base_frame: the
+    # truth is itself continuous, so the output is it times the sign of the first row
+    # (which is the first input's: nothing to be continuous with yet)
+    assert np.all(np.einsum('ij,ij->i', truth[1:], truth[:-1]) > 0)
+    expected = truth * signs[0]
     np.testing.assert_allclose(out, expected, atol=1e-15)
     assert np.all(np.einsum('ij,ij->i', out[1:], out[:-1]) > 0)
     assert signs.min() < 0 < signs.max()
@@ -259,14 +264,37 @@ def test_every_bad_input_class_is_rejected_counted_and_survived(node_and_client)
     assert node.stop() == 0
 
 
+WARNING = re.compile(r"\[WARN\] \[(\d+\.\d+)\] .*rejected a message on 'orientation': zero_norm"
+                     r'.*?(?: \((\d+) more like it since the last warning\))?$', re.M)
+
+
 def test_warnings_are_throttled_with_a_count(node_and_client):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from quat_tools.attitude_node import WARN_PERIOD_S
     node, c = node_and_client
+    diagnostics = []
+    c.node.create_subscription(DiagnosticArray, '/diagnostics', diagnostics.append, 10)
+
+    def rejected():
+        for msg in reversed(diagnostics):
+            for s in msg.status:
+                if node.namespace in s.name:
+                    return int({kv.key: kv.value for kv in s.values}['orientation rejected'])
+        return 0
+
     for _ in range(50):
         c.pub['orientation'].publish(quaternion_msg([0, 0, 0, 0], ns=SEC))
-    c.pub['orientation'].publish(quaternion_msg([1, 0, 0, 0], ns=SEC))
-    c.wait_for('attitude', 1)
-    log = node.log
-    assert log.count("rejected a message on 'orientation': zero_norm") < 5
+    c.spin_until(lambda: rejected() == 50, what='the node counting 50 rejections')
+    time.sleep(WARN_PERIOD_S + 0.1)          # the throttle window is a time: let it pass
+    c.pub['orientation'].publish(quaternion_msg([0, 0, 0, 0], ns=SEC))
+    c.spin_until(lambda: len(WARNING.findall(node.log)) >= 2 and rejected() == 51,
+                 what='the warning after the window')
+    warnings = [(float(t), int(n or 0)) for t, n in WARNING.findall(node.log)]
+    # the first warning of a kind carries no count; at most one warning per window; and
+    # every rejection is either warned or counted in the next warning
+    assert warnings[0][1] == 0
+    assert all(b[0] - a[0] >= WARN_PERIOD_S for a, b in zip(warnings, warnings[1:]))
+    assert len(warnings) + sum(n for _, n in warnings) == 51
     assert node.stop() == 0
 
 
@@ -381,17 +409,4 @@ def test_params_file_and_remapping(start_node, make_client, tmp_path):
 def test_signals_end_the_node_cleanly(start_node, sig):
     node = start_node()
     assert node.stop(sig) == 0
-    assert 'Traceback' not in node.log
-
-
-@pytest.mark.parametrize('params, text', [
-    ({'increment_frame': 'world'}, "increment_frame must be one of ['body', 'base']"),
-    ({'norm_tolerance': 5.0}, 'norm_tolerance out of range'),
-    ({'initial_attitude': '[0.0, 0.0, 0.0, 0.0]'}, 'initial_attitude must be'),
-    ({'qos_history': 'sometimes'}, 'qos_history must be one of'),
-])
-def test_invalid_startup_parameters_fail_fast_with_the_reason(start_node, params, text):
-    node = start_node(params, ready=False)
-    assert node.proc.wait(30) == 2
-    assert text in node.log
     assert 'Traceback' not in node.log

@@ -6,9 +6,13 @@ import shutil
 import subprocess
 import sys
 
+from bag_factory import quaternion as bag_quaternion, write_bag
+from helpers import tool
 import numpy as np
 import pytest
 from quat_tools import core
+from quat_tools.parameters import (offline_settings, ParameterError, PARAMETERS,
+                                   parse_assignment)
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import DescribeParameters, SetParameters
 from ros_harness import BIN, q_of, quaternion_msg, ROOT, ros_env
@@ -83,15 +87,20 @@ def test_invalid_values_are_refused_and_valid_ones_take_effect(start_node, make_
     assert node.stop() == 0
 
 
-def test_parameters_have_descriptors(start_node, make_client):
+def test_parameters_have_the_descriptors_of_the_table(start_node, make_client):
     node = start_node()
     c = make_client(node.namespace, inputs=[], outputs=[])
-    names = ['norm_tolerance', 'qos_depth', 'qos_history', 'increment_frame']
+    names = [p.name for p in PARAMETERS]
     result = call(c, DescribeParameters, f'{node.namespace}/attitude_node/describe_parameters',
                   DescribeParameters.Request(names=names))
     d = {x.name: x for x in result.descriptors}
-    assert d['norm_tolerance'].description
-    assert d['norm_tolerance'].floating_point_range[0].to_value == 1.0
+    assert sorted(d) == sorted(names)
+    for p in PARAMETERS:
+        assert (d[p.name].description, d[p.name].read_only,
+                d[p.name].additional_constraints) == (p.description, p.read_only,
+                                                      p.constraints()), p.name
+    assert d['norm_tolerance'].additional_constraints == 'in [0, 1]'
+    assert d['norm_tolerance'].type == ParameterType.PARAMETER_DOUBLE
     assert d['qos_depth'].read_only and d['qos_history'].read_only
     assert not d['increment_frame'].read_only
     assert "['body', 'base']" in d['increment_frame'].additional_constraints
@@ -124,4 +133,53 @@ def test_colcon_build_gives_what_ros2_run_finds(tmp_path, start_node):
     prefix = Path(find.stdout.strip())
     assert prefix == install / 'quat_tools'
     node = start_node(executable=prefix / 'lib' / 'quat_tools' / 'attitude_node')
+    assert node.stop() == 0
+
+
+def table_reason(text):
+    """Return the reason the parameter table gives for refusing name:=value."""
+    with pytest.raises(ParameterError) as err:
+        offline_settings(dict([parse_assignment(text)]))
+    return str(err.value)
+
+
+@pytest.mark.parametrize('text', [
+    'imu_max_dt:=7200', 'imu_max_dt:=0.0', 'time_jump_threshold:=-1', 'time_jump_threshold:=0',
+    'norm_tolerance:=1.5', 'increment_frame:=sideways', 'initial_attitude:=[0, 0, 0, 0]',
+    'initial_attitude:=[1.0, 0.0]', 'base_frame:=7', 'publish_rpy:=1'])
+def test_the_node_and_the_tool_refuse_the_same_values_with_the_same_reason(
+        tmp_path, start_node, text):
+    reason = table_reason(text)
+    name, value = text.split(':=')
+    node = start_node({name: value}, ready=False)
+    assert node.proc.wait(30) == 2
+    assert f'attitude_node: invalid parameters: {reason}' in node.log
+    assert 'Traceback' not in node.log
+    bag = write_bag(tmp_path / 'in', [('/orientation', 1, bag_quaternion([1, 0, 0, 0], 1))])
+    run = tool('process', bag, tmp_path / 'out', '-p', text)
+    assert run.returncode == 2
+    assert run.stderr == f'attitude_tool: error: invalid parameter: {reason}\n'
+    assert not (tmp_path / 'out').exists()
+
+
+@pytest.mark.parametrize('text', ['imu_max_dt:=3600', 'imu_max_dt:=1', 'norm_tolerance:=0',
+                                  'time_jump_threshold:=1e9', 'initial_attitude:=[0, 0, 0, 2]'])
+def test_the_node_and_the_tool_accept_the_same_boundary_values(tmp_path, start_node, text):
+    name, value = text.split(':=')
+    node = start_node({name: value})
+    assert 'parameters' not in node.log.split('ready:')[0]
+    assert node.stop() == 0
+    bag = write_bag(tmp_path / 'in', [('/orientation', 1, bag_quaternion([1, 0, 0, 0], 1))])
+    run = tool('process', bag, tmp_path / 'out', '-p', text)
+    assert run.returncode == 0, run.stderr
+
+
+def test_run_time_refusals_give_the_tables_reason(start_node, make_client):
+    node = start_node()
+    c = make_client(node.namespace, inputs=[], outputs=[])
+    for name, value, text in (('imu_max_dt', 7200.0, 'imu_max_dt:=7200.0'),
+                              ('time_jump_threshold', 0.0, 'time_jump_threshold:=0.0'),
+                              ('increment_frame', 'up', 'increment_frame:=up')):
+        (result,) = set_params(c, node, **{name: value})
+        assert not result.successful and result.reason == table_reason(text)
     assert node.stop() == 0
