@@ -3,11 +3,19 @@
 import os
 from pathlib import Path
 
+from hypothesis import settings as hypothesis_settings
 import pytest
 
 # Every ROS process of the suite stays on loopback, in the run's own domain.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', '73')
+
+# Hypothesis: derandomized by default, so that a green run is reproducible (the same
+# examples every run, no example database); HYPOTHESIS_PROFILE=deep for a fresh random
+# search each run, with the example database, on a developer's machine.
+hypothesis_settings.register_profile('ci', derandomize=True, database=None)
+hypothesis_settings.register_profile('deep', derandomize=False)
+hypothesis_settings.load_profile(os.environ.get('HYPOTHESIS_PROFILE', 'ci'))
 
 ROS_MODULE = 'pytestmark = pytest.mark.ros'
 

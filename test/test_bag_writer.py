@@ -109,6 +109,35 @@ def test_bulk_writing_gives_the_bag_rosbags_writes_message_by_message(tmp_path, 
         assert kinds[-1] == 'Footer'
 
 
+def test_every_mcap_message_index_entry_points_at_its_message(tmp_path):
+    """Readers that seek by the MessageIndex (not by decoding whole chunks) find each one."""
+    import struct
+    from mcap.records import Chunk, MessageIndex
+    writer, conns = open_writer(tmp_path / 'bulk', 'mcap')
+    sink = bag_writer.BagWriter(writer, conns)
+    assert sink.kind == 'mcap'
+    for groups in calls(np.random.default_rng(1)):
+        sink.add(groups)
+    sink.flush()
+    writer.close()
+    (file,) = (tmp_path / 'bulk').glob('*.mcap')
+    with open(file, 'rb') as f:
+        records = list(StreamReader(f, validate_crcs=True, emit_chunks=True).records)
+    chunk, checked = None, 0
+    for record in records:
+        if isinstance(record, Chunk):
+            assert record.compression == ''
+            chunk = record.data
+        elif isinstance(record, MessageIndex):
+            for log_time, offset in record.records:
+                opcode, length, channel, _, time = struct.unpack_from('<BQHIQ', chunk, offset)
+                assert (opcode, channel, time) == (0x05, record.channel_id, log_time)
+                assert offset + 9 + length <= len(chunk)
+                checked += 1
+    assert checked == sum(len(g.bag_ns) * len(g.names) for a in calls(
+        np.random.default_rng(1)) for g in a)
+
+
 def reference_process(in_path, out_path, storage, parameters):
     """Apply the node's rules message by message and write message by message."""
     settings = Settings(**parameters)

@@ -293,7 +293,7 @@ def test_warnings_are_throttled_with_a_count(node_and_client):
     # the first warning of a kind carries no count; at most one warning per window; and
     # every rejection is either warned or counted in the next warning
     assert warnings[0][1] == 0
-    assert all(b[0] - a[0] >= WARN_PERIOD_S for a, b in zip(warnings, warnings[1:]))
+    assert all(b[0] - a[0] >= 1.0 for a, b in zip(warnings, warnings[1:]))   # README: 1 s
     assert len(warnings) + sum(n for _, n in warnings) == 51
     assert node.stop() == 0
 

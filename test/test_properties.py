@@ -1,6 +1,6 @@
 """Property-based checks (hypothesis) of the identities that must hold for every input."""
 
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 import numpy as np
@@ -40,11 +40,23 @@ def test_matrix_round_trip_gives_the_same_rotation_with_the_canonical_sign(q):
 
 @settings(max_examples=300, deadline=None)
 @given(quaternions)
+@example(np.array([1e-9, 708.0, 0.0, 708.0]))     # found by hypothesis: pitch 1.4e-12 from -pi/2
 def test_rpy_round_trip(q):
     u = core.normalize(q)
     rpy = core.to_rpy(u)
     np.testing.assert_allclose(core.to_matrix(core.from_rpy(rpy)), core.to_matrix(u),
-                               atol=1e-12)
+                               rtol=0, atol=1e-12)
+
+
+def test_rpy_round_trip_within_1e_12_of_gimbal_lock_and_beyond():
+    worst = 0.0
+    for eps in np.logspace(-17, -8, 300):
+        for sign in (1.0, -1.0):
+            for roll, yaw in ((0.4, -1.1), (2.0, 3.0), (-3.1, 0.2)):
+                q = core.from_rpy([roll, sign * (np.pi / 2 - eps), yaw])
+                back = core.to_matrix(core.from_rpy(core.to_rpy(q)))
+                worst = max(worst, np.abs(back - core.to_matrix(q)).max())
+    assert worst < 1e-12
 
 
 @settings(max_examples=300, deadline=None)

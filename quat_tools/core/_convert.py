@@ -317,7 +317,8 @@ def to_rpy(q):
     Returns
     -------
     ndarray, shape (..., 3) = [roll, pitch, yaw] in rad; roll and yaw in (-pi, pi], pitch
-    in [-pi/2, pi/2]. At gimbal lock (pitch = +-pi/2) roll is 0 and yaw takes the rest.
+    in [-pi/2, pi/2]. At gimbal lock (pitch within about 2e-13 of +-pi/2) roll is 0 and yaw
+    takes the rest; ``from_rpy(to_rpy(q))`` is the rotation of q to 1e-12 everywhere.
 
     """
     angles = rpy_angles(components(normalize(q)), np.arctan2, np.hypot, np.where)

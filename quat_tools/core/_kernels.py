@@ -103,6 +103,9 @@ def euler_parameters(axis, norm, angle, sin, cos):
     return (cos(half), kx * s, ky * s, kz * s)
 
 
+GIMBAL = 1e-13
+
+
 def rpy_angles(q, atan2, hypot, where):
     """
     Return (roll, pitch, yaw) of a unit quaternion, ROS fixed-axis X-Y-Z (REP 103).
@@ -113,7 +116,9 @@ def rpy_angles(q, atan2, hypot, where):
     ``w - y = (cp - sp) cos((y + r)/2)``, ``z + x = (cp - sp) sin((y + r)/2)``: yaw - roll
     and yaw + roll come from two atan2 and pitch from the two magnitudes, all well
     conditioned, also near pitch = +-pi/2 where an arcsine would lose half the digits.
-    At gimbal lock (one magnitude below 1e-12) roll is set to 0 and yaw takes the rest.
+    At gimbal lock (one magnitude below GIMBAL = 1e-13, pitch within about 2e-13 of
+    +-pi/2) roll is set to 0 and yaw takes the rest; what that neglects moves the rotation
+    by less than 1e-12, so ``from_rpy(to_rpy(q))`` is the rotation of q to 1e-12 everywhere.
     Roll and yaw are in (-pi, pi], pitch in [-pi/2, pi/2]; q and -q give the same angles.
 
     Parameters
@@ -134,8 +139,8 @@ def rpy_angles(q, atan2, hypot, where):
     pitch = 2.0 * atan2(plus, minus) - 0.5 * pi
     half_sum = atan2(b, a)
     half_diff = atan2(d, c)
-    half_sum = where(minus < 1e-12, half_diff, half_sum)      # pitch = +pi/2
-    half_diff = where(plus < 1e-12, half_sum, half_diff)      # pitch = -pi/2
+    half_sum = where(minus < GIMBAL, half_diff, half_sum)      # pitch = +pi/2
+    half_diff = where(plus < GIMBAL, half_sum, half_diff)      # pitch = -pi/2
     return _fold(half_sum - half_diff, where), pitch, _fold(half_sum + half_diff, where)
 
 

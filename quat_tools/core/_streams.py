@@ -33,6 +33,37 @@ def rpy_alternative(roll, pitch, yaw):
     return roll + math.pi, math.pi - pitch, yaw + math.pi
 
 
+# The RPY chain decides two things at every row: which of the two forms is nearer the row
+# before (squared distances), and how many whole turns each angle took (a step divided by
+# 2 pi, rounded). At an exact tie of either (the forms equally near, a step of exactly half
+# a turn), the angles computed by math (one sample) and by numpy (a batch) differ by an ulp
+# or so, and rounding would decide. So both decide with a margin: the second form only when
+# nearer by more than FORM_TIE (rad^2), and a step within HALF_TURN_TIE (turns) of half a
+# turn counts toward zero (trunc). Both paths then decide alike wherever their angles agree
+# to far better than the margins (they agree to about 1e-15).
+FORM_TIE = 1e-9
+HALF_TURN_TIE = 1e-9
+
+
+def prefers_second(second, first):
+    """Return whether a squared distance `second` beats `first` by more than FORM_TIE."""
+    return second < first - FORM_TIE
+
+
+def whole_turns(step):
+    """Return the whole turns in an angle step (float): rounded, half-turn ties toward 0."""
+    t = step / TWO_PI
+    r = round(t)
+    return float(math.trunc(t)) if abs(abs(t - r) - 0.5) <= HALF_TURN_TIE else float(r)
+
+
+def whole_turns_array(steps):
+    """Return whole_turns of every entry of an array of angle steps."""
+    t = steps / TWO_PI
+    r = np.rint(t)
+    return np.where(np.abs(np.abs(t - r) - 0.5) <= HALF_TURN_TIE, np.trunc(t), r)
+
+
 def rpy_distance(triple, reference, rint):
     """Return the squared distance of an RPY triple from a reference, modulo 2 pi each."""
     dr = wrap_difference(triple[0], reference[0], rint)
@@ -316,16 +347,16 @@ def rpy_chain(first, state):
         return tuple(c[1:] for c in x)
 
     # choose[s][k] is the form of row k+1 given the form s at row k (True: the second).
-    choose = [rpy_distance(later(second), shifted(s), np.rint)
-              < rpy_distance(later(first), shifted(s), np.rint) for s in forms]
+    choose = [prefers_second(rpy_distance(later(second), shifted(s), np.rint),
+                             rpy_distance(later(first), shifted(s), np.rint)) for s in forms]
     constant = np.empty(n, dtype=bool)
     value = np.zeros(n, dtype=bool)
     flip = np.zeros(n, dtype=bool)
     constant[0] = True
     if state is not None:
         ref = state[0]
-        value[0] = (rpy_distance(tuple(c[0] for c in second), ref, np.rint)
-                    < rpy_distance(tuple(c[0] for c in first), ref, np.rint))
+        value[0] = prefers_second(rpy_distance(tuple(c[0] for c in second), ref, np.rint),
+                                  rpy_distance(tuple(c[0] for c in first), ref, np.rint))
     constant[1:] = choose[0] == choose[1]
     value[1:] = choose[0]
     flip[1:] = ~constant[1:] & choose[0]
@@ -340,7 +371,7 @@ def rpy_chain(first, state):
         steps[0] = 0.0
     else:
         steps[0] = chosen[0] - np.array(state[0])
-    turns = np.cumsum(np.rint(steps / TWO_PI), axis=0)
+    turns = np.cumsum(whole_turns_array(steps), axis=0)
     if state is not None:
         turns += np.array(state[1])
     out = chosen - TWO_PI * turns
@@ -369,10 +400,10 @@ def rpy_chain_step(first, state):
         return tuple(first), (tuple(first), (0.0, 0.0, 0.0))
     ref, (tr, tp, ty) = state
     second = rpy_alternative(*first)
-    r, p, y = (second if rpy_distance(second, ref, round) < rpy_distance(first, ref, round)
-               else first)
-    tr += round((r - ref[0]) / TWO_PI)
-    tp += round((p - ref[1]) / TWO_PI)
-    ty += round((y - ref[2]) / TWO_PI)
+    r, p, y = (second if prefers_second(rpy_distance(second, ref, round),
+                                        rpy_distance(first, ref, round)) else first)
+    tr += whole_turns(r - ref[0])
+    tp += whole_turns(p - ref[1])
+    ty += whole_turns(y - ref[2])
     return ((r - TWO_PI * tr, p - TWO_PI * tp, y - TWO_PI * ty),
             ((r, p, y), (float(tr), float(tp), float(ty))))

@@ -1,0 +1,140 @@
+"""
+Mutation run of the suite: realistic hand-made bugs, one at a time; the suite must fail.
+
+Each mutation replaces one exact piece of code (it must occur exactly once) in a copy of
+the repository, and runs the tests named for it against that copy (the copy comes first
+on PYTHONPATH, so the installed package and the console scripts run the mutated code). A
+mutation is killed when those tests fail. Usage, from the repository root:
+
+    .venv/bin/python tools/mutation.py            # all, a table and the score at the end
+    .venv/bin/python tools/mutation.py tie_zero   # some, by name
+
+Exit code 0 when every mutation was killed. The ROS mutations start real nodes over DDS
+(loopback, the domain of the environment or 76).
+"""
+
+import os
+from pathlib import Path
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+ROOT = Path(__file__).resolve().parents[1]
+
+CORE = ['test/test_streams.py', 'test/test_tracker.py', 'test/test_ties.py',
+        'test/test_properties.py', 'test/test_convert.py', 'test/test_algebra.py']
+ENGINE = ['test/test_engine_rules.py', 'test/test_batch.py', 'test/test_parameters.py']
+BAGS = ['test/test_bag_writer.py', 'test/test_attitude_tool.py']
+
+# name, file, original, mutated, tests
+MUTATIONS = [
+    ('tie_zero', 'quat_tools/core/_streams.py', 'TIE = 1e-12', 'TIE = 0.0', CORE),
+    ('tie_wider', 'quat_tools/core/_streams.py', 'TIE = 1e-12', 'TIE = 1e-11', CORE),
+    ('products_restart_at_a_tie', 'quat_tools/core/_streams.py',
+     'restarts = (np.abs(dots) <= TIE) & given', 'restarts = np.abs(dots) <= TIE', CORE),
+    ('tracker_flips_at_a_tie', 'quat_tools/core/_tracker.py',
+     'q[3] * p[3] < -TIE:', 'q[3] * p[3] < 0.0:', CORE),
+    ('rpy_ties_prefer_the_second_form', 'quat_tools/core/_streams.py',
+     'return second < first - FORM_TIE', 'return second <= first + FORM_TIE', CORE),
+    ('rpy_tie_without_margin', 'quat_tools/core/_streams.py',
+     'return second < first - FORM_TIE', 'return second < first', CORE),
+    ('half_turn_rounding_by_noise', 'quat_tools/core/_streams.py',
+     'HALF_TURN_TIE = 1e-9', 'HALF_TURN_TIE = -1.0', CORE),
+    ('gimbal_threshold_1e_12', 'quat_tools/core/_kernels.py', 'GIMBAL = 1e-13',
+     'GIMBAL = 1e-12', CORE),
+    ('canonical_sign_by_w_only', 'quat_tools/core/_algebra.py',
+     'return np.where(lead < 0.0, -q, q)', 'return np.where(q[..., :1] < 0.0, -q, q)', CORE),
+    ('norm_tolerance_strict_per_sample', 'quat_tools/core/_tracker.py',
+     'abs(n - 1.0) > tol:', 'abs(n - 1.0) >= tol:', ENGINE + CORE),
+    ('norm_tolerance_strict_in_rows', 'quat_tools/core/_tracker.py',
+     'np.abs(n - 1.0) <= tol', 'np.abs(n - 1.0) < tol', ENGINE + CORE),
+    ('stale_at_the_threshold_is_a_jump', 'quat_tools/engine.py',
+     'if back > self.settings.time_jump_threshold:',
+     'if back >= self.settings.time_jump_threshold:', ENGINE),
+    ('zero_stamp_becomes_the_last_stamp', 'quat_tools/engine.py',
+     '            if stamp:\n                self._last_stamp[name] = stamp',
+     '            self._last_stamp[name] = stamp', ENGINE),
+    ('imu_gap_does_not_restart_dt', 'quat_tools/engine.py',
+     '            if dt > 0.0:\n                self._imu_reference = t',
+     '            if dt < 0.0:\n                self._imu_reference = t', ENGINE),
+    ('dt_window_open_at_max', 'quat_tools/inputs.py', 'return (dt > 0.0) & (dt <= max_dt)',
+     'return (dt > 0.0) & (dt < max_dt)', ENGINE),
+    ('rep145_other_value', 'quat_tools/inputs.py', 'return covariance0 != -1.0',
+     'return covariance0 >= 0.0', ENGINE),
+    ('foreign_frame_accepted', 'quat_tools/inputs.py',
+     "return frame_id in ('', body_frame)", "return True", ENGINE),
+    ('time_jump_threshold_may_be_zero', 'quat_tools/parameters.py',
+     "bounds=Range(0.0, 1e9, low_open=True)", "bounds=Range(0.0, 1e9)", ENGINE),
+    ('imu_max_dt_range_7200', 'quat_tools/parameters.py',
+     'Range(0.0, 3600.0, low_open=True)', 'Range(0.0, 7200.0, low_open=True)', ENGINE),
+    ('string_without_terminator', 'quat_tools/conversions.py',
+     'start + n > len(raw) or raw[start + n - 1] != 0', 'start + n > len(raw)', ENGINE),
+    ('quaternion_encoded_in_wxyz', 'quat_tools/conversions.py',
+     '                       q[1], q[2], q[3], q[0])',
+     '                       q[0], q[1], q[2], q[3])', ENGINE + BAGS),
+    ('mcap_index_offsets_off', 'quat_tools/bag/writer.py',
+     'self.index[cid].append((t, base + start[at[inside]] + off))',
+     'self.index[cid].append((t, base + start[at[inside]]))', BAGS),
+    ('process_ignores_publish_rpy', 'quat_tools/outputs.py',
+     'on = [o for o in OUTPUTS if not o.switch or getattr(settings, o.switch)]',
+     'on = list(OUTPUTS)', BAGS),
+    ('process_matrix_column_major', 'quat_tools/outputs.py',
+     "core.to_matrix(b.attitude[rows], assume_unit=True).reshape(-1, 9)",
+     "core.to_matrix(b.attitude[rows], assume_unit=True).transpose(0, 2, 1).reshape(-1, 9)",
+     BAGS),
+    ('node_warns_without_throttle', 'quat_tools/attitude_node.py', 'WARN_PERIOD_S = 1.0',
+     'WARN_PERIOD_S = 0.0', ['test/test_node.py::test_warnings_are_throttled_with_a_count']),
+    ('node_ignores_publish_rpy', 'quat_tools/attitude_node.py',
+     '            self._policy = OutputPolicy(self._settings)\n            self.get_logger',
+     '            self.get_logger',
+     ['test/test_node_params.py::test_invalid_values_are_refused_and_valid_ones_take_effect']),
+]
+
+
+def apply(copy, name, path, old, new):
+    """Apply one mutation to the copy; raise if its original is not there exactly once."""
+    file = copy / path
+    text = file.read_text()
+    if text.count(old) != 1:
+        raise SystemExit(f'{name}: {old!r} occurs {text.count(old)} times in {path}')
+    file.write_text(text.replace(old, new, 1))
+
+
+def run(mutation):
+    """Return (killed, seconds, last line of pytest) for one mutation."""
+    name, path, old, new, tests = mutation
+    with tempfile.TemporaryDirectory(prefix=f'mutant_{name}_') as tmp:
+        copy = Path(tmp) / 'repo'
+        shutil.copytree(ROOT, copy, ignore=shutil.ignore_patterns(
+            '.venv', '.git', 'build', 'install', 'log', '__pycache__', '*.egg-info',
+            '.pytest_cache', '.hypothesis'))
+        apply(copy, name, path, old, new)
+        env = dict(os.environ, PYTHONPATH=f'{copy}{os.pathsep}{copy / "test"}',
+                   ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONDONTWRITEBYTECODE='1')
+        env.setdefault('ROS_DOMAIN_ID', '76')
+        start = time.monotonic()
+        proc = subprocess.run([sys.executable, '-m', 'pytest', '-x', '-q', '-p',
+                               'no:cacheprovider', *tests], cwd=copy, env=env,
+                              capture_output=True, text=True, timeout=1800)
+        lines = [x for x in proc.stdout.splitlines() if x.strip()]
+        return proc.returncode != 0, time.monotonic() - start, lines[-1] if lines else ''
+
+
+def main(argv=None):
+    """Run the mutations named (all by default); print a table and the score."""
+    names = (argv if argv is not None else sys.argv[1:]) or [m[0] for m in MUTATIONS]
+    chosen = [m for m in MUTATIONS if m[0] in names]
+    killed = 0
+    for mutation in chosen:
+        dead, seconds, last = run(mutation)
+        killed += dead
+        print(f"{'killed ' if dead else 'SURVIVED'} {mutation[0]:<36} {seconds:6.1f} s  {last}",
+              flush=True)
+    print(f'score: {killed}/{len(chosen)} mutations killed')
+    return 0 if killed == len(chosen) else 1
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
