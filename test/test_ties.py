@@ -153,3 +153,20 @@ def test_at_an_exact_tie_the_first_form_is_kept():
             turns = (rpy - cand) / (2 * PI)
             np.testing.assert_allclose(turns, np.round(turns), atol=1e-12)
     assert ties > 20
+
+
+@pytest.mark.parametrize('method', ['set_attitude', 'apply_increment'])
+def test_a_norm_exactly_at_the_tolerance_is_taken_per_sample_and_in_a_batch(method):
+    q = [1.5, 0.0, 0.0, 0.0]                           # | |q| - 1 | = 0.5 exactly
+    batch = {'set_attitude': 'set_attitudes', 'apply_increment': 'apply_increments'}[method]
+    np.testing.assert_array_equal(
+        getattr(core.AttitudeTracker(norm_tolerance=0.5), method)(q), [1.0, 0.0, 0.0, 0.0])
+    rows, _ = getattr(core.AttitudeTracker(norm_tolerance=0.5), batch)([q])
+    np.testing.assert_array_equal(rows, [[1.0, 0.0, 0.0, 0.0]])
+    assert core.AttitudeTracker(norm_tolerance=0.5).accepts([q]).tolist() == [True]
+    below = math.nextafter(0.5, 0.0)
+    with pytest.raises(core.InvalidQuaternionError, match='off unit by more than'):
+        getattr(core.AttitudeTracker(norm_tolerance=below), method)(q)
+    with pytest.raises(core.InvalidQuaternionError, match='off unit by more than'):
+        getattr(core.AttitudeTracker(norm_tolerance=below), batch)([q])
+    assert core.AttitudeTracker(norm_tolerance=below).accepts([q]).tolist() == [False]

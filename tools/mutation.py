@@ -9,6 +9,7 @@ mutation is killed when those tests fail. Usage, from the repository root:
     .venv/bin/python tools/mutation.py            # all, a table and the score at the end
     .venv/bin/python tools/mutation.py tie_zero   # some, by name
 
+The tests of every mutation are first run on an unchanged copy, and must pass there.
 Exit code 0 when every mutation was killed. The ROS mutations start real nodes over DDS
 (loopback, the domain of the environment or 76).
 """
@@ -42,8 +43,8 @@ MUTATIONS = [
      'return second < first - FORM_TIE', 'return second < first', CORE),
     ('half_turn_rounding_by_noise', 'quat_tools/core/_streams.py',
      'HALF_TURN_TIE = 1e-9', 'HALF_TURN_TIE = -1.0', CORE),
-    ('gimbal_threshold_1e_12', 'quat_tools/core/_kernels.py', 'GIMBAL = 1e-13',
-     'GIMBAL = 1e-12', CORE),
+    ('gimbal_threshold_1e_12', 'quat_tools/core/_kernels.py', 'GIMBAL = 1e-13\n',
+     'GIMBAL = 1e-12\n', CORE),
     ('canonical_sign_by_w_only', 'quat_tools/core/_algebra.py',
      'return np.where(lead < 0.0, -q, q)', 'return np.where(q[..., :1] < 0.0, -q, q)', CORE),
     ('norm_tolerance_strict_per_sample', 'quat_tools/core/_tracker.py',
@@ -64,9 +65,9 @@ MUTATIONS = [
     ('rep145_other_value', 'quat_tools/inputs.py', 'return covariance0 != -1.0',
      'return covariance0 >= 0.0', ENGINE),
     ('foreign_frame_accepted', 'quat_tools/inputs.py',
-     "return frame_id in ('', body_frame)", "return True", ENGINE),
+     "return frame_id in ('', body_frame)", 'return True', ENGINE),
     ('time_jump_threshold_may_be_zero', 'quat_tools/parameters.py',
-     "bounds=Range(0.0, 1e9, low_open=True)", "bounds=Range(0.0, 1e9)", ENGINE),
+     'bounds=Range(0.0, 1e9, low_open=True)', 'bounds=Range(0.0, 1e9)', ENGINE),
     ('imu_max_dt_range_7200', 'quat_tools/parameters.py',
      'Range(0.0, 3600.0, low_open=True)', 'Range(0.0, 7200.0, low_open=True)', ENGINE),
     ('string_without_terminator', 'quat_tools/conversions.py',
@@ -81,14 +82,14 @@ MUTATIONS = [
      'on = [o for o in OUTPUTS if not o.switch or getattr(settings, o.switch)]',
      'on = list(OUTPUTS)', BAGS),
     ('process_matrix_column_major', 'quat_tools/outputs.py',
-     "core.to_matrix(b.attitude[rows], assume_unit=True).reshape(-1, 9)",
-     "core.to_matrix(b.attitude[rows], assume_unit=True).transpose(0, 2, 1).reshape(-1, 9)",
+     'core.to_matrix(b.attitude[rows], assume_unit=True).reshape(-1, 9)',
+     'core.to_matrix(b.attitude[rows], assume_unit=True).transpose(0, 2, 1).reshape(-1, 9)',
      BAGS),
     ('node_warns_without_throttle', 'quat_tools/attitude_node.py', 'WARN_PERIOD_S = 1.0',
      'WARN_PERIOD_S = 0.0', ['test/test_node.py::test_warnings_are_throttled_with_a_count']),
     ('node_ignores_publish_rpy', 'quat_tools/attitude_node.py',
-     '            self._policy = OutputPolicy(self._settings)\n            self.get_logger',
-     '            self.get_logger',
+     '        self._policy = OutputPolicy(self._settings)\n        self.get_logger',
+     '        self.get_logger',
      ['test/test_node_params.py::test_invalid_values_are_refused_and_valid_ones_take_effect']),
 ]
 
@@ -103,14 +104,15 @@ def apply(copy, name, path, old, new):
 
 
 def run(mutation):
-    """Return (killed, seconds, last line of pytest) for one mutation."""
+    """Return (killed, seconds, last line of pytest) for one mutation (None: no change)."""
     name, path, old, new, tests = mutation
     with tempfile.TemporaryDirectory(prefix=f'mutant_{name}_') as tmp:
         copy = Path(tmp) / 'repo'
         shutil.copytree(ROOT, copy, ignore=shutil.ignore_patterns(
             '.venv', '.git', 'build', 'install', 'log', '__pycache__', '*.egg-info',
             '.pytest_cache', '.hypothesis'))
-        apply(copy, name, path, old, new)
+        if path is not None:
+            apply(copy, name, path, old, new)
         env = dict(os.environ, PYTHONPATH=f'{copy}{os.pathsep}{copy / "test"}',
                    ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONDONTWRITEBYTECODE='1')
         env.setdefault('ROS_DOMAIN_ID', '76')
@@ -126,6 +128,13 @@ def main(argv=None):
     """Run the mutations named (all by default); print a table and the score."""
     names = (argv if argv is not None else sys.argv[1:]) or [m[0] for m in MUTATIONS]
     chosen = [m for m in MUTATIONS if m[0] in names]
+    # first the same tests on an unchanged copy: they must pass, or a kill means nothing
+    for tests in sorted({tuple(m[4]) for m in chosen}):
+        failed, seconds, last = run(('baseline', None, None, None, list(tests)))
+        print(f"{'FAILING' if failed else 'passing'}  baseline {' '.join(tests)[:60]:<60} "
+              f'{seconds:6.1f} s  {last}', flush=True)
+        if failed:
+            return 2
     killed = 0
     for mutation in chosen:
         dead, seconds, last = run(mutation)

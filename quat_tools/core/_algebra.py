@@ -11,6 +11,35 @@ from ._kernels import hamilton
 _BLOCK = 32768
 
 
+def as_real(value, name, error):
+    """
+    Return value as a float64 array, or raise `error` (reason ``not_numeric``).
+
+    Integers and floats are taken; complex numbers are refused (numpy would drop the
+    imaginary part with only a warning), and so are booleans, strings and other objects.
+    """
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError) as exc:
+        raise error(f'{name} is not numeric: {exc}', 'not_numeric') from None
+    kind = arr.dtype.kind
+    if kind in 'iuf':
+        return arr.astype(np.float64, copy=False)
+    if kind == 'c':
+        raise error(f'{name} is complex ({arr.dtype}); only real numbers are taken',
+                    'not_numeric')
+    if kind == 'O':
+        refused = (complex, bool, np.bool_, np.complexfloating, str, bytes)
+        if any(v is None or isinstance(v, refused) for v in arr.reshape(-1).tolist()):
+            raise error(f'{name} is not a real number: {arr.reshape(-1).tolist()[:4]}',
+                        'not_numeric')
+        try:
+            return arr.astype(np.float64)
+        except (TypeError, ValueError) as exc:
+            raise error(f'{name} is not numeric: {exc}', 'not_numeric') from None
+    raise error(f'{name} is not numeric: dtype {arr.dtype}', 'not_numeric')
+
+
 def as_array(value, tail, name, error):
     """
     Return value as a float64 array whose shape ends in `tail`, or raise `error`.
@@ -27,10 +56,7 @@ def as_array(value, tail, name, error):
         The QuatToolsError subclass to raise.
 
     """
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise error(f'{name} is not numeric: {exc}', 'not_numeric') from None
+    arr = as_real(value, name, error)
     if arr.ndim < len(tail) or arr.shape[arr.ndim - len(tail):] != tail:
         dims = ', '.join(map(str, tail))
         raise error(f'{name}: expected shape (..., {dims}), got {arr.shape}', 'wrong_shape')
@@ -84,19 +110,39 @@ def norm(q):
     ndarray, shape (...)
 
     """
-    q = as_quaternion(q)
-    return np.sqrt(np.einsum('...i,...i->...', q, q))
+    return _safe_norm(as_quaternion(q))
+
+
+# Where the sum of squares lies in this range, it neither overflowed nor lost digits to
+# underflow, and sqrt of it is the norm; elsewhere the rows are first divided by their
+# largest |component| (exactly representable in every case a finite row can be).
+_PLAIN_SQUARES = (1e-290, 1e290)
+
+
+def _scaled(q):
+    """
+    Return (q / s, s) for arrays (..., n), so that q / s has a plain norm.
+
+    s is the largest |entry| of each row where the squares would under- or overflow, and
+    1 elsewhere.
+    """
+    with np.errstate(over='ignore', under='ignore', invalid='ignore'):
+        n2 = np.asarray(np.einsum('...i,...i->...', q, q))
+        odd = ~((n2 > _PLAIN_SQUARES[0]) & (n2 < _PLAIN_SQUARES[1]))
+    scale = np.ones(n2.shape)
+    if not np.any(odd):
+        return q, scale
+    big = np.max(np.abs(q[odd]), axis=-1)
+    usable = (big > 0.0) & np.isfinite(big)
+    scale[odd] = np.where(usable, big, 1.0)
+    return q / scale[..., None], scale
 
 
 def _safe_norm(q):
-    """Return |q| without overflow or underflow for finite entries (rescales only where needed)."""
-    n = np.asarray(np.sqrt(np.einsum('...i,...i->...', q, q)))
-    odd = ~(np.isfinite(n) & (n > np.sqrt(np.finfo(np.float64).tiny)))
-    if np.any(odd):
-        scale = np.max(np.abs(q[odd]), axis=-1)
-        with np.errstate(invalid='ignore', divide='ignore'):
-            n[odd] = scale * np.sqrt(np.sum((q[odd] / scale[..., None]) ** 2, axis=-1))
-    return n
+    """Return |q| without spurious overflow or underflow (inf only where |q| is not a float)."""
+    u, scale = _scaled(q)
+    with np.errstate(over='ignore'):
+        return np.sqrt(np.einsum('...i,...i->...', u, u)) * scale
 
 
 def normalize(q):
@@ -119,7 +165,8 @@ def normalize(q):
 
     """
     q = as_quaternion(q)
-    n = _safe_norm(q)
+    u, _ = _scaled(q)
+    n = np.sqrt(np.einsum('...i,...i->...', u, u))
     bad = ~(np.isfinite(n) & (n > 0.0))
     if np.any(bad):
         worst = q[bad][0] if q.ndim > 1 else q
@@ -127,7 +174,7 @@ def normalize(q):
         raise InvalidQuaternionError(
             f'cannot normalize a {what} quaternion: {_where_text(bad)}{worst.tolist()}',
             'zero_norm' if what == 'zero' else 'non_finite')
-    return q / n[..., None]
+    return u / n[..., None]
 
 
 def conjugate(q):
@@ -155,9 +202,32 @@ def inverse(q):
         Shape (..., 4), scalar-first (w, x, y, z); nonzero and finite.
 
     """
+    q = as_quaternion(q)
     unit = normalize(q)
-    n = _safe_norm(as_quaternion(q))
-    return conjugate(unit) / n[..., None]
+    u, scale = _scaled(q)
+    m = np.sqrt(np.einsum('...i,...i->...', u, u))       # |q| = scale * m
+    with np.errstate(over='ignore', under='ignore', divide='ignore'):
+        out = conjugate(unit) / scale[..., None] / m[..., None]
+    _check_finite(out, 'the inverse', q)
+    return out
+
+
+def _check_finite(out, what, given):
+    """Raise InvalidQuaternionError (overflow) where a result of finite input is not finite."""
+    bad = ~np.isfinite(out).all(axis=-1)
+    if np.any(bad):
+        given = np.asarray(given)
+        first = given[bad][0] if np.ndim(bad) else given
+        raise InvalidQuaternionError(f'{what} overflows float64: {_where_text(bad)}'
+                                     f'{first.tolist()}', 'overflow')
+
+
+def _check_input_finite(q, name):
+    bad = ~np.isfinite(q).all(axis=-1)
+    if np.any(bad):
+        raise InvalidQuaternionError(
+            f'{name} has non-finite entries: {_where_text(bad)}'
+            f'{q[bad][0].tolist() if q.ndim > 1 else q.tolist()}', 'non_finite')
 
 
 def multiply(p, q):
@@ -178,14 +248,25 @@ def multiply(p, q):
     ndarray, shape (..., 4)
 
     """
-    p, q = np.broadcast_arrays(as_quaternion(p, 'p'), as_quaternion(q, 'q'))
+    p, q = as_quaternion(p, 'p'), as_quaternion(q, 'q')
+    try:
+        p, q = np.broadcast_arrays(p, q)
+    except ValueError:
+        raise InvalidQuaternionError(f'p and q do not broadcast: shapes {p.shape} and '
+                                     f'{q.shape}', 'wrong_shape') from None
     shape = p.shape
     p, q = p.reshape(-1, 4), q.reshape(-1, 4)
     out = np.empty(p.shape)
-    for lo in range(0, len(out), _BLOCK):
-        block = slice(lo, lo + _BLOCK)
-        for i, c in enumerate(hamilton(components(p[block]), components(q[block]))):
-            out[block, i] = c
+    with np.errstate(over='ignore', invalid='ignore'):
+        for lo in range(0, len(out), _BLOCK):
+            block = slice(lo, lo + _BLOCK)
+            for i, c in enumerate(hamilton(components(p[block]), components(q[block]))):
+                out[block, i] = c
+    finite = np.isfinite(out).all(axis=-1)
+    if not finite.all():
+        _check_input_finite(p, 'p')
+        _check_input_finite(q, 'q')
+        _check_finite(out, 'the product', p)
     return out.reshape(shape)
 
 

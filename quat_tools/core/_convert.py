@@ -6,8 +6,8 @@ MATH 2.6.2 (R(q) and its inverse), 2.6.3 (vector rotation) and 2.6.4 (Euler para
 
 import numpy as np
 
-from ._algebra import (_BLOCK, _where_text, as_array, as_quaternion, canonical, components,
-                       normalize)
+from ._algebra import (_BLOCK, _scaled, _where_text, as_array, as_quaternion, as_real,
+                       canonical, components, normalize)
 from ._errors import InvalidInputError, InvalidRotationError
 from ._kernels import euler_parameters, hamilton, rotate_vector, rotation_matrix, rpy_angles
 
@@ -167,6 +167,34 @@ def _pivot_rows(k_flat, out):
 _COMPONENT_OFFSETS = np.arange(4)[:, None]
 
 
+# A matrix whose max |R^T R - I| is above this is first replaced by its polar factor:
+# Shepperd's method on a matrix off by e gives a rotation up to about 1.4 e away from the
+# nearest one, so below this it is within 1e-13 already.
+_POLAR_ABOVE = 1e-14
+
+
+def _polar_factor(m):
+    """
+    Return the orthogonal polar factor of matrices (n, 3, 3) with det > 0 (Newton).
+
+    That is the nearest rotation in the Frobenius norm (orthogonal Procrustes):
+    ``X <- (X + X^-T) / 2``, with ``X^-T = cof(X) / det X`` (rows: cross products of the
+    rows), converges quadratically from any nonsingular X; from a matrix off by 1e-5 it
+    is at rounding after three steps. It stops when no entry moves by more than 1e-16.
+    """
+    x = m.copy()
+    for _ in range(60):
+        r0, r1, r2 = x[:, 0], x[:, 1], x[:, 2]
+        cof = np.stack([np.cross(r1, r2), np.cross(r2, r0), np.cross(r0, r1)], axis=1)
+        det = np.einsum('ij,ij->i', r0, cof[:, 0])
+        new = 0.5 * (x + cof / det[:, None, None])
+        moved = np.abs(new - x).max()
+        x = new
+        if moved <= 1e-16:
+            break
+    return x
+
+
 def from_matrix(m, *, atol=1e-6, assume_valid=False):
     """
     Return the canonical unit quaternion of a rotation matrix (MATH 2.6.2, R to q).
@@ -176,6 +204,9 @@ def from_matrix(m, *, atol=1e-6, assume_valid=False):
     ``K = 4 q q^T`` built from sums and differences of the entries of R, the row of K with
     the largest diagonal entry is ``4 q_k q`` for the largest |q_k|, so normalizing that row
     gives q to a few ulp, without the cancellation of the sgn(r32 - r23) form near pi.
+    A matrix accepted within atol but not orthonormal to rounding gives the nearest
+    rotation (its polar factor, to 1e-12 rad for atol up to 1e-5); with assume_valid the
+    matrix is taken as orthonormal.
 
     Parameters
     ----------
@@ -215,6 +246,14 @@ def from_matrix(m, *, atol=1e-6, assume_valid=False):
             _pivot_rows(k_flat[:16], out[lo:hi])
     if not assume_valid:
         _raise_if_invalid(finite, err, det, batch, atol)
+        off = np.flatnonzero(err > _POLAR_ABOVE)
+        if len(off):
+            # within atol but not orthonormal to rounding: the nearest rotation first
+            nearest = _polar_factor(flat[off].reshape(-1, 3, 3)).reshape(-1, 9)
+            k_flat = _K_WEIGHTS @ nearest.T
+            fixed = np.empty((len(off), 4))
+            _pivot_rows(k_flat, fixed)
+            out[off] = fixed
     zero_w = out[:, 0] == 0.0
     if zero_w.any():
         out[zero_w] = canonical(out[zero_w])
@@ -265,16 +304,24 @@ def from_axis_angle(axis, angle):
 
     """
     axis = as_vector(axis, 'axis')
-    angle = np.asarray(angle, dtype=np.float64)
-    length = np.linalg.norm(axis, axis=-1)
+    angle = as_real(angle, 'rotation angle', InvalidRotationError)
+    # the direction of any finite nonzero axis, however small or large its norm
+    unit, _ = _scaled(axis)
+    length = np.sqrt(np.einsum('...i,...i->...', unit, unit))
     bad = ~(np.isfinite(length) & (length > 0.0))
     if np.any(bad):
+        first = np.atleast_2d(axis)[np.atleast_1d(bad)][0] if axis.ndim > 1 else axis
         raise InvalidRotationError(
-            f'{_where_text(bad)}rotation axis must be finite and nonzero, '
-            f'got norm {float(np.atleast_1d(length[bad])[0]):g}', 'bad_axis')
+            f'{_where_text(bad)}rotation axis must be finite and nonzero, got '
+            f'{first.tolist()}', 'bad_axis')
     if not np.all(np.isfinite(angle)):
         raise InvalidRotationError('rotation angle must be finite', 'non_finite')
-    params = euler_parameters(components(axis), length, angle, np.sin, np.cos)
+    try:
+        np.broadcast_shapes(length.shape, angle.shape)
+    except ValueError:
+        raise InvalidRotationError(f'axis of shape {axis.shape} and angle of shape '
+                                   f'{angle.shape} do not broadcast', 'wrong_shape') from None
+    params = euler_parameters(components(unit), length, angle, np.sin, np.cos)
     return np.stack(np.broadcast_arrays(*params), axis=-1)
 
 
@@ -298,7 +345,7 @@ def to_axis_angle(q):
     """
     q = normalize(q)
     vec = q[..., 1:]
-    s = np.linalg.norm(vec, axis=-1)
+    s = np.hypot(np.hypot(vec[..., 0], vec[..., 1]), vec[..., 2])    # no underflow
     angle = 2.0 * np.arctan2(s, q[..., 0])
     safe = np.where(s > 0.0, s, 1.0)
     axis = np.where((s > 0.0)[..., None], vec / safe[..., None], [1.0, 0.0, 0.0])
@@ -377,7 +424,11 @@ def rotate(q, v, assume_unit=False):
     v = as_vector(v)
     if not np.all(np.isfinite(v)):
         raise InvalidInputError('vector has non-finite entries (NaN or Inf)', 'non_finite')
-    batch = np.broadcast_shapes(q.shape[:-1], v.shape[:-1])
+    try:
+        batch = np.broadcast_shapes(q.shape[:-1], v.shape[:-1])
+    except ValueError:
+        raise InvalidInputError(f'q of shape {q.shape} and v of shape {v.shape} do not '
+                                'broadcast', 'wrong_shape') from None
     q = np.broadcast_to(q, batch + (4,))
     v = np.broadcast_to(v, batch + (3,))
     with np.errstate(over='ignore', invalid='ignore'):

@@ -9,12 +9,34 @@ import math
 
 import numpy as np
 
-from ._algebra import _BLOCK, as_quaternion, components, normalize
+from ._algebra import _BLOCK, _where_text, as_quaternion, as_real, components, normalize
 from ._convert import as_vector
+from ._errors import InvalidInputError, InvalidQuaternionError
 from ._kernels import hamilton
 
 TWO_PI = 2.0 * math.pi
 IDENTITY = (1.0, 0.0, 0.0, 0.0)
+
+
+def _reject_bad_rows(a, name, error, zero=False):
+    """
+    Raise `error` naming the first row of a stream that is not finite (or zero, if zero).
+
+    A stream function decides every row from the row before: one NaN row would corrupt
+    all that follows, so the whole call is refused, with the row's index.
+    """
+    if a.size == 0:
+        return
+    rows = a.reshape(len(a), -1)
+    bad = ~np.isfinite(rows).all(axis=1)
+    if zero:
+        bad |= ~(rows != 0.0).any(axis=1)
+    if bad.any():
+        k = int(np.argmax(bad))
+        kind = 'non-finite' if not np.isfinite(rows[k]).all() else 'zero'
+        raise error(f'{name}: row {k} is {kind}: {rows[k].tolist()} '
+                    f'({_where_text(bad)}the stream is refused whole)',
+                    'non_finite' if kind == 'non-finite' else 'zero_norm')
 
 
 def wrap_difference(a, b, rint):
@@ -94,9 +116,16 @@ def make_continuous(qs, previous=None):
     """
     qs = as_quaternion(qs, 'qs')
     if qs.ndim != 2:
-        raise ValueError(f'qs: expected shape (N, 4), got {qs.shape}')
+        raise InvalidQuaternionError(f'qs: expected shape (N, 4), got {qs.shape}',
+                                     'wrong_shape')
+    _reject_bad_rows(qs, 'qs', InvalidQuaternionError, zero=True)
     if previous is not None:
-        previous = tuple(as_quaternion(previous, 'previous').tolist())
+        previous = as_quaternion(previous, 'previous')
+        if previous.shape != (4,):
+            raise InvalidQuaternionError(f'previous: expected shape (4,), got '
+                                         f'{previous.shape}', 'wrong_shape')
+        _reject_bad_rows(previous[None], 'previous', InvalidQuaternionError, zero=True)
+        previous = tuple(previous.tolist())
     return np.stack(_continuous(components(qs), previous), axis=-1).reshape(qs.shape)
 
 
@@ -224,13 +253,15 @@ def compose(increments, start=None, frame='body'):
 
     """
     if frame not in ('body', 'base'):
-        raise ValueError(f"frame must be 'body' or 'base', got {frame!r}")
+        raise InvalidInputError(f"frame must be 'body' or 'base', got {frame!r}", 'bad_frame')
     inc = as_quaternion(increments, 'increments')
     if inc.ndim != 2:
-        raise ValueError(f'increments: expected shape (N, 4), got {inc.shape}')
+        raise InvalidQuaternionError(f'increments: expected shape (N, 4), got {inc.shape}',
+                                     'wrong_shape')
     q0 = IDENTITY if start is None else tuple(normalize(start).tolist())
     if len(q0) != 4:
-        raise ValueError(f'start: expected shape (4,), got {np.shape(start)}')
+        raise InvalidQuaternionError(f'start: expected shape (4,), got {np.shape(start)}',
+                                     'wrong_shape')
     c = components(inc)
     n2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + c[3] * c[3]
     if not np.all((n2 > 0.0) & (n2 < np.inf)):
@@ -264,16 +295,22 @@ def unwrap(angles, previous=None):
     ndarray, shape (N, ...), equal to angles modulo 2 pi
 
     """
-    a = np.array(angles, dtype=np.float64)
+    a = np.array(as_real(angles, 'angles', InvalidInputError))
     if a.ndim == 0:
-        raise ValueError('angles: expected shape (N, ...), got a scalar')
+        raise InvalidInputError('angles: expected shape (N, ...), got a scalar', 'wrong_shape')
     if len(a) == 0:
         return a
+    _reject_bad_rows(a, 'angles', InvalidInputError)
     d = np.empty_like(a)
     if previous is None:
         d[0] = 0.0
     else:
-        d[0] = a[0] - np.asarray(previous, dtype=np.float64)
+        previous = as_real(previous, 'previous', InvalidInputError)
+        if previous.shape != a.shape[1:]:
+            raise InvalidInputError(f'previous: expected shape {a.shape[1:]}, got '
+                                    f'{previous.shape}', 'wrong_shape')
+        _reject_bad_rows(previous[None], 'previous', InvalidInputError)
+        d[0] = a[0] - previous
     d[1:] = a[1:] - a[:-1]
     turns = np.cumsum(np.rint(d / TWO_PI), axis=0)
     return a - TWO_PI * turns
@@ -305,10 +342,16 @@ def continuous_rpy(rpy, previous=None):
     """
     rpy = as_vector(rpy, 'rpy')
     if rpy.ndim != 2:
-        raise ValueError(f'rpy: expected shape (N, 3), got {rpy.shape}')
+        raise InvalidInputError(f'rpy: expected shape (N, 3), got {rpy.shape}', 'wrong_shape')
+    _reject_bad_rows(rpy, 'rpy', InvalidInputError)
     state = None
     if previous is not None:
-        state = (tuple(as_vector(previous, 'previous').tolist()), (0.0, 0.0, 0.0))
+        previous = as_vector(previous, 'previous')
+        if previous.shape != (3,):
+            raise InvalidInputError(f'previous: expected shape (3,), got {previous.shape}',
+                                    'wrong_shape')
+        _reject_bad_rows(previous[None], 'previous', InvalidInputError)
+        state = (tuple(previous.tolist()), (0.0, 0.0, 0.0))
     return rpy_chain(components(rpy), state)[0]
 
 

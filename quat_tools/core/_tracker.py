@@ -5,6 +5,7 @@ The per-sample paths work on Python floats with the shared kernels (no array ove
 so a live node and an offline tool that both feed a tracker get identical results.
 """
 
+from itertools import chain
 import math
 
 import numpy as np
@@ -21,48 +22,99 @@ _FLUSH = 4096  # pending RPY samples resolved in one vectorized step at the most
 
 def _floats(value, size, what, error):
     """Return value as a tuple of `size` Python floats, or raise `error`."""
-    if isinstance(value, np.ndarray):
+    if type(value) is np.ndarray:
         if value.shape != (size,):
             raise error(f'{what}: expected shape ({size},), got {value.shape}', 'wrong_shape')
+        if value.dtype == np.float64:
+            return tuple(value.tolist())
+        if value.dtype.kind not in 'iuf':
+            raise error(f'{what} is not real numbers: dtype {value.dtype}', 'not_numeric')
         value = value.tolist()
     try:
-        out = tuple(float(c) for c in value)
+        out = tuple(map(float, value))
     except (TypeError, ValueError) as exc:
         raise error(f'{what} is not numeric: {exc}', 'not_numeric') from None
     if len(out) != size:
         raise error(f'{what}: expected shape ({size},), got ({len(out)},)', 'wrong_shape')
+    if any(isinstance(c, (str, bytes)) for c in value):
+        raise error(f'{what} is not numeric: {list(value)}', 'not_numeric')
     return out
 
 
 # Within this range of |q|^2 the norm is sqrt(w^2 + x^2 + y^2 + z^2), the same operations
 # in the per-sample and the batch paths (so both normalize bit for bit alike); outside it,
-# where the squares would overflow or lose digits, the per-sample path uses math.hypot.
+# where the squares would overflow or lose digits, both divide by the largest |component|
+# first (_unit_scaled, one row at a time in Python floats in both paths).
 _SQUARES = (1e-200, 1e200)
 
 
-def _norm_check(n, what, q, tol):
-    """Raise InvalidQuaternionError unless the norm n of q is usable under tol."""
-    if not (0.0 < n < math.inf):
-        kind = 'zero' if n == 0.0 else 'non-finite'
-        raise InvalidQuaternionError(f'{what} is a {kind} quaternion: {list(q)}',
-                                     'zero_norm' if n == 0.0 else 'non_finite')
-    if tol is not None and abs(n - 1.0) > tol:
-        raise InvalidQuaternionError(
-            f'{what} has norm {n:.6g}, off unit by more than the tolerance {tol:g}',
-            'norm_out_of_tolerance')
+def _vector(v, what):
+    """Return v as (x, y, z) Python floats, all finite, or raise InvalidInputError."""
+    if type(v) is tuple and len(v) == 3 and type(v[0]) is float and type(v[1]) is float \
+            and type(v[2]) is float:
+        x, y, z = v
+    else:
+        x, y, z = _floats(v, 3, what, InvalidInputError)
+    # 0 * c is 0 for every finite c and NaN for NaN and +-inf
+    if x * 0.0 + y * 0.0 + z * 0.0 != 0.0:
+        raise InvalidInputError(f'{what} has non-finite entries: {[x, y, z]}', 'non_finite')
+    return x, y, z
+
+
+def _out_of_tolerance(n, what, tol):
+    return InvalidQuaternionError(
+        f'{what} has norm {n:.6g}, off unit by more than the tolerance {tol:g}',
+        'norm_out_of_tolerance')
+
+
+def _unit_scaled(c, what, tol):
+    """
+    Return (unit components, |q|) of a quaternion whose squares under- or overflow.
+
+    The components are divided by the largest |component| first, so any finite nonzero
+    quaternion has a direction, subnormal and near the float64 maximum alike; |q| may be
+    inf (the norm itself not a float64: then out of any tolerance) or 0 (likewise).
+    """
+    if not all(map(math.isfinite, c)):
+        raise InvalidQuaternionError(f'{what} is a non-finite quaternion: {list(c)}',
+                                     'non_finite')
+    s = max(map(abs, c))
+    if s == 0.0:
+        raise InvalidQuaternionError(f'{what} is a zero quaternion: {list(c)}', 'zero_norm')
+    u = [v / s for v in c]
+    m = math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2] + u[3] * u[3])
+    n = s * m
+    if tol is not None and not abs(n - 1.0) <= tol:
+        raise _out_of_tolerance(n, what, tol)
+    return (u[0] / m, u[1] / m, u[2] / m, u[3] / m), n
 
 
 def _unit(q, what, tol):
     """Validate and normalize an input quaternion; a tuple of 4 floats."""
-    w, x, y, z = _floats(q, 4, what, InvalidQuaternionError)
+    if type(q) is tuple and len(q) == 4:
+        w, x, y, z = q                        # the common case, without conversion
+        if not (type(w) is float and type(x) is float and type(y) is float
+                and type(z) is float):
+            w, x, y, z = _floats(q, 4, what, InvalidQuaternionError)
+    else:
+        w, x, y, z = _floats(q, 4, what, InvalidQuaternionError)
     n2 = w * w + x * x + y * y + z * z
-    n = math.sqrt(n2) if _SQUARES[0] < n2 < _SQUARES[1] else math.hypot(w, x, y, z)
-    _norm_check(n, what, (w, x, y, z), tol)
-    return (w / n, x / n, y / n, z / n)
+    if _SQUARES[0] < n2 < _SQUARES[1]:
+        n = math.sqrt(n2)
+        if tol is not None and abs(n - 1.0) > tol:
+            raise _out_of_tolerance(n, what, tol)
+        return (w / n, x / n, y / n, z / n)
+    return _unit_scaled((w, x, y, z), what, tol)[0]
 
 
 def _row_norms(qs, what):
-    """Return (components, norms) of rows of quaternions, each norm as _unit computes it."""
+    """
+    Return (components, divisors, norms) of rows of quaternions, as _unit computes them.
+
+    components / divisors are the unit rows; norms the |q| that tolerances are held to.
+    Rows whose squares under- or overflow (or that are not finite or zero) are taken one
+    by one as _unit_scaled takes them: their components are replaced by the scaled ones.
+    """
     qs = as_quaternion(qs, what)
     if qs.ndim != 2:
         raise InvalidQuaternionError(f'{what}: expected shape (N, 4), got {qs.shape}',
@@ -73,13 +125,25 @@ def _row_norms(qs, what):
         n2 = w * w + x * x + y * y + z * z
     plain = (n2 > _SQUARES[0]) & (n2 < _SQUARES[1])
     n = np.sqrt(n2, out=n2)
-    if not plain.all():
-        n[~plain] = [math.hypot(*row) for row in qs[~plain].tolist()]
-    return c, n
+    if plain.all():
+        return c, n, n
+    divisor, norms = n.copy(), n.copy()
+    for k in np.flatnonzero(~plain).tolist():
+        row = (float(w[k]), float(x[k]), float(y[k]), float(z[k]))
+        try:
+            unit, norm = _unit_scaled(row, what, None)
+        except InvalidQuaternionError:
+            norms[k] = math.nan if not all(map(math.isfinite, row)) else 0.0
+            continue
+        for comp, value in zip(c, unit):
+            comp[k] = value
+        divisor[k], norms[k] = 1.0, norm
+    return c, divisor, norms
 
 
 def _acceptable(n, tol):
-    good = (n > 0.0) & (n < math.inf)
+    """Which norms n (from _row_norms) _unit accepts: finite inputs, nonzero, within tol."""
+    good = (n > 0.0) & ~np.isnan(n)
     if tol is not None:
         good &= np.abs(n - 1.0) <= tol
     return good
@@ -92,12 +156,14 @@ def _unit_rows(qs, what, tol, trusted=False):
     Raises InvalidQuaternionError for the first bad row (its index in the message); rows
     marked trusted are only checked for a usable norm, not against tol.
     """
-    (w, x, y, z), n = _row_norms(qs, what)
+    qs = as_quaternion(qs, what)
+    (w, x, y, z), divisor, n = _row_norms(qs, what)
     good = _acceptable(n, tol) | (np.asarray(trusted) & _acceptable(n, None))
     if not good.all():
         k = int(np.argmin(good))
-        _norm_check(float(n[k]), f'{what} row {k}', [w[k], x[k], y[k], z[k]], tol)
-    return w / n, x / n, y / n, z / n
+        trust = np.broadcast_to(np.asarray(trusted, dtype=bool), n.shape)
+        _unit(qs[k], f'{what} row {k}', None if trust[k] else tol)   # raises as it would
+    return w / divisor, x / divisor, y / divisor, z / divisor
 
 
 def _restarting(mul):
@@ -163,15 +229,18 @@ class AttitudeTracker:
         """
         Change the settings (the constructor's parameters) and keep the current state.
 
-        Invalid settings raise ValueError and change nothing.
+        Invalid settings raise InvalidInputError (a ValueError) and change nothing.
         """
         if increment_frame not in ('body', 'base'):
-            raise ValueError(
-                f"increment_frame must be 'body' or 'base', got {increment_frame!r}")
+            raise InvalidInputError(
+                f"increment_frame must be 'body' or 'base', got {increment_frame!r}",
+                'bad_frame')
         if norm_tolerance is not None and not norm_tolerance >= 0.0:
-            raise ValueError(f'norm_tolerance must be >= 0, got {norm_tolerance!r}')
+            raise InvalidInputError(f'norm_tolerance must be >= 0, got {norm_tolerance!r}',
+                                    'bad_tolerance')
         if not matrix_atol >= 0.0:
-            raise ValueError(f'matrix_atol must be >= 0, got {matrix_atol!r}')
+            raise InvalidInputError(f'matrix_atol must be >= 0, got {matrix_atol!r}',
+                                    'bad_tolerance')
         # the initial attitude is normalized, never refused for its norm
         start = IDENTITY if initial is None else _unit(initial, 'initial', None)
         self._body = increment_frame == 'body'
@@ -394,29 +463,28 @@ class AttitudeTracker:
         Exact for omega constant over dt: the increment is
         ``from_axis_angle(omega / |omega|, |omega| dt)``; dt must be finite and > 0.
         """
-        w = _floats(omega, 3, 'angular velocity', InvalidInputError)
-        try:
-            dt = float(dt)
-        except (TypeError, ValueError):
-            raise InvalidInputError(f'dt is not a number: {dt!r}', 'bad_dt') from None
+        w = _vector(omega, 'angular velocity')
+        if type(dt) is not float:
+            try:
+                dt = float(dt)
+            except (TypeError, ValueError):
+                raise InvalidInputError(f'dt is not a number: {dt!r}', 'bad_dt') from None
         if not (0.0 < dt < math.inf):
             raise InvalidInputError(f'dt must be finite and > 0, got {dt!r}', 'bad_dt')
         rate = math.hypot(*w)
         angle = rate * dt
         if not math.isfinite(angle):
-            raise InvalidInputError(f'angular velocity must be finite, got {list(w)}',
-                                    'non_finite')
+            raise InvalidInputError(f'angular velocity times dt is not finite: {list(w)}, dt '
+                                    f'{dt!r}', 'non_finite')
         if rate == 0.0:
             return self._emit(self._q)
         return self._compose(euler_parameters(w, rate, angle, math.sin, math.cos))
 
     def rotate(self, v):
         """Rotate a body-frame vector v, shape (3,), into the base frame: A_P = R B_P."""
-        vec = _floats(v, 3, 'vector', InvalidInputError)
-        if not all(map(math.isfinite, vec)):
-            raise InvalidInputError(f'vector has non-finite entries: {list(vec)}', 'non_finite')
+        vec = _vector(v, 'vector')
         out = rotate_vector(self._q, vec)
-        if not all(map(math.isfinite, out)):
+        if out[0] * 0.0 + out[1] * 0.0 + out[2] * 0.0 != 0.0:
             # an intermediate overflowed: rotate the direction, then scale back
             scale = max(map(abs, vec))
             out = [c * scale for c in rotate_vector(self._q, [c / scale for c in vec])]
@@ -439,14 +507,14 @@ class AttitudeTracker:
 
         The same test (norm and tolerance), as arrays; nothing changes.
         """
-        return _acceptable(_row_norms(qs, 'quaternion')[1], self._norm_tolerance)
+        return _acceptable(_row_norms(qs, 'quaternion')[2], self._norm_tolerance)
 
     # -- internals -----------------------------------------------------------------------
 
     def _compose(self, dq):
-        q = hamilton(self._q, dq) if self._body else hamilton(dq, self._q)
-        n = math.hypot(*q)
-        return self._emit((q[0] / n, q[1] / n, q[2] / n, q[3] / n))
+        w, x, y, z = hamilton(self._q, dq) if self._body else hamilton(dq, self._q)
+        n = math.sqrt(w * w + x * x + y * y + z * z)     # unit times unit: no overflow
+        return self._emit((w / n, x / n, y / n, z / n))
 
     def _emit(self, q):
         p = self._q
@@ -481,7 +549,9 @@ class AttitudeTracker:
         pending.clear()
 
     def _flush(self):
-        self._rpy_stream(components(np.array(self._pending)))
+        pending = self._pending
+        flat = np.fromiter(chain.from_iterable(pending), np.float64, 4 * len(pending))
+        self._rpy_stream(components(flat.reshape(-1, 4)))
 
     def _rpy_stream(self, c):
         """Continue the RPY chain through the outputs c (components); their RPY (n, 3)."""

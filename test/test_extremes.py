@@ -1,0 +1,258 @@
+"""
+The core at the floating-point extremes.
+
+Right answers at any magnitude float64 holds, typed errors (with a reason) for
+everything else, never inf or NaN out of valid input.
+"""
+
+import math
+import warnings
+
+from hypothesis import given, settings, strategies as st
+import numpy as np
+import pytest
+from quat_tools import core
+from scipy.spatial.transform import Rotation
+
+SUBNORMAL = 5e-324
+MAGNITUDES = [SUBNORMAL, 1e-320, 1e-310, 1e-300, 1e-200, 1e-160, 1e-154, 1e-100, 1.0, 1e100,
+              1e154, 1e160, 1e200, 1e300, 1e307, 1.7e308]
+
+
+@pytest.fixture(autouse=True)
+def no_runtime_warnings():
+    """Every test here runs with numpy's RuntimeWarnings as errors: no silent inf or NaN."""
+    with warnings.catch_warnings():
+        warnings.simplefilter('error', RuntimeWarning)
+        with np.errstate(over='raise', invalid='raise', divide='raise', under='ignore'):
+            yield
+
+
+def unit_error(q):
+    return abs(float(np.linalg.norm(q)) - 1.0)
+
+
+# 1. axes and angles of any magnitude
+
+@pytest.mark.parametrize('scale', MAGNITUDES)
+def test_from_axis_angle_takes_an_axis_of_any_finite_nonzero_norm(scale):
+    axis = np.array([0.6, 0.0, 0.8])
+    expected = core.from_axis_angle(axis, 1.3)
+    got = core.from_axis_angle(axis * scale if scale > 1e-300 else [0.0, 0.0, scale], 1.3)
+    if scale <= 1e-300:
+        expected = core.from_axis_angle([0.0, 0.0, 1.0], 1.3)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize('angle', [1e-300, 1e-200, 1e-160, 1e-155, 1e-100, 1e-20])
+def test_to_axis_angle_of_tiny_rotations(angle):
+    q = core.from_axis_angle([0.0, 0.6, 0.8], angle)
+    axis, back = core.to_axis_angle(q)
+    assert back == pytest.approx(angle, rel=1e-15)
+    np.testing.assert_allclose(axis, [0.0, 0.6, 0.8], atol=1e-15)
+
+
+# 2 and 3. quaternions of any magnitude, subnormal to near the maximum
+
+@pytest.mark.parametrize('scale', MAGNITUDES)
+def test_normalize_and_everything_built_on_it_at_any_magnitude(scale):
+    u = np.array([0.5, -0.5, 0.5, 0.5])
+    q = u * scale if scale >= 1e-300 else np.array([scale, -scale, scale, scale])
+    np.testing.assert_allclose(core.normalize(q), u, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(core.to_matrix(q), core.to_matrix(u), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(core.to_rpy(q), core.to_rpy(u), rtol=0, atol=1e-14)
+    np.testing.assert_allclose(core.rotate(q, [1.0, 2.0, 3.0]), core.rotate(u, [1, 2, 3]),
+                               rtol=0, atol=1e-14)
+    axis, angle = core.to_axis_angle(q)
+    np.testing.assert_allclose(core.from_axis_angle(axis, angle), u, atol=1e-15)
+    tracker = core.AttitudeTracker()
+    np.testing.assert_allclose(tracker.set_attitude(q), u, rtol=0, atol=1e-15)
+    np.testing.assert_allclose(tracker.set_attitudes([q, -q])[0], [u, u], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(core.AttitudeTracker().apply_increment(q), u, atol=1e-15)
+
+
+@pytest.mark.parametrize('scale', [1e-300, 1e-100, 1e100, 1e300])
+def test_inverse_at_any_magnitude_whose_inverse_is_a_float(scale):
+    q = np.array([0.5, -0.5, 0.5, 0.5]) * scale
+    inv = core.inverse(q)
+    np.testing.assert_allclose(inv * scale, core.conjugate([0.5, -0.5, 0.5, 0.5]), rtol=1e-15)
+
+
+def test_the_two_reported_cases():
+    np.testing.assert_allclose(core.normalize([1e308] * 4), [0.5] * 4, rtol=0, atol=1e-16)
+    got = core.normalize([SUBNORMAL, SUBNORMAL, 0.0, 0.0])
+    np.testing.assert_allclose(got, [math.sqrt(0.5), math.sqrt(0.5), 0, 0], atol=1e-16)
+    m = core.to_matrix([SUBNORMAL, SUBNORMAL, 0.0, 0.0])
+    np.testing.assert_allclose(m.T @ m, np.eye(3), atol=1e-15)
+
+
+def test_the_batch_tracker_normalizes_odd_rows_bit_for_bit_as_the_per_sample_one():
+    rows = np.array([[1e308] * 4, [SUBNORMAL, SUBNORMAL, 0, 0], [1e-250, 3e-250, 0, 0],
+                     [0.5, 0.5, 0.5, 0.5], [1e250, 0, -1e250, 0]])
+    t = core.AttitudeTracker()
+    one = np.array([t.set_attitude(r) for r in rows])
+    batch, _ = core.AttitudeTracker().set_attitudes(rows)
+    np.testing.assert_array_equal(batch, one)
+    assert core.AttitudeTracker().accepts(rows).all()
+    # held to a tolerance, a norm that is not a float64 is out of it, not "non-finite"
+    with pytest.raises(core.InvalidQuaternionError) as err:
+        core.AttitudeTracker(norm_tolerance=0.01).set_attitude([1e308] * 4)
+    assert err.value.reason == 'norm_out_of_tolerance'
+    assert not core.AttitudeTracker(norm_tolerance=0.01).accepts(rows[:2]).any()
+
+
+# 4. complex input is refused everywhere, never truncated
+
+COMPLEX_CALLS = {
+    'normalize': lambda: core.normalize([1 + 1j, 0, 0, 0]),
+    'to_matrix': lambda: core.to_matrix([1 + 1j, 0, 0, 0]),
+    'to_rpy': lambda: core.to_rpy([1 + 1j, 0, 0, 0]),
+    'to_axis_angle': lambda: core.to_axis_angle([1 + 1j, 0, 0, 0]),
+    'conjugate': lambda: core.conjugate([1 + 1j, 0, 0, 0]),
+    'inverse': lambda: core.inverse([1 + 1j, 0, 0, 0]),
+    'multiply': lambda: core.multiply([1, 0, 0, 0], [1j, 0, 0, 0]),
+    'canonical': lambda: core.canonical([1j, 0, 0, 0]),
+    'from_matrix': lambda: core.from_matrix(np.eye(3) + 0j),
+    'is_rotation': lambda: core.is_rotation(np.eye(3) * (1 + 0j)),
+    'rotate q': lambda: core.rotate([1 + 0j, 0, 0, 0], [1, 0, 0]),
+    'rotate v': lambda: core.rotate([1, 0, 0, 0], [1j, 0, 0]),
+    'from_axis_angle axis': lambda: core.from_axis_angle([1j, 0, 0], 1.0),
+    'from_axis_angle angle': lambda: core.from_axis_angle([1, 0, 0], 1j),
+    'from_rpy': lambda: core.from_rpy([1j, 0, 0]),
+    'make_continuous': lambda: core.make_continuous([[1j, 0, 0, 0]]),
+    'compose': lambda: core.compose([[1j, 0, 0, 0]]),
+    'unwrap': lambda: core.unwrap([1j, 0.0]),
+    'continuous_rpy': lambda: core.continuous_rpy([[1j, 0, 0]]),
+    'tracker set_attitude': lambda: core.AttitudeTracker().set_attitude([1 + 1j, 0, 0, 0]),
+    'tracker set_attitude array': lambda: core.AttitudeTracker().set_attitude(
+        np.array([1 + 1j, 0, 0, 0])),
+    'tracker apply_increment': lambda: core.AttitudeTracker().apply_increment([1j, 0, 0, 0]),
+    'tracker integrate': lambda: core.AttitudeTracker().integrate_angular_velocity(
+        [1j, 0, 0], 0.1),
+    'tracker rotate': lambda: core.AttitudeTracker().rotate([1j, 0, 0]),
+    'tracker set_attitudes': lambda: core.AttitudeTracker().set_attitudes([[1j, 0, 0, 0]]),
+    'tracker rates': lambda: core.AttitudeTracker.rate_increments([[1j, 0, 0]], [0.1]),
+}
+
+
+@pytest.mark.parametrize('name', list(COMPLEX_CALLS))
+def test_complex_input_is_refused(name):
+    with pytest.raises(core.QuatToolsError) as err:
+        COMPLEX_CALLS[name]()
+    assert err.value.reason == 'not_numeric'
+
+
+@pytest.mark.parametrize('bad', ['1.0', b'1', None, object()])
+def test_strings_and_objects_are_refused_with_a_reason(bad):
+    for call in (lambda: core.normalize([bad, 0, 0, 1]),
+                 lambda: core.AttitudeTracker().set_attitude((bad, 0.0, 0.0, 1.0)),
+                 lambda: core.from_axis_angle([1, 0, 0], bad)):
+        with pytest.raises(core.QuatToolsError) as err:
+            call()
+        assert err.value.reason == 'not_numeric'
+
+
+# 5. streams: a NaN or zero row refuses the whole call, with its index
+
+@pytest.mark.parametrize('call, row', [
+    (lambda: core.make_continuous([[1, 0, 0, 0], [np.nan, 0, 0, 0], [-1, 0, 0, 0]]), 1),
+    (lambda: core.make_continuous([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0, 0]]), 2),
+    (lambda: core.unwrap([0.0, np.nan, 7.0]), 1),
+    (lambda: core.unwrap([[0.0, 1.0], [2.0, np.inf]]), 1),
+    (lambda: core.continuous_rpy([[0, 0, 0], [0, 0, 0], [np.nan, 0, 0]]), 2),
+    (lambda: core.compose([[1, 0, 0, 0], [0, 0, 0, 0]]), 1),
+])
+def test_a_bad_row_refuses_the_whole_stream_with_its_index(call, row):
+    with pytest.raises(core.QuatToolsError, match=f'row {row}|index \\({row},\\)'):
+        call()
+
+
+def test_a_bad_previous_is_refused_too():
+    with pytest.raises(core.QuatToolsError, match='previous'):
+        core.make_continuous([[1, 0, 0, 0]], previous=[0, 0, 0, 0])
+    with pytest.raises(core.QuatToolsError, match='previous'):
+        core.unwrap([0.0, 1.0], previous=np.nan)
+
+
+# 6. overflow is an error, not an inf with a warning
+
+def test_inverse_and_multiply_overflow_raise():
+    with pytest.raises(core.InvalidQuaternionError) as err:
+        core.inverse([SUBNORMAL, 0.0, 0.0, 0.0])
+    assert err.value.reason == 'overflow'
+    with pytest.raises(core.InvalidQuaternionError) as err:
+        core.multiply([1e300, 0, 0, 0], [1e300, 0, 0, 0])
+    assert err.value.reason == 'overflow'
+    with pytest.raises(core.InvalidQuaternionError) as err:
+        core.multiply([np.nan, 0, 0, 0], [1, 0, 0, 0])
+    assert err.value.reason == 'non_finite'
+    np.testing.assert_array_equal(core.multiply([1e154, 0, 0, 0], [1e154, 0, 0, 0]),
+                                  [1e308, 0, 0, 0])
+
+
+# 7. from_axis_angle: every bad input a typed error with its reason
+
+@pytest.mark.parametrize('axis, angle, reason', [
+    ([1, 0, 0], 1j, 'not_numeric'), ([1, 0, 0], 'half', 'not_numeric'),
+    ([[1, 0, 0], [0, 1, 0]], [1.0, 2.0, 3.0], 'wrong_shape'), ([0, 0, 0], 1.0, 'bad_axis'),
+    ([np.inf, 0, 0], 1.0, 'bad_axis'), ([1, 0, 0], np.nan, 'non_finite'),
+    ([1, 0], 1.0, 'wrong_shape')])
+def test_from_axis_angle_errors(axis, angle, reason):
+    with pytest.raises(core.QuatToolsError) as err:
+        core.from_axis_angle(axis, angle)
+    assert err.value.reason == reason
+
+
+# 8. from_matrix: the nearest rotation for a matrix within atol
+
+@pytest.mark.parametrize('err', [1e-13, 1e-10, 1e-8, 1e-6, 9.9e-6])
+def test_from_matrix_gives_the_nearest_rotation(err):
+    rng = np.random.default_rng(14)
+    r = Rotation.random(500, random_state=14).as_matrix()
+    e = rng.normal(size=r.shape)
+    first = np.abs(np.einsum('nji,njk->nik', r + 1e-9 * e, r + 1e-9 * e) - np.eye(3))
+    m = r + (err / first.max(axis=(1, 2)) * 1e-9)[:, None, None] * e   # off by about err
+    assert core.is_rotation(m, atol=1e-5).all()
+    q = core.from_matrix(m, atol=1e-5)
+    u, _, vt = np.linalg.svd(m)                      # orthogonal Procrustes: U V^T
+    nearest = core.from_matrix(u @ vt)
+    angle = 2.0 * np.arcsin(np.minimum(1.0, np.linalg.norm(
+        core.multiply(core.conjugate(nearest), q)[:, 1:], axis=1)))
+    assert angle.max() < 1e-12
+    np.testing.assert_array_equal(q, core.canonical(q))
+
+
+# hypothesis: magnitudes over the whole float64 range
+
+magnitudes = st.one_of(st.floats(1e-300, 1e300), st.sampled_from(MAGNITUDES))
+units = st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4).filter(
+    lambda c: 0.1 < math.sqrt(sum(x * x for x in c)))
+
+
+@settings(max_examples=300, deadline=None)
+@given(units, magnitudes)
+def test_any_magnitude_gives_the_unit_answer(c, scale):
+    u = np.array(c) / np.linalg.norm(c)
+    with np.errstate(under='ignore'):
+        q = u * scale
+    if not np.all((q != 0.0) | (u == 0.0)):
+        return                                  # a component underflowed: another q
+    # the direction q really has (its entries rounded at that magnitude): q scaled by a
+    # power of two, which is exact, into the plain range
+    ref = core.normalize(np.ldexp(q, -math.frexp(float(np.abs(q).max()))[1]))
+    assert unit_error(core.normalize(q)) < 4e-16
+    np.testing.assert_allclose(core.normalize(q), ref, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(core.to_matrix(q), core.to_matrix(ref), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(core.rotate(q, [1.0, -2.0, 0.5]),
+                               core.rotate(ref, [1.0, -2.0, 0.5]), rtol=0, atol=1e-12)
+    # the tracker's output continues the identity: flipped below the tie
+    continued = -ref if ref[0] < -1e-12 else ref
+    np.testing.assert_allclose(core.AttitudeTracker().set_attitude(q), continued, rtol=0,
+                               atol=1e-13)
+    axis = u[1:] if np.linalg.norm(u[1:]) > 0.05 else np.array([1.0, 0.0, 0.0])
+    with np.errstate(under='ignore'):
+        scaled_axis = axis * scale
+    if np.all((scaled_axis != 0.0) | (axis == 0.0)):
+        exact = np.ldexp(scaled_axis, -math.frexp(float(np.abs(scaled_axis).max()))[1])
+        np.testing.assert_allclose(core.from_axis_angle(scaled_axis, 0.7),
+                                   core.from_axis_angle(exact, 0.7), rtol=0, atol=1e-13)
