@@ -1,6 +1,9 @@
 """
 Benchmark of quat_tools.core against scipy.spatial.transform.Rotation, side by side.
 
+The tracker's one-sample calls are timed against a plain-Python Hamilton product of four
+floats (the cost of the arithmetic itself), in the same run.
+
 Each case runs both on the same data in the same process, takes the best of several
 repeats (the least disturbed run on a shared machine) and prints the ratio to its
 baseline; absolute times on these machines are noise, the ratios are what to read.
@@ -67,33 +70,50 @@ def main(argv=None):
          lambda: core.from_matrix(matrices, assume_valid=True),
          lambda: Rotation.from_matrix(matrices, assume_valid=True),
          'scipy from_matrix(assume_valid=True)', lambda r: r <= 1.5, '<= 1.5x')
+    # within atol 1e-5 but off by about 1e-6: from_matrix refines to the nearest
+    # rotation first (polar factor); against itself on exact rotations (the plain path)
+    off = matrices + 1e-7 * np.random.default_rng(5).normal(size=matrices.shape)
+    case('from_matrix, matrices off by ~1e-6 (nearest rotation)',
+         lambda: core.from_matrix(off, atol=1e-5), lambda: core.from_matrix(matrices),
+         'core.from_matrix of exact rotations', lambda r: r <= 1.3, '<= 1.3x')
     case('multiply', lambda: core.multiply(qa, qb), lambda: rot_a * rot_b,
          'scipy Rotation * Rotation', lambda r: r <= 0.1, '>= 10x faster (ratio <= 0.1)')
     case('compose (body)', lambda: core.compose(small), lambda: core.multiply(small, qb),
          'core.multiply of n independent pairs', lambda r: r <= 5.0, '<= 5x')
 
-    sample_q = list(qa[:2000])
-    sample_v = list(np.random.default_rng(4).normal(size=(2000, 3)))
+    # one sample at a time, as the node feeds the tracker: tuples of Python floats
+    sample_q = [tuple(q) for q in qa[:2000].tolist()]
+    sample_inc = [tuple(q) for q in small[:2000].tolist()]
+    sample_v = [tuple(v) for v in np.random.default_rng(4).normal(size=(2000, 3)).tolist()]
+    sample_w = [tuple(v) for v in np.random.default_rng(6).normal(size=(2000, 3)).tolist()]
     tracker = core.AttitudeTracker()
     scipy_rot = Rotation.from_quat(rot_a.as_quat()[0])
+
+    def hamilton(q):
+        # the named baseline: a plain-Python Hamilton product of four floats
+        aw, ax, ay, az = q
+        return (aw * aw - ax * ax - ay * ay - az * az, aw * ax + ax * aw + ay * az - az * ay,
+                aw * ay - ax * az + ay * aw + az * ax, aw * az + ax * ay - ay * ax + az * aw)
+
     calls = [
-        ('AttitudeTracker.set_attitude', tracker.set_attitude, sample_q,
-         'scipy Rotation.from_quat', lambda q: Rotation.from_quat(q)),
-        ('AttitudeTracker.apply_increment', tracker.apply_increment, list(small[:2000]),
-         'scipy Rotation * Rotation', lambda q: scipy_rot * scipy_rot),
-        ('AttitudeTracker.rotate', tracker.rotate, sample_v,
-         'scipy Rotation.apply', scipy_rot.apply),
-        ('AttitudeTracker.rpy (read after each update)', lambda q: (
-            tracker.apply_increment(q), tracker.rpy), list(small[:2000]),
-         'scipy Rotation.as_euler', lambda q: scipy_rot.as_euler('xyz')),
+        ('AttitudeTracker.set_attitude', tracker.set_attitude, sample_q),
+        ('AttitudeTracker.apply_increment', tracker.apply_increment, sample_inc),
+        ('AttitudeTracker.integrate_angular_velocity',
+         lambda w: tracker.integrate_angular_velocity(w, 0.001), sample_w),
+        ('AttitudeTracker.rotate', tracker.rotate, sample_v),
     ]
-    for name, func, data, base_name, base in calls:
+    for name, func, data in calls:
         us = per_call(func, data, reps)
-        base_us = per_call(base, data, reps)
-        goal = 'no goal' if 'rpy' in name else '<= 3 us per call'
-        rows.append({'case': name, 'ours_s': us * 1e-6, 'baseline': base_name,
-                     'baseline_s': base_us * 1e-6, 'ratio': us / base_us, 'goal': goal,
-                     'met': None if 'rpy' in name else bool(us <= 3.0)})
+        base_us = per_call(hamilton, sample_q, reps)
+        rows.append({'case': name, 'ours_s': us * 1e-6,
+                     'baseline': 'plain-Python Hamilton product of 4 floats',
+                     'baseline_s': base_us * 1e-6, 'ratio': us / base_us,
+                     'goal': '<= 1.0 us per call', 'met': bool(us <= 1.0)})
+    us = per_call(lambda q: (tracker.apply_increment(q), tracker.rpy), sample_inc, reps)
+    base_us = per_call(lambda q: scipy_rot.as_euler('xyz'), sample_inc, reps)
+    rows.append({'case': 'AttitudeTracker.rpy (read after each update)', 'ours_s': us * 1e-6,
+                 'baseline': 'scipy Rotation.as_euler', 'baseline_s': base_us * 1e-6,
+                 'ratio': us / base_us, 'goal': 'no goal', 'met': None})
 
     print(f'quat_tools core benchmark: n = {n}, best of {reps}, numpy {np.__version__}, '
           f'python {platform.python_version()}, {platform.machine()}')

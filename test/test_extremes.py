@@ -205,15 +205,15 @@ def test_from_axis_angle_errors(axis, angle, reason):
 
 # 8. from_matrix: the nearest rotation for a matrix within atol
 
-@pytest.mark.parametrize('err', [1e-13, 1e-10, 1e-8, 1e-6, 9.9e-6])
+@pytest.mark.parametrize('err', [1e-13, 1e-10, 1e-8, 1e-6, 1.4e-6, 1.6e-6, 9.9e-6, 9e-5])
 def test_from_matrix_gives_the_nearest_rotation(err):
     rng = np.random.default_rng(14)
     r = Rotation.random(500, random_state=14).as_matrix()
     e = rng.normal(size=r.shape)
     first = np.abs(np.einsum('nji,njk->nik', r + 1e-9 * e, r + 1e-9 * e) - np.eye(3))
     m = r + (err / first.max(axis=(1, 2)) * 1e-9)[:, None, None] * e   # off by about err
-    assert core.is_rotation(m, atol=1e-5).all()
-    q = core.from_matrix(m, atol=1e-5)
+    assert core.is_rotation(m, atol=1e-4).all()
+    q = core.from_matrix(m, atol=1e-4)
     u, _, vt = np.linalg.svd(m)                      # orthogonal Procrustes: U V^T
     nearest = core.from_matrix(u @ vt)
     angle = 2.0 * np.arcsin(np.minimum(1.0, np.linalg.norm(

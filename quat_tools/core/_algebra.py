@@ -163,6 +163,14 @@ def normalize(q):
     InvalidQuaternionError
         For a wrong shape, and for a zero or non-finite quaternion (no direction to keep).
 
+    Examples
+    --------
+    >>> from quat_tools import core
+    >>> core.normalize([2.0, 0.0, 0.0, 0.0])
+    array([1., 0., 0., 0.])
+    >>> core.normalize([1e308, 1e308, 1e308, 1e308])       # its norm is no float64
+    array([0.5, 0.5, 0.5, 0.5])
+
     """
     q = as_quaternion(q)
     u, _ = _scaled(q)
@@ -200,6 +208,12 @@ def inverse(q):
     ----------
     q : array_like
         Shape (..., 4), scalar-first (w, x, y, z); nonzero and finite.
+
+    Examples
+    --------
+    >>> from quat_tools import core
+    >>> core.inverse([0.0, 0.0, 0.0, 2.0])
+    array([ 0. , -0. , -0. , -0.5])
 
     """
     q = as_quaternion(q)
@@ -247,6 +261,12 @@ def multiply(p, q):
     -------
     ndarray, shape (..., 4)
 
+    Examples
+    --------
+    >>> from quat_tools import core
+    >>> core.multiply([0, 1, 0, 0], [0, 0, 1, 0])          # i j = k
+    array([0., 0., 0., 1.])
+
     """
     p, q = as_quaternion(p, 'p'), as_quaternion(q, 'q')
     try:
@@ -262,8 +282,7 @@ def multiply(p, q):
             block = slice(lo, lo + _BLOCK)
             for i, c in enumerate(hamilton(components(p[block]), components(q[block]))):
                 out[block, i] = c
-    finite = np.isfinite(out).all(axis=-1)
-    if not finite.all():
+    if not np.isfinite(out).all():
         _check_input_finite(p, 'p')
         _check_input_finite(q, 'q')
         _check_finite(out, 'the product', p)

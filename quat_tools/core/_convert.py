@@ -40,6 +40,14 @@ def to_matrix(q, assume_unit=False):
     -------
     ndarray, shape (..., 3, 3), with ``A_P = R B_P`` (R is the attitude of {B} in {A})
 
+    Examples
+    --------
+    >>> from quat_tools import core
+    >>> core.to_matrix([0.0, 0.0, 0.0, 1.0])               # 180 degrees about z
+    array([[-1.,  0.,  0.],
+           [ 0., -1.,  0.],
+           [ 0.,  0.,  1.]])
+
     """
     c = components(as_quaternion(q) if assume_unit else normalize(q))
     out = np.empty(c[0].shape + (9,))
@@ -167,32 +175,37 @@ def _pivot_rows(k_flat, out):
 _COMPONENT_OFFSETS = np.arange(4)[:, None]
 
 
-# A matrix whose max |R^T R - I| is above this is first replaced by its polar factor:
-# Shepperd's method on a matrix off by e gives a rotation up to about 1.4 e away from the
-# nearest one, so below this it is within 1e-13 already.
-_POLAR_ABOVE = 1e-14
+# A matrix whose max |R^T R - I| = e is above this is refined to the nearest rotation:
+# Shepperd's method on it gives a rotation up to about 1.4 e away from the nearest one,
+# so below this it is within 1e-13 already.
+_REFINE_ABOVE = 1e-14
 
 
-def _polar_factor(m):
+def _refine(k, q, err):
     """
-    Return the orthogonal polar factor of matrices (n, 3, 3) with det > 0 (Newton).
+    Refine the pivot rows q (m, 4) of K (k: 16 rows (m,)) to the nearest rotation.
 
-    That is the nearest rotation in the Frobenius norm (orthogonal Procrustes):
-    ``X <- (X + X^-T) / 2``, with ``X^-T = cof(X) / det X`` (rows: cross products of the
-    rows), converges quadratically from any nonsingular X; from a matrix off by 1e-5 it
-    is at rounding after three steps. It stops when no entry moves by more than 1e-16.
+    The nearest rotation to M in the Frobenius norm (the polar factor, orthogonal
+    Procrustes) maximizes tr(R^T M) = q^T K q - 1 over unit q: its quaternion is the
+    dominant eigenvector of the symmetric K (Bar-Itzhack's method). Shepperd's pivot row
+    is one power step from a unit vector; each further step ``q <- K q / |K q|`` shrinks
+    the error by about e / 4 (the ratio of K's two largest eigenvalues), so one step is
+    enough below e = 1.5e-6 and two below 1e-4 for 1e-12 rad; beyond, steps go on until q
+    stops moving.
     """
-    x = m.copy()
-    for _ in range(60):
-        r0, r1, r2 = x[:, 0], x[:, 1], x[:, 2]
-        cof = np.stack([np.cross(r1, r2), np.cross(r2, r0), np.cross(r0, r1)], axis=1)
-        det = np.einsum('ij,ij->i', r0, cof[:, 0])
-        new = 0.5 * (x + cof / det[:, None, None])
-        moved = np.abs(new - x).max()
-        x = new
-        if moved <= 1e-16:
+    worst = float(err.max())
+    steps = 1 if worst <= 1.5e-6 else 2 if worst <= 1e-4 else 100
+    k = k.reshape(4, 4, -1)
+    c = np.ascontiguousarray(q.T)                        # (4, m)
+    for _ in range(steps):
+        new = np.einsum('abm,bm->am', k, c)
+        new *= 1.0 / np.sqrt(np.einsum('am,am->m', new, new))
+        moved = float(np.abs(new - c).max()) if steps == 100 else 1.0
+        c = new
+        if moved <= 1e-15:
             break
-    return x
+    c *= np.where(c[0] < 0.0, -1.0, 1.0)
+    return c.T
 
 
 def from_matrix(m, *, atol=1e-6, assume_valid=False):
@@ -205,8 +218,8 @@ def from_matrix(m, *, atol=1e-6, assume_valid=False):
     the largest diagonal entry is ``4 q_k q`` for the largest |q_k|, so normalizing that row
     gives q to a few ulp, without the cancellation of the sgn(r32 - r23) form near pi.
     A matrix accepted within atol but not orthonormal to rounding gives the nearest
-    rotation (its polar factor, to 1e-12 rad for atol up to 1e-5); with assume_valid the
-    matrix is taken as orthonormal.
+    rotation (its polar factor; to 1e-12 rad for atol up to 1e-4, found as the dominant
+    eigenvector of K); with assume_valid the matrix is taken as orthonormal.
 
     Parameters
     ----------
@@ -228,6 +241,13 @@ def from_matrix(m, *, atol=1e-6, assume_valid=False):
         Wrong shape; unless assume_valid: non-finite entries, ``max |R^T R - I| > atol``,
         ``det R <= 0``. The message carries the measured value.
 
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from quat_tools import core
+    >>> core.from_matrix(np.diag([-1.0, -1.0, 1.0]))       # trace -1: 180 degrees
+    array([0., 0., 0., 1.])
+
     """
     m = as_matrix(m)
     batch = m.shape[:-2]
@@ -244,16 +264,18 @@ def from_matrix(m, *, atol=1e-6, assume_valid=False):
             if not assume_valid:
                 _measure_rotation(k_flat[16:], finite[lo:hi], err[lo:hi], det[lo:hi])
             _pivot_rows(k_flat[:16], out[lo:hi])
+            if not assume_valid:
+                # not orthonormal to rounding (and no worse than atol: others raise
+                # below): the nearest rotation
+                e = err[lo:hi]
+                off = (e > _REFINE_ABOVE) & (e <= atol)
+                if off.all():
+                    out[lo:hi] = _refine(k_flat[:16], out[lo:hi], e)
+                elif off.any():
+                    at = np.flatnonzero(off)
+                    out[lo + at] = _refine(k_flat[:16, at], out[lo + at], e[at])
     if not assume_valid:
         _raise_if_invalid(finite, err, det, batch, atol)
-        off = np.flatnonzero(err > _POLAR_ABOVE)
-        if len(off):
-            # within atol but not orthonormal to rounding: the nearest rotation first
-            nearest = _polar_factor(flat[off].reshape(-1, 3, 3)).reshape(-1, 9)
-            k_flat = _K_WEIGHTS @ nearest.T
-            fixed = np.empty((len(off), 4))
-            _pivot_rows(k_flat, fixed)
-            out[off] = fixed
     zero_w = out[:, 0] == 0.0
     if zero_w.any():
         out[zero_w] = canonical(out[zero_w])
@@ -301,6 +323,15 @@ def from_axis_angle(axis, angle):
     Returns
     -------
     ndarray, shape (..., 4), scalar-first (w, x, y, z), unit norm
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from quat_tools import core
+    >>> core.from_axis_angle([0, 0, 2], np.pi / 2).round(12)
+    array([0.70710678, 0.        , 0.        , 0.70710678])
+    >>> core.from_axis_angle([0, 0, 1], np.pi / 2 + 2 * np.pi).round(12)   # a turn more: -q
+    array([-0.70710678, -0.        , -0.        , -0.70710678])
 
     """
     axis = as_vector(axis, 'axis')
@@ -367,6 +398,12 @@ def to_rpy(q):
     in [-pi/2, pi/2]. At gimbal lock (pitch within about 2e-13 of +-pi/2) roll is 0 and yaw
     takes the rest; ``from_rpy(to_rpy(q))`` is the rotation of q to 1e-12 everywhere.
 
+    Examples
+    --------
+    >>> from quat_tools import core
+    >>> core.to_rpy(core.from_rpy([0.1, 0.2, 0.3]))
+    array([0.1, 0.2, 0.3])
+
     """
     angles = rpy_angles(components(normalize(q)), np.arctan2, np.hypot, np.where)
     return np.stack(np.broadcast_arrays(*angles), axis=-1)
@@ -418,6 +455,14 @@ def rotate(q, v, assume_unit=False):
     Returns
     -------
     ndarray, shape (..., 3), the same vector in the base frame {A}
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from quat_tools import core
+    >>> q = core.from_axis_angle([0, 0, 1], np.pi / 2)     # body x points along base y
+    >>> core.rotate(q, [1.0, 0.0, 0.0]).round(12)
+    array([0., 1., 0.])
 
     """
     q = as_quaternion(q) if assume_unit else normalize(q)

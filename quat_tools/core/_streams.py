@@ -113,6 +113,13 @@ def make_continuous(qs, previous=None):
     -------
     ndarray, shape (N, 4), a new array (qs is not modified)
 
+    Examples
+    --------
+    >>> from quat_tools import core
+    >>> core.make_continuous([[1.0, 0.0, 0.0, 0.0], [-0.9, 0.1, 0.0, 0.0]])
+    array([[ 1. ,  0. ,  0. ,  0. ],
+           [ 0.9, -0.1, -0. , -0. ]])
+
     """
     qs = as_quaternion(qs, 'qs')
     if qs.ndim != 2:
@@ -251,6 +258,14 @@ def compose(increments, start=None, frame='body'):
     -------
     ndarray, shape (N, 4), unit norm, sign-continuous, row 0 continuous with start
 
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from quat_tools import core
+    >>> quarter = core.from_axis_angle([0, 0, 1], np.pi / 2)
+    >>> core.compose([quarter] * 4)[-1].round(12)          # a full turn: -1, not +1
+    array([-1.,  0.,  0.,  0.])
+
     """
     if frame not in ('body', 'base'):
         raise InvalidInputError(f"frame must be 'body' or 'base', got {frame!r}", 'bad_frame')
@@ -293,6 +308,12 @@ def unwrap(angles, previous=None):
     Returns
     -------
     ndarray, shape (N, ...), equal to angles modulo 2 pi
+
+    Examples
+    --------
+    >>> from quat_tools import core
+    >>> core.unwrap([3.0, -3.0, 3.0])                      # -3 is 3.28 one step on
+    array([3.        , 3.28318531, 3.        ])
 
     """
     a = np.array(as_real(angles, 'angles', InvalidInputError))
@@ -338,6 +359,13 @@ def continuous_rpy(rpy, previous=None):
     Returns
     -------
     ndarray, shape (N, 3)
+
+    Examples
+    --------
+    >>> from quat_tools import core
+    >>> core.continuous_rpy([[0.0, 0.0, 3.0], [0.0, 0.0, -3.0]])
+    array([[0.        , 0.        , 3.        ],
+           [0.        , 0.        , 3.28318531]])
 
     """
     rpy = as_vector(rpy, 'rpy')

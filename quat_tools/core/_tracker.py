@@ -216,6 +216,18 @@ class AttitudeTracker:
     matrix_atol : float
         The tolerance of ``set_matrix`` on ``max |R^T R - I|``.
 
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from quat_tools import core
+    >>> tracker = core.AttitudeTracker()
+    >>> for _ in range(8):                                 # two turns about z, 90 deg a step
+    ...     q = tracker.integrate_angular_velocity([0.0, 0.0, np.pi / 2], 1.0)
+    >>> tracker.attitude.round(12)                         # back at +1: continuous
+    array([ 1.,  0.,  0., -0.])
+    >>> tracker.rpy.round(12)                              # yaw has run on: 4 pi
+    array([ 0.        ,  0.        , 12.56637061])
+
     """
 
     def __init__(self, increment_frame='body', initial=None, *, norm_tolerance=None,
