@@ -25,7 +25,8 @@ import time
 ROOT = Path(__file__).resolve().parents[1]
 
 CORE = ['test/test_streams.py', 'test/test_tracker.py', 'test/test_ties.py',
-        'test/test_properties.py', 'test/test_convert.py', 'test/test_algebra.py']
+        'test/test_properties.py', 'test/test_convert.py', 'test/test_algebra.py',
+        'test/test_extremes.py', 'test/test_doctests.py']
 ENGINE = ['test/test_engine_rules.py', 'test/test_batch.py', 'test/test_parameters.py']
 BAGS = ['test/test_bag_writer.py', 'test/test_attitude_tool.py']
 
@@ -47,6 +48,21 @@ MUTATIONS = [
      'GIMBAL = 1e-12\n', CORE),
     ('canonical_sign_by_w_only', 'quat_tools/core/_algebra.py',
      'return np.where(lead < 0.0, -q, q)', 'return np.where(q[..., :1] < 0.0, -q, q)', CORE),
+    ('norms_without_scaling', 'quat_tools/core/_algebra.py',
+     'odd = ~((n2 > _PLAIN_SQUARES[0]) & (n2 < _PLAIN_SQUARES[1]))', 'odd = ~np.isfinite(n2)',
+     CORE),
+    ('tracker_norms_without_scaling', 'quat_tools/core/_tracker.py',
+     '    u = [v / s for v in c]', '    u, s = list(c), 1.0', CORE),
+    ('complex_truncated', 'quat_tools/core/_algebra.py', "if kind in 'iuf':",
+     "if kind in 'iufc':", CORE),
+    ('no_nearest_rotation', 'quat_tools/core/_convert.py', '_REFINE_ABOVE = 1e-14',
+     '_REFINE_ABOVE = 1.0', CORE),
+    ('one_refinement_step_always', 'quat_tools/core/_convert.py',
+     'steps = 1 if worst <= 1.5e-6 else 2', 'steps = 1 if worst <= 1.0 else 2', CORE),
+    ('streams_pass_bad_rows', 'quat_tools/core/_streams.py',
+     '    if a.size == 0:\n        return', '    if True:\n        return', CORE),
+    ('inverse_overflow_unchecked', 'quat_tools/core/_algebra.py',
+     "    _check_finite(out, 'the inverse', q)\n", '\n', CORE),
     ('norm_tolerance_strict_per_sample', 'quat_tools/core/_tracker.py',
      'abs(n - 1.0) > tol:', 'abs(n - 1.0) >= tol:', ENGINE + CORE),
     ('norm_tolerance_strict_in_rows', 'quat_tools/core/_tracker.py',
