@@ -8,17 +8,29 @@ traceback.
 
 import argparse
 from pathlib import Path
+import signal
 import sys
 
-from .bag.reading import BagError, DEFAULT_INPUT_TOPICS, MissingDependency, need, STORAGES
-from .inputs import INPUTS
-from .parameters import OFFLINE, offline_settings, ParameterError, parse_assignment
+# Only the standard library here: the signal handlers are set before anything heavy
+# (numpy, rosbags) is imported, so an early Ctrl-C also ends in the one-line message.
 
 EXIT_ERROR = 2
-EXIT_INTERRUPTED = 130
+EXIT_INTERRUPTED = 130          # 128 + SIGINT
+EXIT_TERMINATED = 143           # 128 + SIGTERM
+
+
+class Terminated(BaseException):
+    """SIGTERM arrived: unwinds like KeyboardInterrupt, so that every cleanup runs."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
 
 
 def _add_input_options(parser):
+    from .bag.reading import DEFAULT_INPUT_TOPICS
+    from .inputs import INPUTS
+    from .parameters import OFFLINE
     group = parser.add_argument_group("input topics (the node's inputs, as named in the bag)")
     for name, topic in DEFAULT_INPUT_TOPICS.items():
         group.add_argument(f"--{name.replace('_', '-')}-topic", dest=f'topic_{name}',
@@ -49,6 +61,7 @@ def _rate(text):
 
 def build_parser():
     """Return the argument parser of attitude_tool."""
+    from .bag.reading import STORAGES
     parser = argparse.ArgumentParser(
         prog='attitude_tool', description='attitude_node on rosbag2 recordings.')
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
@@ -92,6 +105,7 @@ def build_parser():
 def _progress_factory(args):
     if args.quiet or not (getattr(args, 'progress', False) or sys.stderr.isatty()):
         return None
+    from .bag.reading import need
     tqdm = need('tqdm').tqdm
 
     def make(total):
@@ -100,15 +114,38 @@ def _progress_factory(args):
 
 
 def _topics(args):
+    from .bag.reading import DEFAULT_INPUT_TOPICS
     return {name: getattr(args, f'topic_{name}') for name in DEFAULT_INPUT_TOPICS}
 
 
 def _settings(args):
+    from .parameters import offline_settings, parse_assignment
     return offline_settings(dict(parse_assignment(text) for text in args.params))
 
 
 def main(argv=None):
-    """Run attitude_tool; return the exit code."""
+    """
+    Run attitude_tool; return the exit code.
+
+    SIGINT and SIGTERM end a run cleanly: the temporary output is removed, one line says
+    so, and the exit code is 130 or 143.
+    """
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        return _run(argv)
+    except (KeyboardInterrupt, Terminated) as exc:
+        name = 'SIGTERM' if isinstance(exc, Terminated) else 'SIGINT'
+        command = (argv if argv is not None else sys.argv[1:])[:1]
+        done = ('the messages published so far stay published' if command == ['replay']
+                else 'no output left behind')
+        print(f'attitude_tool: interrupted ({name}); {done}', file=sys.stderr)
+        return EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED
+
+
+def _run(argv):
+    """Parse the command line and run one subcommand; expected failures: exit code 2."""
+    from .bag.reading import BagError, MissingDependency
+    from .parameters import ParameterError
     args = build_parser().parse_args(argv)
     say = (lambda *a: None) if args.quiet else print
     try:
@@ -141,9 +178,6 @@ def main(argv=None):
     except (BagError, MissingDependency) as exc:
         print(f'attitude_tool: error: {exc}', file=sys.stderr)
         return EXIT_ERROR
-    except KeyboardInterrupt:
-        print('attitude_tool: interrupted; no output written', file=sys.stderr)
-        return EXIT_INTERRUPTED
     return 0
 
 

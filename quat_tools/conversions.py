@@ -62,6 +62,27 @@ _ENCAPSULATION_LE = b'\x00\x01\x00\x00'
 class CdrError(ValueError):
     """Bytes that are not a well-formed serialized message of the expected type."""
 
+    reason = 'undecodable'
+
+
+class CdrSizeError(CdrError):
+    """
+    A message whose length fields declare more than its input can hold.
+
+    Raised from the length fields alone, before any value is decoded, so that refusing a
+    message costs the same whatever its payload. ``reason`` is the count key
+    (``wrong_size``, ``wrong_layout``, ``oversized``).
+    """
+
+    def __init__(self, reason, detail):
+        super().__init__(detail)
+        self.reason = reason
+
+
+# The longest frame_id taken (bytes of UTF-8): ROS frame names are short; a longer one is
+# refused as oversized from its length field, before it is read.
+MAX_FRAME_ID = 1024
+
 
 def _align(pos, size):
     return (pos + size - 1) // size * size
@@ -80,6 +101,9 @@ def _string(raw, e, pos):
     except struct.error:
         raise CdrError('truncated message') from None
     start = 4 + pos + 4
+    if n > MAX_FRAME_ID + 1:
+        raise CdrSizeError('oversized', f'a string of {n - 1} bytes, more than the '
+                           f'{MAX_FRAME_ID} a frame_id may have')
     if n < 1 or start + n > len(raw) or raw[start + n - 1] != 0:
         raise CdrError('truncated or malformed string')
     try:
@@ -137,11 +161,19 @@ def decode_imu(raw):
     return stamp, frame, (w, x, y, z), values[4], values[13:16]
 
 
-def _multiarray_layout(raw):
-    """Return (endian, dims, data_offset, count, where the data start) of a multiarray."""
+def _multiarray_layout(raw, max_dims=None, size=None):
+    """
+    Return (endian, dims, data_offset, count, where the data start) of a multiarray.
+
+    With max_dims, a layout of more dims is refused from its count, and with size, data of
+    another count (CdrSizeError), whether the message holds what it declares or not.
+    """
     e = _endian(raw)
     try:
         (count,) = struct.unpack_from(e + 'I', raw, 4)
+        if max_dims is not None and count > max_dims:
+            raise CdrSizeError('wrong_layout', f'layout has {count} dims; a 3x3 matrix has '
+                               f'none or {max_dims}')
         pos = 4
         dims = []
         for _ in range(count):
@@ -155,14 +187,22 @@ def _multiarray_layout(raw):
         pos += 8
     except struct.error:
         raise CdrError('truncated message') from None
+    if size is not None and n != size:
+        raise CdrSizeError('wrong_size', f'expected {size} values, got {n}')
     if 4 + _align(pos, 8) + 8 * n > len(raw):
         raise CdrError('truncated message')
     return e, dims, offset, n, pos
 
 
-def decode_float64_multiarray(raw):
-    """Return (dims as (size, stride) pairs, data_offset, data) of a Float64MultiArray."""
-    e, dims, offset, n, pos = _multiarray_layout(raw)
+def decode_float64_multiarray(raw, max_dims=None, size=None):
+    """
+    Return (dims as (size, stride) pairs, data_offset, data) of a Float64MultiArray.
+
+    With max_dims or size, a message of more dims or of another number of values is
+    refused from its length fields (CdrSizeError ``wrong_layout`` / ``wrong_size``),
+    before a value is decoded.
+    """
+    e, dims, offset, n, pos = _multiarray_layout(raw, max_dims, size)
     data, _ = _doubles(raw, e, pos, n)
     return dims, offset, data
 
@@ -341,19 +381,20 @@ def decode_imu_rows(raws):
     return fits, stamps, values[:, [3, 0, 1, 2]], values[:, 4], values[:, 13:16]
 
 
-def decode_float64_multiarray_rows(raws):
+def decode_float64_multiarray_rows(raws, size=None):
     """
     Decode many serialized Float64MultiArray of one layout at once.
 
     Returns (fits (N,) bool, dims, data_offset, data (N, n)): the records that fit have
     the layout of the first well-formed one (the same bytes up to the data, so the same
-    dims, data_offset and count n), and data holds their values (zeros elsewhere).
+    dims, data_offset and count n), and data holds their values (zeros elsewhere). With
+    size, a first layout of another count fits nothing, and nothing is decoded.
     """
     n = len(raws)
     fits = np.zeros(n, dtype=bool)
     first = _first_layout(raws, _multiarray_layout)
-    if first is None:
-        return fits, [], 0, np.zeros((n, 0))
+    if first is None or (size is not None and first[1][3] != size):
+        return fits, [], 0, np.zeros((n, size or 0))
     ref, (e, dims, offset, count, pos) = first
     at = 4 + _align(pos, 8)
     values = np.zeros((n, count))

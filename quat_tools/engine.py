@@ -178,8 +178,8 @@ class AttitudeEngine:
             effect = source.effect(self.settings)
             jumped = self._check_order(name, stamp)
             out = self._apply(name, effect, stamp, value, t, jumped)
-        except conv.CdrError as exc:
-            rejection = Rejected(name, 'undecodable', str(exc))
+        except conv.CdrError as exc:           # undecodable, or too large for the input
+            rejection = Rejected(name, exc.reason, str(exc))
         except Rejected as exc:
             rejection = exc
         except core.QuatToolsError as exc:

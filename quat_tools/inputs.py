@@ -150,11 +150,10 @@ class RotationMatrix(Input):
         return 'attitude'
 
     def decode(self, raw, settings, tracker, now):
-        dims, offset, data = conv.decode_float64_multiarray(raw)
+        # more dims than a 3x3 layout or another count than 9 are refused from the length
+        # fields (conv.CdrSizeError), before a value is read
+        dims, offset, data = conv.decode_float64_multiarray(raw, max_dims=2, size=9)
         sizes = [int(size) for size, _ in dims]
-        if len(data) != 9:
-            raise Rejected(self.name, 'wrong_size',
-                           f'expected 9 values of a 3x3 matrix, got {len(data)}')
         if not matrix_layout_fits(len(data), sizes, offset):
             raise Rejected(self.name, 'wrong_layout',
                            f'layout must be empty or 3x3 with data_offset 0, got dims '
@@ -168,7 +167,7 @@ class RotationMatrix(Input):
         return t, tuple(q.tolist()), t
 
     def decode_rows(self, raws, times_ns, settings, tracker):
-        fits, dims, offset, data = conv.decode_float64_multiarray_rows(raws)
+        fits, dims, offset, data = conv.decode_float64_multiarray_rows(raws, size=9)
         sizes = [int(size) for size, _ in dims]
         if not matrix_layout_fits(data.shape[1], sizes, offset):
             fits[:] = False                  # the per-message check rejects these

@@ -242,3 +242,43 @@ def test_a_vector_in_body_frame_or_without_frame_is_rotated():
         _, _, _, batch = case('vector', vector([0.0, 1e301, 0.0], stamp(CASE), frame))
         np.testing.assert_array_equal(batch.vector[CASE], [0.0, 1e301, 0.0])
     case('vector', vector([0.0, 1.0, 0.0], stamp(CASE), 'cam'), Settings(body_frame='cam'))
+
+
+# -- a message is refused from its length fields, whatever it holds ----------------------
+
+def declared(count, values=(), dims=0):
+    """A Float64MultiArray that declares `count` values (and `dims` dims) but holds `values`."""
+    import struct
+    body = struct.pack('<I', dims) + b''.join(
+        struct.pack('<I', 2) + b'r\x00' + b'\x00\x00' + struct.pack('<II', 3, 3)
+        for _ in range(min(dims, 4)))
+    body += struct.pack('<II', 0, count)
+    body += b'\x00' * (-(len(body)) % 8)
+    return b'\x00\x01\x00\x00' + body + struct.pack(f'<{len(values)}d', *values)
+
+
+def test_a_matrix_declaring_another_count_is_wrong_size_without_its_values():
+    # declares a million values and holds nine: refused from the count, not 'undecodable'
+    case('rotation_matrix', declared(10**6, [1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0]),
+         expected='wrong_size')
+    case('rotation_matrix', declared(10**6), expected='wrong_size')
+
+
+def test_a_matrix_declaring_too_many_dims_is_wrong_layout_without_reading_them():
+    case('rotation_matrix', declared(9, dims=10**6), expected='wrong_layout')
+
+
+@pytest.mark.parametrize('name', ['orientation', 'increment', 'vector'])
+def test_a_frame_id_of_megabytes_is_oversized(name):
+    huge = 'x' * 2**20
+    raw = (vector([1.0, 0.0, 0.0], stamp(CASE), huge) if name == 'vector'
+           else quaternion(UNIT, stamp(CASE), huge))
+    case(name, raw, expected='oversized')
+    # declared but not there: refused from the length field all the same
+    case(name, raw[:64], expected='oversized')
+    # the longest frame_id taken
+    longest = 'f' * conv.MAX_FRAME_ID
+    settings = Settings(body_frame=longest)
+    ok = (vector([1.0, 0.0, 0.0], stamp(CASE), longest) if name == 'vector'
+          else quaternion(UNIT, stamp(CASE), longest))
+    case(name, ok, settings, expected=None)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import os
 from pathlib import Path
 import shutil
+import sqlite3
 
 import numpy as np
 
@@ -110,6 +111,7 @@ def process(in_path, out_path, settings, *, topics=None, storage=None, force=Fal
     rosbag2 = reading.need('rosbags.rosbag2')
     topics = {**DEFAULT_INPUT_TOPICS, **(topics or {})}
     out_path = Path(out_path)
+    _check_paths(Path(in_path), out_path)
     if out_path.exists() and not force:
         raise BagError(f'{out_path}: exists; not overwritten without --force')
     reader = reading.open_reader(in_path)
@@ -143,17 +145,31 @@ def process(in_path, out_path, settings, *, topics=None, storage=None, force=Fal
             summary = run(reader, topics, AttitudeEngine(settings), on_batch, bar)
             sink.flush()
             summary.written = written
-    except BaseException:
+        if out_path.exists():
+            shutil.rmtree(out_path) if out_path.is_dir() else out_path.unlink()
+        _finish(partial, out_path)
+    except BaseException as exc:
         shutil.rmtree(partial, ignore_errors=True)
+        if isinstance(exc, (OSError, sqlite3.Error)) or type(exc).__name__ == 'WriterError':
+            raise BagError(f'{out_path}: cannot write the output bag '
+                           f'({reading.reason(exc)})') from None
         raise
     finally:
         reader.close()
         if bar is not None:
             bar.close()
-    if out_path.exists():
-        shutil.rmtree(out_path) if out_path.is_dir() else out_path.unlink()
-    _finish(partial, out_path)
     return summary
+
+
+def _check_paths(in_path, out_path):
+    """Refuse an output that is the input, lies inside it, or holds it."""
+    source, target = in_path.resolve(), out_path.resolve()
+    if target == source:
+        raise BagError(f'{out_path}: the output is the input bag')
+    if source in target.parents:
+        raise BagError(f'{out_path}: the output would be inside the input bag {in_path}')
+    if target in source.parents:
+        raise BagError(f'{out_path}: the output would hold the input bag {in_path}')
 
 
 def _finish(partial, out_path):

@@ -10,7 +10,11 @@ from ..inputs import INPUTS
 
 DEFAULT_INPUT_TOPICS = {name: f'/{name}' for name in INPUTS}
 STORAGES = ('sqlite3', 'mcap')
-READ_BLOCK = 32768     # messages taken from the reader at a time
+# Messages are taken from the reader in blocks of at most READ_BLOCK messages and at most
+# READ_BYTES of serialized data (a block always holds at least one message), so the
+# memory of a run does not grow with the size of the messages (see README).
+READ_BLOCK = 32768
+READ_BYTES = 16 * 2**20
 
 
 class BagError(Exception):
@@ -59,11 +63,12 @@ def open_reader(path):
         reader = reader_class(path)
         reader.open()
     except Exception as exc:                      # rosbags raises many kinds for bad files
-        raise BagError(f'{path}: not a readable rosbag2 bag ({_reason(exc)})') from None
+        raise BagError(f'{path}: not a readable rosbag2 bag ({reason(exc)})') from None
     return reader
 
 
-def _reason(exc):
+def reason(exc):
+    """Return an exception as one short line: its type and the first line of its text."""
     text = str(exc).strip().splitlines()[0] if str(exc).strip() else ''
     return f'{type(exc).__name__}: {text}' if text else type(exc).__name__
 
@@ -99,13 +104,24 @@ def message_total(reader, topics):
     return sum(c.msgcount for c in reader.connections if c.topic in wanted)
 
 
+def _bounded(stream):
+    """Return the next messages of a stream, at most READ_BLOCK or READ_BYTES of them."""
+    block, size = [], 0
+    for record in islice(stream, READ_BLOCK):
+        block.append(record)
+        size += len(record[2])
+        if size >= READ_BYTES:
+            break
+    return block
+
+
 def read_block(reader, stream):
     """Return the next messages of a reader's stream; BagError if the bag is damaged."""
     try:
-        return list(islice(stream, READ_BLOCK))
+        return _bounded(stream)
     except CORRUPT as exc:
-        raise BagError(f'{reader.path}: corrupt or truncated bag ({_reason(exc)})') from None
+        raise BagError(f'{reader.path}: corrupt or truncated bag ({reason(exc)})') from None
     except Exception as exc:
         if type(exc).__module__.startswith('rosbags'):
-            raise BagError(f'{reader.path}: corrupt or truncated bag ({_reason(exc)})') from None
+            raise BagError(f'{reader.path}: corrupt or truncated bag ({reason(exc)})') from None
         raise

@@ -60,7 +60,9 @@ def replay(in_path, *, rate=1.0, clock=False, topics=None, wait_subscribers=0.0,
         classes = {c.topic: message_class(c.msgtype) for c in conns}
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_ALL, depth=1000)
-        rclpy.init()
+        # Python's own handlers stay: SIGINT and SIGTERM unwind this loop (attitude_tool)
+        from rclpy.signals import SignalHandlerOptions
+        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node('attitude_tool_replay')
         try:
             pubs = {topic: node.create_publisher(cls, topic, qos)
