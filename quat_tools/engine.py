@@ -190,7 +190,12 @@ class AttitudeEngine:
                 self._last_stamp[name] = stamp
             return out
         self._count(stats, rejection)
-        raise rejection from None
+        try:
+            raise rejection from None
+        finally:
+            # no cycle rejection -> traceback -> this frame -> rejection: the frame holds
+            # the message, which would then live until the cyclic garbage collector ran
+            del rejection
 
     def feed_many(self, names, raws, times_ns):
         """
