@@ -9,8 +9,8 @@ Prints ``received N`` on stdout after every message; stops on SIGINT or SIGTERM.
 import argparse
 import sys
 
-import rclpy
 from quat_tools.attitude_node import spin
+import rclpy
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
 

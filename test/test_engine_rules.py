@@ -247,7 +247,7 @@ def test_a_vector_in_body_frame_or_without_frame_is_rotated():
 # -- a message is refused from its length fields, whatever it holds ----------------------
 
 def declared(count, values=(), dims=0):
-    """A Float64MultiArray that declares `count` values (and `dims` dims) but holds `values`."""
+    """Return a Float64MultiArray declaring `count` values and `dims` dims, holding `values`."""
     import struct
     body = struct.pack('<I', dims) + b''.join(
         struct.pack('<I', 2) + b'r\x00' + b'\x00\x00' + struct.pack('<II', 3, 3)

@@ -109,8 +109,8 @@ MUTATIONS = [
      'conv.decode_float64_multiarray(raw, max_dims=2, size=9)',
      'conv.decode_float64_multiarray(raw)', ENGINE),
     ('blocks_by_count_only', 'quat_tools/bag/reading.py', '        if size >= READ_BYTES:',
-     '        if size < 0:', ['test/test_failures.py::test_large_messages_are_processed_in_'
-                             'bounded_memory']),
+     '        if size < 0:',
+     ['test/test_failures.py::test_large_messages_are_processed_in_bounded_memory']),
     ('sigterm_kills_without_cleanup', 'quat_tools/attitude_tool.py',
      '    signal.signal(signal.SIGTERM, _on_sigterm)\n', '\n',
      ['test/test_failures.py::test_a_signal_during_process_removes_the_temporary_output']),
