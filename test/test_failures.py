@@ -191,3 +191,32 @@ def test_large_messages_are_processed_in_bounded_memory(tmp_path):
     assert 'rotation_matrix: wrong_size 240' in output
     # measured here: about 5 READ_BYTES above the base (blocks in flight, the allocator)
     assert peak - base < min(8 * READ_BYTES, size / 2), (peak, base, size)
+
+
+@pytest.mark.parametrize('blocked, args, extra', [
+    ('rosbags', ['process', '{bag}', '{out}'], 'bags'),
+    ('tqdm', ['process', '{bag}', '{out}', '--progress'], 'bags'),
+    ('matplotlib', ['plot', '{bag}', '-o', '{out}.png'], 'bags'),
+    ('rclpy', ['replay', '{bag}'], 'ros'),
+])
+def test_a_missing_optional_package_is_one_line_naming_its_extra(tmp_path, blocked, args,
+                                                                 extra):
+    records, _ = tumble_records(n=20, bad=False, jump=False)
+    bag = write_bag(tmp_path / 'in', records)
+    site = tmp_path / 'site'
+    site.mkdir()
+    # a machine without that package: importing it fails, as it would there
+    (site / 'sitecustomize.py').write_text(
+        'import importlib.abc, sys\n'
+        'class Block(importlib.abc.MetaPathFinder):\n'
+        '    def find_spec(self, name, path=None, target=None):\n'
+        f'        if name.split(".")[0] == {blocked!r}:\n'
+        '            raise ModuleNotFoundError(f"No module named {name!r}", name=name)\n'
+        'sys.meta_path.insert(0, Block())\n')
+    env = dict(ros_env(), PYTHONPATH=str(site))
+    argv = [a.format(bag=bag, out=tmp_path / 'out') for a in args]
+    run = subprocess.run([TOOL, *argv], capture_output=True, text=True, timeout=120, env=env)
+    line = one_error_line(run)
+    assert f'{blocked} is not installed' in line
+    assert f"pip install 'quat_tools[{extra}]'" in line
+    assert not (tmp_path / 'out').exists() and not (tmp_path / 'out.png').exists()

@@ -1,6 +1,9 @@
 """attitude_tool replay, and the proof that live and offline give the same stream."""
 
+import signal
 import subprocess
+import threading
+import time
 
 from bag_factory import quaternion, read_bag, SEC, tumble_records, write_bag
 from geometry_msgs.msg import QuaternionStamped
@@ -117,3 +120,39 @@ def test_live_and_offline_give_the_same_stream(tmp_path, start_node, make_client
     # the bag had bad messages and a time jump: both runs rejected and reset alike
     assert 'rejected 18 messages' in run.stdout and 'time jumps (resets): 1' in run.stdout
     assert 'jumped back in time' in node.log
+
+
+@pytest.mark.parametrize('sig, code, name', [(signal.SIGINT, 130, 'SIGINT'),
+                                             (signal.SIGTERM, 143, 'SIGTERM')])
+def test_a_signal_ends_replay_with_one_line(tmp_path, sig, code, name):
+    records = [('/increment', SEC + k * 10**8, quaternion([1, 0, 0, 0], SEC + k * 10**8))
+               for k in range(100)]                            # 10 s of bag time
+    bag = write_bag(tmp_path / 'bag', records)
+    proc = subprocess.Popen([TOOL, 'replay', str(bag), '--rate', '0.5', '--progress'],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=ros_env())
+    chunks = []
+
+    def read_stderr():
+        while True:
+            data = proc.stderr.read1(4096)
+            if not data:
+                return
+            chunks.append(data)
+    reader = threading.Thread(target=read_stderr, daemon=True)
+    reader.start()
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and b'1/100' not in b''.join(chunks):
+            time.sleep(0.02)                   # until it has published (its progress bar)
+        assert b'1/100' in b''.join(chunks), b''.join(chunks)
+        proc.send_signal(sig)
+        assert proc.wait(30) == code
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+    reader.join(10)
+    err = b''.join(chunks).decode()
+    assert 'Traceback' not in err
+    assert err.strip().splitlines()[-1] == (
+        f'attitude_tool: interrupted ({name}); the messages published so far stay published')

@@ -79,23 +79,25 @@ def replay(in_path, *, rate=1.0, clock=False, topics=None, wait_subscribers=0.0,
             start_wall = time.monotonic()
             start_bag = None
             tick = Clock()
-            for conn, bag_ns, raw in reader.messages(connections=conns):
-                if start_bag is None:
-                    start_bag = bag_ns
-                if rate:
-                    due = start_wall + (bag_ns - start_bag) * 1e-9 / rate
-                    pause = due - time.monotonic()
-                    if pause > 0:
-                        time.sleep(pause)
-                if clock_pub is not None:
-                    tick.clock.sec, tick.clock.nanosec = divmod(bag_ns, 10**9)
-                    clock_pub.publish(tick)
-                pubs[conn.topic].publish(bytes(raw))
-                count += 1
+            try:
+                for conn, bag_ns, raw in reader.messages(connections=conns):
+                    if start_bag is None:
+                        start_bag = bag_ns
+                    if rate:
+                        due = start_wall + (bag_ns - start_bag) * 1e-9 / rate
+                        pause = due - time.monotonic()
+                        if pause > 0:
+                            time.sleep(pause)
+                    if clock_pub is not None:
+                        tick.clock.sec, tick.clock.nanosec = divmod(bag_ns, 10**9)
+                        clock_pub.publish(tick)
+                    pubs[conn.topic].publish(bytes(raw))
+                    count += 1
+                    if bar is not None:
+                        bar.update(1)
+            finally:
                 if bar is not None:
-                    bar.update(1)
-            if bar is not None:
-                bar.close()
+                    bar.close()               # its last line ends before anything else
             for topic, pub in [*pubs.items(), ('/clock', clock_pub)]:
                 if pub is not None and pub.get_subscription_count() and not pub.wait_for_all_acked(
                         Duration(seconds=30)):
