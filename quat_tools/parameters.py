@@ -46,7 +46,9 @@ class Range:
         return above and below
 
     def __str__(self):
-        return (f"{'(' if self.low_open else '['}{self.low:g}, {self.high:g}"
+        def number(x):
+            return f'{x:g}'.replace('e+0', 'e').replace('e+', 'e')
+        return (f"{'(' if self.low_open else '['}{number(self.low)}, {number(self.high)}"
                 f"{')' if self.high_open else ']'}")
 
 

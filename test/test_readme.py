@@ -1,0 +1,55 @@
+"""README's tables agree with the tables in the code: inputs, outputs, parameters."""
+
+import re
+
+from helpers import ROOT
+from quat_tools.inputs import INPUTS
+from quat_tools.outputs import OUTPUTS
+from quat_tools.parameters import PARAMETERS
+
+README = (ROOT / 'README.md').read_text()
+
+
+def table_rows(heading):
+    """Return {first-column names: row text} of the Markdown table after a heading line."""
+    start = README.index(heading)
+    rows = {}
+    for line in README[start:].splitlines()[1:]:
+        if rows and not line.startswith('|'):
+            break
+        if line.startswith('| `'):
+            first = line.split('|')[1]
+            for name in re.findall(r'`([^`]+)`', first):
+                rows[name] = line
+    return rows
+
+
+def short(msgtype):
+    package, _, name = msgtype.split('/')
+    return f'{package}/{name}'
+
+
+def test_every_input_and_output_is_in_the_topic_tables_with_its_type():
+    inputs = table_rows('| input | type | meaning |')
+    assert set(inputs) == set(INPUTS)
+    for name, source in INPUTS.items():
+        assert short(source.msgtype) in inputs[name], name
+    outputs = table_rows('| output | type | content |')
+    assert set(outputs) >= {o.name for o in OUTPUTS}
+    for o in OUTPUTS:
+        assert short(o.msgtype) in outputs[o.name], o.name
+        if o.switch:
+            assert f'`{o.switch}`' in outputs[o.name], o.name
+
+
+def test_every_parameter_is_in_the_parameter_table_with_its_default_and_range():
+    rows = table_rows('| name | default | |')
+    assert set(rows) - {'use_sim_time'} == {p.name for p in PARAMETERS}
+    for p in PARAMETERS:
+        row = rows[p.name]
+        if p.bounds is not None:
+            assert f'in {p.bounds}' in row, p.name
+        for choice in p.choices[1:]:
+            assert f'`{choice}`' in row, p.name
+        if p.read_only:
+            assert 'read-only' in row, p.name
