@@ -220,3 +220,16 @@ def test_a_missing_optional_package_is_one_line_naming_its_extra(tmp_path, block
     assert f'{blocked} is not installed' in line
     assert f"pip install 'quat_tools[{extra}]'" in line
     assert not (tmp_path / 'out').exists() and not (tmp_path / 'out.png').exists()
+
+
+def test_a_figure_that_cannot_be_written_is_one_line(mount, tmp_path):
+    records, _ = tumble_records(n=30, bad=False, jump=False)
+    bag = write_bag(tmp_path / 'in', records)
+    frozen = mount('frozen_png', size_mb=1, read_only=True)
+    line = one_error_line(tool('plot', bag, '-o', frozen / 'attitude.png'))
+    assert 'cannot write the figure' in line and 'Read-only file system' in line
+    full = mount('full_png', size_mb=1)
+    (full / 'filler').write_bytes(b'\0' * (2**20 - 4096))
+    line = one_error_line(tool('plot', bag, '-o', full / 'attitude.png'))
+    assert 'cannot write the figure' in line
+    assert sorted(p.name for p in full.iterdir()) == ['filler']

@@ -1,9 +1,12 @@
 """A figure of a bag: recorded quaternions (sign flips and all) against the continuous stream."""
 
+import os
+from pathlib import Path
+
 import numpy as np
 
 from .processing import attitude_stream
-from .reading import need
+from .reading import BagError, need, reason
 
 COMPONENTS = ('w', 'x', 'y', 'z')
 COLOURS = ('tab:blue', 'tab:orange', 'tab:green', 'tab:red')
@@ -53,6 +56,15 @@ def plot(in_path, out_png, settings, *, topics=None, title=None):
     ax_rpy.grid(alpha=0.3)
     if ax_rpy.lines:
         ax_rpy.legend(loc='upper left', fontsize='small')
-    fig.savefig(out_png, dpi=100)
-    plt.close(fig)
+    out = Path(out_png)
+    partial = out.with_name(f'.{out.name}.partial-{os.getpid()}.png')
+    try:
+        fig.savefig(partial, dpi=100)
+        partial.replace(out)
+    except OSError as exc:
+        raise BagError(f'{out}: cannot write the figure ({reason(exc)})') from None
+    finally:
+        plt.close(fig)
+        if partial.exists():
+            partial.unlink()
     return data
