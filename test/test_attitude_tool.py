@@ -255,3 +255,21 @@ def test_module_entry_point_matches_console_script(tmp_path, tumble_bag):
     run = subprocess.run([sys.executable, '-m', 'quat_tools.attitude_tool', 'process', str(bag),
                           str(tmp_path / 'o')], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
+
+
+def test_a_bag_without_any_input_topic_is_one_line_naming_what_it_has(tmp_path):
+    bag = write_bag(tmp_path / 'in', [('/cam/gravity', SEC, vector([0, 0, 1], SEC)),
+                                      ('/status', SEC, vector([0, 0, 0], SEC))],
+                    types={'/cam/gravity': 'geometry_msgs/msg/Vector3Stamped',
+                           '/status': 'geometry_msgs/msg/Vector3Stamped'})
+    for args in (('process', bag, tmp_path / 'out'), ('plot', bag, '-o', tmp_path / 'x.png')):
+        run = tool(*args)
+        assert run.returncode == 2 and 'Traceback' not in run.stderr
+        (line,) = run.stderr.strip().splitlines()
+        assert 'no message on any input topic' in line
+        assert '/cam/gravity (geometry_msgs/msg/Vector3Stamped, 1)' in line
+        assert '--vector-topic /cam/gravity' in line
+    assert not (tmp_path / 'out').exists() and not (tmp_path / 'x.png').exists()
+    assert [p.name for p in tmp_path.iterdir()] == ['in']
+    run = tool('process', bag, tmp_path / 'out', '--vector-topic', '/cam/gravity')
+    assert run.returncode == 0 and 'wrote 1 messages: /vector_rotated 1' in run.stdout

@@ -59,6 +59,9 @@ def run(reader, topics, engine, on_batch, progress=None):
     block, with its messages' bag times (ndarray int64). Returns a Summary.
     """
     chosen = reading.input_connections(reader, topics)
+    if not chosen:
+        # (rosbags reads every connection for an empty list: never pass one)
+        raise BagError(reading.no_input_message(reader, topics))
     summary = Summary()
     by_topic = {topic: name for name, topic in topics.items()}
     names = {conn.id: by_topic[conn.topic] for conn in chosen}

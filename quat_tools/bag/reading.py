@@ -98,6 +98,23 @@ def input_connections(reader, topics):
     return chosen
 
 
+def no_input_message(reader, topics):
+    """Return the error for a bag with no message on any mapped input topic."""
+    conns = sorted(reader.connections, key=lambda c: c.topic)
+    present = ', '.join(f'{c.topic} ({c.msgtype}, {c.msgcount})' for c in conns)
+    hint = ('; none of them has a type the tool reads ('
+            + ', '.join(sorted({i.msgtype for i in INPUTS.values()})) + ')')
+    for conn in conns:
+        usable = [name for name, i in INPUTS.items() if i.msgtype == conn.msgtype]
+        if usable:
+            option = usable[0].replace('_', '-')
+            hint = f'; map a topic to an input, e.g. --{option}-topic {conn.topic}'
+            break
+    wanted = ', '.join(sorted(set(topics.values())))
+    return (f'{reader.path}: no message on any input topic ({wanted}); the bag has: '
+            f'{present or "no topics"}{hint}')
+
+
 def message_total(reader, topics):
     """Return how many messages the mapped input topics hold (for a progress bar)."""
     wanted = set(topics.values())
