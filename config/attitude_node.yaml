@@ -13,6 +13,12 @@
     imu_mode: angular_velocity     # or orientation (Imu.orientation as absolute attitude)
     imu_max_dt: 1.0                # s; a longer gyro gap is rejected and restarts dt
     time_jump_threshold: 1.0       # s; a larger jump back in a topic's stamps resets
+    input_convention: enu_flu      # or ned_frd (PX4, most AHRS)
+    mounting_rotation: [1.0, 0.0, 0.0, 0.0] # [w, x, y, z] of the sensor in the body
+    gyro_bias: [0.0, 0.0, 0.0]     # rad/s, subtracted from every gyro rate
+    bias_capture_duration: 2.0     # s of samples ~/capture_gyro_bias averages
+    bias_capture_max_std: 0.02     # rad/s; a capture that moved more fails
+    tare_mode: yaw                 # or full
     publish_rpy: true
     publish_matrix: true
     qos_reliability: reliable      # or best_effort (read-only)

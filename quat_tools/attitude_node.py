@@ -23,6 +23,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
+from rclpy.parameter import Parameter as RosParameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSPolicyKind, QoSProfile,
                        ReliabilityPolicy)
 from std_srvs.srv import Trigger
@@ -36,6 +37,10 @@ from .parameters import ParameterError, PARAMETERS, Settings
 # (quat_tools.inputs, quat_tools.outputs), so that namespaces and remapping work.
 TOPIC_DIAGNOSTICS = '/diagnostics'     # absolute by convention (diagnostic_aggregator)
 SERVICE_RESET = '~/reset'
+SERVICE_TARE = '~/tare'
+SERVICE_CAPTURE = '~/capture_gyro_bias'
+# a capture with no result this long (wall time) after its duration has failed
+CAPTURE_GRACE_S = 5.0
 
 WARN_PERIOD_S = 1.0
 DIAGNOSTICS_PERIOD_S = 1.0
@@ -110,6 +115,11 @@ class AttitudeNode(Node):
                 raw=True, event_callbacks=self._subscription_events(name))
             for name, source in INPUTS.items()}
         self._reset_service = self.create_service(Trigger, SERVICE_RESET, self._on_reset)
+        self._tare_service = self.create_service(Trigger, SERVICE_TARE, self._on_tare)
+        self._capture_service = self.create_service(Trigger, SERVICE_CAPTURE,
+                                                    self._on_capture)
+        self._capture_deadline = None
+        self._capture_status = 'none run'
         self._diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self._on_diagnostics)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
@@ -195,6 +205,8 @@ class AttitudeNode(Node):
                 self._outputs += 1
             else:
                 self._vector_outputs += 1
+            if self._engine.capture_result is not None:
+                self._finish_capture(*self._engine.take_capture_result())
         return callback
 
     def _now_ns(self):
@@ -223,6 +235,43 @@ class AttitudeNode(Node):
         self.get_logger().info(f'~/reset: {response.message}')
         return response
 
+    def _on_tare(self, request, response):
+        mode = self._settings.tare_mode
+        tare, q = self._engine.tare(mode)
+        zeroed = 'the yaw (roll and pitch kept)' if mode == 'yaw' else 'the whole attitude'
+        response.success = True
+        response.message = (f'tared {zeroed}: from the next output on, every output is '
+                            f'T q with T = {tare.tolist()}; the attitude is now {q.tolist()}')
+        self.get_logger().info(f'~/tare: {response.message}')
+        return response
+
+    def _on_capture(self, request, response):
+        if self._engine.capture is not None:
+            response.success = False
+            response.message = 'a gyro bias capture is already running'
+            return response
+        duration = self._settings.bias_capture_duration
+        self._engine.start_capture(duration, self._settings.bias_capture_max_std)
+        self._capture_deadline = time.monotonic() + duration + CAPTURE_GRACE_S
+        self._capture_status = 'running'
+        response.success = True
+        response.message = (f'capture started: the mean of {duration:g} s of gyro samples '
+                            'becomes gyro_bias (integration goes on with the old bias)')
+        self.get_logger().info(f'~/capture_gyro_bias: {response.message}')
+        return response
+
+    def _finish_capture(self, bias, message):
+        self._capture_deadline = None
+        self._capture_status = message
+        if bias is None:
+            self.get_logger().warning(f'gyro bias capture failed: {message}')
+            return
+        result = self.set_parameters([RosParameter(
+            'gyro_bias', RosParameter.Type.DOUBLE_ARRAY, bias.tolist())])[0]
+        if not result.successful:
+            self._capture_status = f'{message}; refused: {result.reason}'
+        self.get_logger().info(f'gyro bias capture: {self._capture_status}')
+
     def _on_clock_jump(self, jump):
         if jump.delta.nanoseconds < 0:
             self._engine.clock_jumped_back()
@@ -232,6 +281,10 @@ class AttitudeNode(Node):
 
     def _on_diagnostics(self):
         now = time.monotonic()
+        if self._capture_deadline is not None and now > self._capture_deadline:
+            self._engine.capture = None
+            self._finish_capture(None, 'no (or too few) gyro samples arrived within '
+                                 'bias_capture_duration; gyro_bias unchanged')
         period = max(now - self._last_report, 1e-9)
         rate = (self._outputs - self._outputs_at_last_report) / period
         stats = self._engine.stats
@@ -258,7 +311,9 @@ class AttitudeNode(Node):
                        for reason, n in sorted(s.by_reason.items())]
             if s.last_rejection:
                 values.append((f'{topic} last rejection', s.last_rejection))
-        values += [('time jumps', self._engine.time_jumps),
+        values += [('gyro bias capture', self._capture_status),
+                   ('tare', list(self._engine.tare_quaternion)),
+                   ('time jumps', self._engine.time_jumps),
                    ('output rate (Hz)', f'{rate:.1f}'), ('outputs', self._outputs),
                    ('vector outputs', self._vector_outputs)]
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values]

@@ -236,7 +236,13 @@ class _Rows:
         settings = engine.settings
         source = INPUTS[name]
         self.effect = source.effect(settings)
-        self.block = block = source.decode_rows(raws, times_ns, settings, engine.tracker)
+        block = source.decode_rows(raws, times_ns, settings, engine.tracker)
+        if not engine.frames.identity and block.plain.any():
+            # the plain rows only: the others go through feed(), which converts them there
+            values = block.values.copy()
+            values[block.plain] = engine.frames.convert(self.effect, values[block.plain])
+            block = block._replace(values=values)
+        self.block = block
         self.plain = block.plain
         if self.effect == 'rate':
             t = block.times

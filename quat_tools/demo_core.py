@@ -60,9 +60,32 @@ def table(every=30):
     return lines
 
 
+def mounted_ned_sensor():
+    """Return lines showing an NED/FRD sensor, mounted turned in the body, read in ENU."""
+    from .engine import AttitudeEngine
+    from .conversions import encode_quaternion_stamped
+    from .parameters import Settings
+    mount = core.from_axis_angle([0.0, 0.0, 1.0], np.pi / 2)     # turned 90 deg about z
+    engine = AttitudeEngine(Settings(input_convention='ned_frd',
+                                     mounting_rotation=mount.tolist()))
+    lines = ['', 'a PX4-style sensor (NED base, forward-right-down body), mounted turned '
+             '90 deg about z:',
+             '  -p input_convention:=ned_frd -p mounting_rotation:=[0.7071, 0, 0, 0.7071]']
+    for heading in (0.0, 90.0, 180.0):
+        # what the sensor reports: its own heading in NED (0: its x axis to the north)
+        sensor = core.from_rpy([0.0, 0.0, np.radians(heading)])
+        out = engine.feed('orientation', encode_quaternion_stamped(10**9, '', sensor),
+                          lambda: 10**9)
+        lines.append(f'  sensor NED yaw {heading:5.1f} deg -> body ENU roll, pitch, yaw '
+                     f'{np.degrees(out.rpy).round(6).tolist()} deg')
+    lines.append('  (NED yaw 0 is north, ENU yaw 90 is north; the body is the sensor '
+                 'turned back by the mounting)')
+    return lines
+
+
 def main():
-    """Print the demo table."""
-    print('\n'.join(table()))
+    """Print the demo table and the sensor-frames example."""
+    print('\n'.join(table() + mounted_ned_sensor()))
 
 
 if __name__ == '__main__':

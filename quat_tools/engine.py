@@ -31,6 +31,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import conversions as conv, core
+from .frames import Frames, GyroCapture, IDENTITY, tare_rotation
 from .inputs import INPUTS, NAMES, Rejected
 from .parameters import Settings
 
@@ -83,6 +84,9 @@ class AttitudeEngine:
         self.stats = {name: InputStats() for name in NAMES}
         self.time_jumps = 0
         self.tracker = None
+        self.tare_quaternion = IDENTITY
+        self.capture = None             # a running gyro bias capture (GyroCapture)
+        self.capture_result = None      # its result, for whoever started it to take
         self.configure(settings or Settings())
 
     # -- configuration ---------------------------------------------------------------
@@ -99,6 +103,7 @@ class AttitudeEngine:
             self.tracker.configure(settings.increment_frame, settings.initial_attitude,
                                    **options)
         self.settings = settings
+        self.frames = Frames(settings, self.tare_quaternion)
 
     # -- state -----------------------------------------------------------------------
 
@@ -108,10 +113,39 @@ class AttitudeEngine:
         return self.tracker.attitude
 
     def reset(self):
-        """Return to initial_attitude; clear continuity and all time references."""
+        """Return to initial_attitude; clear continuity, all time references and the tare."""
         self.tracker.reset()
         self._clear_time()
+        if self.tare_quaternion != IDENTITY:
+            self.tare_quaternion = IDENTITY
+            self.frames = Frames(self.settings)
         return self.tracker.attitude
+
+    def tare(self, mode):
+        """
+        Tare the outputs: from now on every output is ``T q``.
+
+        q is the attitude without a tare; T is chosen so that the output now has zero yaw
+        (``yaw``) or is the identity (``full``).
+
+        The RPY chain restarts at the tared attitude; returns (T, the new attitude).
+        """
+        untared = self.frames.untared(self.tracker.attitude)
+        tare = tare_rotation(untared, mode)
+        self.tare_quaternion = tuple(tare.tolist())
+        self.frames = Frames(self.settings, self.tare_quaternion)
+        self.tracker.reset(core.multiply(tare, untared))
+        return tare, self.tracker.attitude
+
+    def start_capture(self, duration_s, max_std):
+        """Start collecting gyro rates for a bias (see frames.GyroCapture)."""
+        self.capture = GyroCapture(duration_s, max_std)
+        self.capture_result = None
+
+    def take_capture_result(self):
+        """Return the result of the last capture, (bias or None, message), and clear it."""
+        result, self.capture_result = self.capture_result, None
+        return result
 
     def clock_jumped_back(self):
         """Reset because the clock (sim time) jumped back; counted as a time jump."""
@@ -211,6 +245,12 @@ class AttitudeEngine:
 
     def _apply(self, name, effect, stamp, value, t, jumped):
         tracker = self.tracker
+        if effect == 'rate' and self.capture is not None:
+            self.capture_result = self.capture.add(t, value)
+            if self.capture_result is not None:
+                self.capture = None
+        if not self.frames.identity:
+            value = tuple(self.frames.convert(effect, value).tolist())
         if effect == 'vector':
             return Output(name, stamp, tracker.attitude, tracker.rotate(value), jumped)
         if effect == 'attitude':

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import math
 import re
 
-ENGINE, OUTPUTS, NODE = 'engine', 'outputs', 'node'
+ENGINE, OUTPUTS, NODE, SERVICES = 'engine', 'outputs', 'node', 'services'
 KINDS = ('string', 'bool', 'integer', 'double', 'double_array')
 
 
@@ -64,6 +64,7 @@ class Parameter:
     choices: tuple = ()
     bounds: Range = None
     size: int = None
+    nonzero: bool = False       # a double_array that may not be all zeros
     read_only: bool = False
     comment: str = ''           # the note beside it in config/attitude_node.yaml
 
@@ -79,7 +80,7 @@ class Parameter:
         if self.bounds is not None:
             return f'in {self.bounds}'
         if self.size:
-            return f'{self.size} finite numbers, not all zero'
+            return f"{self.size} finite numbers{', not all zero' if self.nonzero else ''}"
         return ''
 
     def check(self, value):
@@ -123,8 +124,8 @@ class Parameter:
                 isinstance(v, bool) or not isinstance(v, (int, float)) for v in items):
             self._refuse(value, f'a list of {self.size} numbers')
         floats = tuple(float(v) for v in items)
-        if not all(map(math.isfinite, floats)) or not any(floats):
-            self._refuse(value, f'{self.size} finite numbers, not all zero')
+        if not all(map(math.isfinite, floats)) or (self.nonzero and not any(floats)):
+            self._refuse(value, self.constraints())
         return floats
 
     def _refuse(self, value, expected):
@@ -147,7 +148,7 @@ PARAMETERS = (
               comment='body: q <- q * dq (right-multiply); base: q <- dq * q'),
     Parameter('initial_attitude', (1.0, 0.0, 0.0, 0.0), 'double_array',
               'attitude at start and after ~/reset, [w, x, y, z] (normalized)', ENGINE,
-              size=4, comment='[w, x, y, z], at start and after ~/reset'),
+              size=4, nonzero=True, comment='[w, x, y, z], at start and after ~/reset'),
     Parameter('norm_tolerance', 0.01, 'double',
               'an input quaternion with | |q| - 1 | above this is rejected, at or below '
               'it normalized', ENGINE, bounds=Range(0.0, 1.0),
@@ -172,6 +173,30 @@ PARAMETERS = (
               'the node (a restarted source, a bag loop); older by this or less is rejected '
               'as stale', ENGINE, bounds=Range(0.0, 1e9, low_open=True),
               comment="s; a larger jump back in a topic's stamps resets"),
+    Parameter('input_convention', 'enu_flu', 'string',
+              'enu_flu: inputs are REP 103 (ENU base, FLU body); ned_frd: NED base and '
+              'forward-right-down body (PX4, aerospace IMUs), converted to ENU / FLU first',
+              ENGINE, choices=('enu_flu', 'ned_frd'), comment='or ned_frd (PX4, most AHRS)'),
+    Parameter('mounting_rotation', (1.0, 0.0, 0.0, 0.0), 'double_array',
+              'the sensor frame in the body frame, [w, x, y, z] (both FLU; normalized): '
+              'orientations, body-frame increments and gyro rates describe the sensor',
+              ENGINE, size=4, nonzero=True, comment='[w, x, y, z] of the sensor in the body'),
+    Parameter('gyro_bias', (0.0, 0.0, 0.0), 'double_array',
+              'rad/s in the sensor frame (of input_convention), subtracted from every gyro '
+              'rate before it is integrated', ENGINE, size=3,
+              comment='rad/s, subtracted from every gyro rate'),
+    Parameter('bias_capture_duration', 2.0, 'double',
+              's of gyro samples (by their stamps) that ~/capture_gyro_bias averages',
+              SERVICES, bounds=Range(0.0, 3600.0, low_open=True),
+              comment='s of samples ~/capture_gyro_bias averages'),
+    Parameter('bias_capture_max_std', 0.02, 'double',
+              'rad/s; a capture whose per-axis standard deviation is larger (the sensor '
+              'moved) fails and leaves gyro_bias as it is', SERVICES,
+              bounds=Range(0.0, 100.0, low_open=True),
+              comment='rad/s; a capture that moved more fails'),
+    Parameter('tare_mode', 'yaw', 'string',
+              'what ~/tare zeroes: yaw (roll and pitch kept) or full (the whole attitude)',
+              SERVICES, choices=('yaw', 'full'), comment='or full'),
     Parameter('publish_rpy', True, 'bool', 'publish continuous roll, pitch, yaw on rpy',
               OUTPUTS),
     Parameter('publish_matrix', True, 'bool', 'publish R on attitude_matrix', OUTPUTS),

@@ -273,3 +273,23 @@ def test_a_bag_without_any_input_topic_is_one_line_naming_what_it_has(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ['in']
     run = tool('process', bag, tmp_path / 'out', '--vector-topic', '/cam/gravity')
     assert run.returncode == 0 and 'wrote 1 messages: /vector_rotated 1' in run.stdout
+
+
+def test_process_applies_the_sensor_frames(tmp_path):
+    mount = core.from_axis_angle([0, 0, 1], np.pi / 2)
+    records = [('/orientation', SEC, quaternion([1, 0, 0, 0], SEC))]
+    records += [('/imu', 2 * SEC + k * 10**7, imu(2 * SEC + k * 10**7, [0.0, 0.0, 0.02]))
+                for k in range(101)]                               # 1 s of FRD yaw rate
+    bag = write_bag(tmp_path / 'in', records)
+    args = ['-p', 'input_convention:=ned_frd', '-p',
+            'mounting_rotation:=[%s]' % ', '.join(map(str, mount))]
+    for extra, turned in (([], -0.02), (['-p', 'gyro_bias:=[0.0, 0.0, 0.02]'], 0.0)):
+        out = tmp_path / f'out{len(extra)}'
+        run = tool('process', bag, out, *args, *extra)
+        assert run.returncode == 0, run.stderr
+        att = [q_of(m) for _, m in read_bag(out)['/attitude']]
+        first = core.multiply(core.from_rpy([0, 0, np.pi / 2]), core.conjugate(mount))
+        assert min(np.abs(att[0] - first).max(), np.abs(att[0] + first).max()) < 1e-12
+        # a positive FRD yaw rate (less its bias) turns the ENU yaw down, about the body z
+        np.testing.assert_allclose(core.to_rpy(att[-1])[2] - core.to_rpy(att[1])[2], turned,
+                                   atol=1e-12)

@@ -346,6 +346,11 @@ def mixed_records(rng, n, body='base_link'):
     Settings(increment_frame='base', imu_max_dt=0.002),
     Settings(imu_mode='orientation', body_frame='cam'),
     Settings(matrix_order='column_major', matrix_tolerance=1e-3),
+    # sensor frames: every input converted, per message and as arrays
+    Settings(input_convention='ned_frd', gyro_bias=[0.01, 0.0, -0.02],
+             mounting_rotation=core.from_axis_angle([0.2, 0.9, -0.4], 0.8).tolist()),
+    Settings(input_convention='ned_frd', increment_frame='base',
+             mounting_rotation=core.from_axis_angle([1.0, 0.0, 0.3], 2.5).tolist()),
 ])
 @pytest.mark.parametrize('seed', range(3))
 def test_feed_many_of_interleaved_inputs_is_feed_one_by_one(settings, seed):

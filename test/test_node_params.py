@@ -146,7 +146,8 @@ def table_reason(text):
 @pytest.mark.parametrize('text', [
     'imu_max_dt:=7200', 'imu_max_dt:=0.0', 'time_jump_threshold:=-1', 'time_jump_threshold:=0',
     'norm_tolerance:=1.5', 'increment_frame:=sideways', 'initial_attitude:=[0, 0, 0, 0]',
-    'initial_attitude:=[1.0, 0.0]', 'base_frame:=7', 'publish_rpy:=1'])
+    'initial_attitude:=[1.0, 0.0]', 'base_frame:=7', 'publish_rpy:=1',
+    'mounting_rotation:=[0, 0, 0, 0]', 'gyro_bias:=[1.0, 2.0]', 'input_convention:=nwu'])
 def test_the_node_and_the_tool_refuse_the_same_values_with_the_same_reason(
         tmp_path, start_node, text):
     reason = table_reason(text)
@@ -179,7 +180,13 @@ def test_run_time_refusals_give_the_tables_reason(start_node, make_client):
     c = make_client(node.namespace, inputs=[], outputs=[])
     for name, value, text in (('imu_max_dt', 7200.0, 'imu_max_dt:=7200.0'),
                               ('time_jump_threshold', 0.0, 'time_jump_threshold:=0.0'),
-                              ('increment_frame', 'up', 'increment_frame:=up')):
+                              ('increment_frame', 'up', 'increment_frame:=up'),
+                              ('mounting_rotation', [0.0, 0.0, 0.0, 0.0],
+                               'mounting_rotation:=[0.0, 0.0, 0.0, 0.0]'),
+                              ('mounting_rotation', [float('nan'), 1.0, 0.0, 0.0],
+                               'mounting_rotation:=[.nan, 1.0, 0.0, 0.0]'),
+                              ('gyro_bias', [0.1, 0.2], 'gyro_bias:=[0.1, 0.2]'),
+                              ('bias_capture_duration', -1.0, 'bias_capture_duration:=-1.0')):
         (result,) = set_params(c, node, **{name: value})
         assert not result.successful and result.reason == table_reason(text)
     assert node.stop() == 0

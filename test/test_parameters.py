@@ -26,7 +26,7 @@ def test_the_params_file_is_the_table():
 def test_every_default_passes_its_own_check():
     for p in PARAMETERS:
         assert p.check(p.default) == p.default, p.name
-        assert p.description and p.used_by in ('engine', 'outputs', 'node')
+        assert p.description and p.used_by in ('engine', 'outputs', 'node', 'services')
 
 
 # (name, value, accepted): each range at and just beyond both of its ends
@@ -49,6 +49,15 @@ BOUNDARIES = [
     ('initial_attitude', [1.0, 0.0, 0.0], False), ('initial_attitude', [math.nan, 1, 0, 0],
                                                    False),
     ('initial_attitude', 'identity', False), ('initial_attitude', None, False),
+    ('mounting_rotation', [0, 0, 0, 1], True), ('mounting_rotation', [0, 0, 0, 0], False),
+    ('gyro_bias', [0, 0, 0], True), ('gyro_bias', [0.01, -0.02, 0.0], True),
+    ('gyro_bias', [0.0, 0.0], False), ('gyro_bias', [math.inf, 0, 0], False),
+    ('input_convention', 'ned_frd', True), ('input_convention', 'ned', False),
+    ('tare_mode', 'full', True), ('tare_mode', 'roll', False),
+    ('bias_capture_duration', 0.0, False), ('bias_capture_duration', 5e-324, True),
+    ('bias_capture_duration', 3600.0, True), ('bias_capture_duration', -2.0, False),
+    ('bias_capture_max_std', 0.0, False), ('bias_capture_max_std', 100.0, True),
+    ('bias_capture_max_std', math.nextafter(100.0, 200.0), False),
 ]
 
 

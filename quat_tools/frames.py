@@ -1,0 +1,142 @@
+"""
+Sensor frames: every input converted into the body frame {B} in the ENU base {A} (REP 103).
+
+Free of ROS; used by the engine for one message and by the batch path for arrays, with
+the same functions (``core`` broadcasts). The conversions, with quaternions scalar-first:
+
+- ``input_convention`` ``ned_frd``: the input's base is NED and its body FRD. NED to ENU
+  is ``(x, y, z) -> (y, x, -z)``, the rotation ``C_A = (0, 1/sqrt2, 1/sqrt2, 0)``; FLU to
+  FRD is ``(x, y, z) -> (x, -y, -z)``, ``C_B = (0, 1, 0, 0)``. ``enu_flu``: both identity.
+- ``mounting_rotation`` ``M = q_BS``: the sensor frame {S} in the body frame {B} (FLU).
+- a tare ``T`` (``~/tare``): a rotation of the base applied to every output.
+
+With ``L = T C_A`` and ``R = C_B M*`` (MATH 2.6.3: right-multiply for the body frame,
+left-multiply for the base frame):
+
+- an orientation q (a quaternion, a matrix, an Imu orientation) gives ``L q R``;
+- a body-frame increment D gives ``R* D R`` (so that ``L (q D) R = (L q R)(R* D R)``), a
+  base-frame one ``L D L*``;
+- a gyro rate w (after subtracting ``gyro_bias``, which is in the input's sensor frame)
+  gives ``rotate(R*, w)`` in the body frame, ``rotate(L, w)`` in the base frame;
+- a body-frame vector v gives ``rotate(C_B*, v)`` (the convention only: a vector is in
+  the body frame already, not the sensor's).
+"""
+
+import math
+
+import numpy as np
+
+from . import core
+
+IDENTITY = (1.0, 0.0, 0.0, 0.0)
+NED_TO_ENU = (0.0, math.sqrt(0.5), math.sqrt(0.5), 0.0)
+FLU_TO_FRD = (0.0, 1.0, 0.0, 0.0)
+
+
+class Frames:
+    """
+    The conversions of one set of parameters and tare (see the module docstring).
+
+    Parameters
+    ----------
+    settings : quat_tools.parameters.Settings
+        input_convention, mounting_rotation, gyro_bias and increment_frame are read.
+    tare : sequence of 4 float
+        The tare rotation T, scalar-first (identity: no tare).
+
+    """
+
+    def __init__(self, settings, tare=IDENTITY):
+        ned = settings.input_convention == 'ned_frd'
+        c_base = NED_TO_ENU if ned else IDENTITY
+        self.c_body = np.array(FLU_TO_FRD if ned else IDENTITY)
+        mount = core.normalize(settings.mounting_rotation)
+        self.tare = np.array(tare, dtype=np.float64)
+        self.left = core.multiply(self.tare, c_base)
+        self.right = core.multiply(self.c_body, core.conjugate(mount))
+        self.bias = np.array(settings.gyro_bias, dtype=np.float64)
+        self.body = settings.increment_frame == 'body'
+        self.identity = (np.array_equal(self.left, IDENTITY)
+                         and np.array_equal(self.right, IDENTITY)
+                         and not self.bias.any())
+
+    def attitude(self, q):
+        """Return ``L q R`` of orientations q, (4,) or (N, 4)."""
+        return core.multiply(core.multiply(self.left, q), self.right)
+
+    def increment(self, d):
+        """Return the increments d, (4,) or (N, 4), in the body or base frame."""
+        if self.body:
+            return core.multiply(core.multiply(core.conjugate(self.right), d), self.right)
+        return core.multiply(core.multiply(self.left, d), core.conjugate(self.left))
+
+    def rate(self, w):
+        """Return gyro rates w, (3,) or (N, 3), less the bias, in the increment frame."""
+        w = np.asarray(w, dtype=np.float64) - self.bias
+        turn = core.conjugate(self.right) if self.body else self.left
+        return core.rotate(turn, w, assume_unit=True)
+
+    def vector(self, v):
+        """Return body-frame vectors v, (3,) or (N, 3), in FLU."""
+        return core.rotate(core.conjugate(self.c_body), v, assume_unit=True)
+
+    def convert(self, effect, value):
+        """Return an input's value (one or an array of rows) converted, by its effect."""
+        if effect == 'attitude':
+            return self.attitude(value)
+        if effect == 'increment':
+            return self.increment(value)
+        if effect == 'rate':
+            return self.rate(value)
+        return self.vector(value)
+
+    def untared(self, q):
+        """Return the attitude before the tare of an output q: ``T* q``."""
+        return core.multiply(core.conjugate(self.tare), q)
+
+
+def tare_rotation(q, mode):
+    """
+    Return the tare T that makes ``T q`` level-heading (yaw 0) or the identity.
+
+    ``mode`` ``yaw``: ``T = Rz(-yaw(q))``, roll and pitch kept; ``full``: ``T = q*``.
+    """
+    if mode == 'full':
+        return core.conjugate(core.normalize(q))
+    yaw = float(core.to_rpy(q)[2])
+    return core.from_axis_angle([0.0, 0.0, 1.0], -yaw)
+
+
+class GyroCapture:
+    """
+    A running ``~/capture_gyro_bias``: gyro rates averaged over a duration.
+
+    The rates are taken as received (in the input's sensor frame), by their stamps.
+
+    ``add(t_ns, omega)`` returns None while collecting and the result once the samples
+    span ``duration``: ``(bias (3,) or None, message)``; the bias is None (and the message
+    says why) when a per-axis standard deviation exceeds ``max_std``.
+    """
+
+    def __init__(self, duration_s, max_std):
+        self.duration_ns = int(duration_s * 1e9)
+        self.max_std = max_std
+        self.samples = []
+        self.first = None
+
+    def add(self, t_ns, omega):
+        """Collect one rate; return the result when the span is complete, else None."""
+        if self.first is None:
+            self.first = t_ns
+        self.samples.append(tuple(omega))
+        if t_ns - self.first < self.duration_ns:
+            return None
+        rates = np.array(self.samples)
+        mean, std = rates.mean(axis=0), rates.std(axis=0)
+        span = (t_ns - self.first) * 1e-9
+        if std.max() > self.max_std:
+            return None, (f'the sensor moved: per-axis std {std.round(6).tolist()} rad/s > '
+                          f'bias_capture_max_std {self.max_std:g} over {len(rates)} samples '
+                          f'({span:.3f} s); gyro_bias unchanged')
+        return mean, (f'gyro_bias = {mean.tolist()} rad/s: the mean of {len(rates)} samples '
+                      f'over {span:.3f} s (per-axis std {std.round(6).tolist()})')
