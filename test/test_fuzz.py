@@ -218,7 +218,11 @@ def test_process_survives_and_accounts_for_bags_of_hostile_input(tmp_path_factor
                 conns[topic] = writer.add_connection(topic, TYPES[topic[1:]], typestore=STORE)
             raw = msg if isinstance(msg, bytes) else STORE.serialize_cdr(msg, TYPES[topic[1:]])
             writer.write(conns[topic], bag_ns, raw)
-    summary = processing.process(bag, tmp / 'out', Settings())
+    # the default frames, or a mounted NED sensor with a gyro bias (every input converted)
+    settings = data.draw(st.sampled_from([
+        Settings(), Settings(input_convention='ned_frd', gyro_bias=[0.01, -0.02, 0.0],
+                             mounting_rotation=[0.5, 0.5, -0.5, 0.5])]))
+    summary = processing.process(bag, tmp / 'out', settings)
     assert dict(summary.read) == {f'/{t}': n for t, n in sent.items()}
     rejected = {t: sum(r.values()) for t, r in summary.rejected.items()}
     out = read_bag(tmp / 'out')
