@@ -250,7 +250,7 @@ class AttitudeEngine:
             if self.capture_result is not None:
                 self.capture = None
         if not self.frames.identity:
-            value = tuple(self.frames.convert(effect, value).tolist())
+            value = self.frames.convert_one(effect, value)
         if effect == 'vector':
             return Output(name, stamp, tracker.attitude, tracker.rotate(value), jumped)
         if effect == 'attitude':

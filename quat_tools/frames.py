@@ -27,6 +27,9 @@ import math
 import numpy as np
 
 from . import core
+# the component formulas of core, for one message in Python floats (the arrays go through
+# core.multiply and core.rotate, which use the same formulas): the same results either way
+from .core._kernels import hamilton, rotate_vector
 
 IDENTITY = (1.0, 0.0, 0.0, 0.0)
 NED_TO_ENU = (0.0, math.sqrt(0.5), math.sqrt(0.5), 0.0)
@@ -59,6 +62,12 @@ class Frames:
         self.identity = (np.array_equal(self.left, IDENTITY)
                          and np.array_equal(self.right, IDENTITY)
                          and not self.bias.any())
+        # the same as tuples of floats, for one message
+        self._l, self._r = tuple(self.left.tolist()), tuple(self.right.tolist())
+        self._lc = tuple(core.conjugate(self.left).tolist())
+        self._rc = tuple(core.conjugate(self.right).tolist())
+        self._cc = tuple(core.conjugate(self.c_body).tolist())
+        self._b = tuple(self.bias.tolist())
 
     def attitude(self, q):
         """Return ``L q R`` of orientations q, (4,) or (N, 4)."""
@@ -80,8 +89,22 @@ class Frames:
         """Return body-frame vectors v, (3,) or (N, 3), in FLU."""
         return core.rotate(core.conjugate(self.c_body), v, assume_unit=True)
 
+    def convert_one(self, effect, value):
+        """Return one input's value (a tuple of floats) converted, as a tuple of floats."""
+        if effect == 'attitude':
+            return hamilton(hamilton(self._l, value), self._r)
+        if effect == 'increment':
+            if self.body:
+                return hamilton(hamilton(self._rc, value), self._r)
+            return hamilton(hamilton(self._l, value), self._lc)
+        if effect == 'rate':
+            b = self._b
+            w = (value[0] - b[0], value[1] - b[1], value[2] - b[2])
+            return rotate_vector(self._rc if self.body else self._l, w)
+        return rotate_vector(self._cc, value)
+
     def convert(self, effect, value):
-        """Return an input's value (one or an array of rows) converted, by its effect."""
+        """Return an input's values (arrays of rows) converted, by its effect."""
         if effect == 'attitude':
             return self.attitude(value)
         if effect == 'increment':

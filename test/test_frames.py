@@ -241,3 +241,19 @@ def test_a_rejected_input_is_not_converted():
     with pytest.raises(Rejected) as err:
         engine.feed('orientation', orientation([0, 0, 0, 0]), lambda: SEC)
     assert err.value.reason == 'zero_norm'
+
+
+@pytest.mark.parametrize('increment_frame', ['body', 'base'])
+def test_one_message_and_arrays_convert_to_the_same_bits(increment_frame):
+    from quat_tools.frames import Frames
+    frames = Frames(Settings(input_convention='ned_frd', increment_frame=increment_frame,
+                             mounting_rotation=[0.5, 0.5, -0.5, 0.3],
+                             gyro_bias=[0.1, 0.0, 0.2]), tare=Z90.tolist())
+    rng = np.random.default_rng(17)
+    for effect, values in (('attitude', rng.normal(size=(50, 4))),
+                           ('increment', rng.normal(size=(50, 4))),
+                           ('rate', rng.normal(size=(50, 3))),
+                           ('vector', rng.normal(size=(50, 3)))):
+        rows = frames.convert(effect, values)
+        one = [frames.convert_one(effect, tuple(v)) for v in values.tolist()]
+        np.testing.assert_array_equal(rows, one)
