@@ -22,6 +22,7 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.parameter import Parameter as RosParameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSPolicyKind, QoSProfile,
@@ -42,6 +43,7 @@ SERVICE_CAPTURE = '~/capture_gyro_bias'
 # a capture with no result this long (wall time) after its duration has failed
 CAPTURE_GRACE_S = 5.0
 
+RCLError = _rclpy.RCLError     # what rcl raises, e.g. for --ros-args it cannot parse
 WARN_PERIOD_S = 1.0
 DIAGNOSTICS_PERIOD_S = 1.0
 
@@ -341,8 +343,18 @@ def spin(node, should_stop=None):
 
 
 def main(args=None):
-    """Run attitude_node until Ctrl-C or SIGTERM; exit code 0 on a clean stop."""
-    rclpy.init(args=args)
+    """
+    Run attitude_node until Ctrl-C or SIGTERM; exit code 0 on a clean stop.
+
+    Arguments rcl cannot parse (``--ros-args``) and refused parameters are one line on
+    stderr and exit code 2.
+    """
+    try:
+        rclpy.init(args=args)
+    except RCLError as exc:
+        reason = str(exc).split(', at /')[0]          # rcl appends its source locations
+        print(f'attitude_node: invalid arguments: {reason}', file=sys.stderr, flush=True)
+        return 2
     node = None
     try:
         node = AttitudeNode()

@@ -70,7 +70,7 @@ def mounted_ned_sensor():
                                      mounting_rotation=mount.tolist()))
     lines = ['', 'a PX4-style sensor (NED base, forward-right-down body), mounted turned '
              '90 deg about z:',
-             '  -p input_convention:=ned_frd -p mounting_rotation:=[0.7071, 0, 0, 0.7071]']
+             '  -p input_convention:=ned_frd -p mounting_rotation:=[0.7071, 0.0, 0.0, 0.7071]']
     for heading in (0.0, 90.0, 180.0):
         # what the sensor reports: its own heading in NED (0: its x axis to the north)
         sensor = core.from_rpy([0.0, 0.0, np.radians(heading)])

@@ -319,7 +319,12 @@ def parse_assignment(text):
     raw = raw.strip()
     if raw.startswith('[') and raw.endswith(']'):
         inner = raw[1:-1].strip()
-        return name, [_scalar(v) for v in inner.split(',')] if inner else []
+        items = [_scalar(v) for v in inner.split(',')] if inner else []
+        if len({type(v) for v in items}) > 1:
+            # as rcl: "Sequence should be of same type"; 0 and 0.0 are not
+            raise ParameterError(name, f'{name}: the values of a list must be of one type, '
+                                 f'got {raw} (write 0.0, not 0, among floats)')
+        return name, items
     return name, _scalar(raw)
 
 

@@ -175,6 +175,18 @@ def test_the_node_and_the_tool_accept_the_same_boundary_values(tmp_path, start_n
     assert run.returncode == 0, run.stderr
 
 
+def test_arguments_rcl_cannot_parse_are_one_line_for_node_and_tool(tmp_path, start_node):
+    text = 'mounting_rotation:=[0.7071068, 0, 0, 0.7071068]'       # ints among floats
+    node = start_node({'mounting_rotation': text.split(':=')[1]}, ready=False)
+    assert node.proc.wait(30) == 2
+    assert 'attitude_node: invalid arguments: ' in node.log
+    assert 'Sequence should be of same type' in node.log and 'Traceback' not in node.log
+    bag = write_bag(tmp_path / 'in', [('/orientation', 1, bag_quaternion([1, 0, 0, 0], 1))])
+    run = tool('process', bag, tmp_path / 'out', '-p', text)
+    assert run.returncode == 2 and 'must be of one type' in run.stderr
+    assert 'Traceback' not in run.stderr
+
+
 def test_run_time_refusals_give_the_tables_reason(start_node, make_client):
     node = start_node()
     c = make_client(node.namespace, inputs=[], outputs=[])

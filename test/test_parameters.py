@@ -108,6 +108,12 @@ def test_command_line_values_parse_as_the_node_reads_them(text, expected):
     assert parse_assignment(text) == expected
 
 
+def test_a_list_of_mixed_types_is_refused_as_rcl_refuses_it():
+    with pytest.raises(ParameterError, match='the values of a list must be of one type'):
+        parse_assignment('mounting_rotation:=[0.7071068, 0, 0, 0.7071068]')
+    assert parse_assignment('mounting_rotation:=[0.5, 0.0, 0.0, 0.5]')[1] == [0.5, 0, 0, 0.5]
+
+
 def test_an_assignment_without_the_operator_is_refused():
     with pytest.raises(ParameterError, match='expected name:=value'):
         parse_assignment('imu_max_dt=2')
