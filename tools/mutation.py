@@ -29,6 +29,7 @@ CORE = ['test/test_streams.py', 'test/test_tracker.py', 'test/test_ties.py',
         'test/test_extremes.py', 'test/test_doctests.py']
 ENGINE = ['test/test_engine_rules.py', 'test/test_batch.py', 'test/test_parameters.py']
 BAGS = ['test/test_bag_writer.py', 'test/test_attitude_tool.py']
+FRAMES = ['test/test_frames.py']
 
 # name, file, original, mutated, tests
 MUTATIONS = [
@@ -117,6 +118,20 @@ MUTATIONS = [
     ('write_errors_as_tracebacks', 'quat_tools/bag/processing.py',
      "if isinstance(exc, (OSError, sqlite3.Error)) or type(exc).__name__ == 'WriterError':",
      'if False:', ['test/test_failures.py::test_a_full_disk_is_one_line_and_leaves_nothing']),
+    ('ned_base_mirrored', 'quat_tools/frames.py',
+     'NED_TO_ENU = (0.0, math.sqrt(0.5), math.sqrt(0.5), 0.0)',
+     'NED_TO_ENU = (0.0, math.sqrt(0.5), -math.sqrt(0.5), 0.0)', FRAMES),
+    ('bias_added_per_message', 'quat_tools/frames.py',
+     'w = (value[0] - b[0], value[1] - b[1], value[2] - b[2])',
+     'w = (value[0] + b[0], value[1] + b[1], value[2] + b[2])', FRAMES),
+    ('bias_added_in_arrays', 'quat_tools/frames.py',
+     'w = np.asarray(w, dtype=np.float64) - self.bias',
+     'w = np.asarray(w, dtype=np.float64) + self.bias', FRAMES + ['test/test_batch.py']),
+    ('mounting_not_inverted', 'quat_tools/frames.py',
+     'core.multiply(self.c_body, core.conjugate(mount))', 'core.multiply(self.c_body, mount)',
+     FRAMES),
+    ('reset_keeps_the_tare', 'quat_tools/engine.py',
+     'if self.tare_quaternion != IDENTITY:', 'if False:', FRAMES),
     ('node_warns_without_throttle', 'quat_tools/attitude_node.py', 'WARN_PERIOD_S = 1.0',
      'WARN_PERIOD_S = 0.0', ['test/test_node.py::test_warnings_are_throttled_with_a_count']),
     ('node_ignores_publish_rpy', 'quat_tools/attitude_node.py',
