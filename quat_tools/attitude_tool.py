@@ -34,8 +34,7 @@ def _add_input_options(parser):
     group = parser.add_argument_group("input topics (the node's inputs, as named in the bag)")
     for name, topic in DEFAULT_INPUT_TOPICS.items():
         group.add_argument(f"--{name.replace('_', '-')}-topic", dest=f'topic_{name}',
-                           default=topic, metavar='TOPIC',
-                           help=f'{INPUTS[name].msgtype}, default {topic}')
+                           metavar='TOPIC', help=f'{INPUTS[name].msgtype}, default {topic}')
     parser.add_argument('-p', '--param', dest='params', action='append', default=[],
                         metavar='NAME:=VALUE',
                         help='an attitude_node parameter, e.g. -p increment_frame:=base; '
@@ -114,8 +113,10 @@ def _progress_factory(args):
 
 
 def _topics(args):
+    """Return the topics mapped on the command line, {input: topic} (the rest default)."""
     from .bag.reading import DEFAULT_INPUT_TOPICS
-    return {name: getattr(args, f'topic_{name}') for name in DEFAULT_INPUT_TOPICS}
+    return {name: getattr(args, f'topic_{name}') for name in DEFAULT_INPUT_TOPICS
+            if getattr(args, f'topic_{name}') is not None}
 
 
 def _settings(args):

@@ -293,3 +293,36 @@ def test_process_applies_the_sensor_frames(tmp_path):
         # a positive FRD yaw rate (less its bias) turns the ENU yaw down, about the body z
         np.testing.assert_allclose(core.to_rpy(att[-1])[2] - core.to_rpy(att[1])[2], turned,
                                    atol=1e-12)
+
+
+def test_a_mapped_topic_that_is_not_in_the_bag_is_one_line(tmp_path, tumble_bag):
+    bag, _, _ = tumble_bag
+    run = tool('process', bag, tmp_path / 'o', '--imu-topic', '/imu_typo')
+    assert run.returncode == 2 and 'Traceback' not in run.stderr
+    (line,) = run.stderr.strip().splitlines()
+    assert '/imu_typo (--imu-topic) is not in the bag' in line and '/increment' in line
+    assert not (tmp_path / 'o').exists()
+    # the default topics need not all be there: only a mapping made on purpose must be
+    assert tool('process', bag, tmp_path / 'o').returncode == 0
+
+
+def test_a_file_compressed_mcap_bag_is_read_and_written_back_as_mcap(tmp_path):
+    from bag_factory import STORE
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer
+    writer = Writer(tmp_path / 'in', version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.set_compression(CompressionMode.FILE, CompressionFormat.ZSTD)
+    writer.open()
+    conn = writer.add_connection('/orientation', 'geometry_msgs/msg/QuaternionStamped',
+                                 typestore=STORE)
+    q = core.from_axis_angle([0, 0, 1], np.linspace(0, 7, 40))
+    for k, x in enumerate(q):
+        writer.write(conn, SEC + k, STORE.serialize_cdr(
+            quaternion(x, SEC + k), 'geometry_msgs/msg/QuaternionStamped'))
+    writer.close()
+    assert [f.name for f in (tmp_path / 'in').iterdir() if '.mcap' in f.suffixes] == [
+        'in.mcap.zstd']
+    run = tool('process', tmp_path / 'in', tmp_path / 'out')
+    assert run.returncode == 0, run.stderr
+    assert reading.storage_of(tmp_path / 'out') == 'mcap'
+    att = [q_of(m) for _, m in read_bag(tmp_path / 'out')['/attitude']]
+    np.testing.assert_allclose(att, q, atol=1e-15)             # continuous: as generated

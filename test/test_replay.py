@@ -156,3 +156,27 @@ def test_a_signal_ends_replay_with_one_line(tmp_path, sig, code, name):
     assert 'Traceback' not in err
     assert err.strip().splitlines()[-1] == (
         f'attitude_tool: interrupted ({name}); the messages published so far stay published')
+
+
+def test_replay_skips_topics_of_types_it_cannot_import_and_says_so(tmp_path):
+    from bag_factory import STORE
+    from rosbags.rosbag2 import Writer
+    custom = 'quat_tools_test_msgs/msg/Unknown'              # a type no machine has
+    with Writer(tmp_path / 'bag', version=9) as writer:
+        inc = writer.add_connection('/increment', 'geometry_msgs/msg/QuaternionStamped',
+                                    typestore=STORE)
+        other = writer.add_connection('/custom', custom, msgdef='float64 x',
+                                      rihs01='RIHS01_' + '0' * 64)
+        for k in range(5):
+            writer.write(inc, SEC + k, STORE.serialize_cdr(
+                quaternion([1, 0, 0, 0], SEC + k), 'geometry_msgs/msg/QuaternionStamped'))
+            writer.write(other, SEC + k, b'\x00\x01\x00\x00' + bytes(8))
+    run = subprocess.run([TOOL, 'replay', str(tmp_path / 'bag'), '--rate', '0'],
+                         capture_output=True, text=True, env=ros_env(), timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert (f'skipping topics of types rclpy cannot import here: /custom ({custom})'
+            in run.stdout)
+    assert 'published 5 messages' in run.stdout
+    asked = subprocess.run([TOOL, 'replay', str(tmp_path / 'bag'), '--topics', '/custom'],
+                           capture_output=True, text=True, env=ros_env(), timeout=120)
+    assert asked.returncode == 2 and f'{custom} is not available' in asked.stderr

@@ -50,15 +50,17 @@ class Summary:
         return out
 
 
-def run(reader, topics, engine, on_batch, progress=None):
+def run(reader, topics, engine, on_batch, progress=None, required=()):
     """
     Feed every message of the mapped input topics, in bag order, to the engine.
+
+    ``required``: the topics mapped on purpose, which must be in the bag.
 
     Blocks of consecutive messages go to ``AttitudeEngine.feed_many`` together (the
     same outcome as feeding them one by one); on_batch(batch, bag_ns) is called for each
     block, with its messages' bag times (ndarray int64). Returns a Summary.
     """
-    chosen = reading.input_connections(reader, topics)
+    chosen = reading.input_connections(reader, topics, required)
     if not chosen:
         # (rosbags reads every connection for an empty list: never pass one)
         raise BagError(reading.no_input_message(reader, topics))
@@ -98,7 +100,8 @@ def process(in_path, out_path, settings, *, topics=None, storage=None, force=Fal
     settings : quat_tools.parameters.Settings
         The node's parameters (frames, increment_frame, tolerances, outputs, ...).
     topics : dict, optional
-        {input name: topic}, default DEFAULT_INPUT_TOPICS.
+        {input name: topic} mapped on purpose (each must be in the bag); the other
+        inputs keep DEFAULT_INPUT_TOPICS.
     storage : 'sqlite3' or 'mcap', optional
         Output storage; default: as the input.
     force : bool
@@ -112,6 +115,7 @@ def process(in_path, out_path, settings, *, topics=None, storage=None, force=Fal
 
     """
     rosbag2 = reading.need('rosbags.rosbag2')
+    required = set((topics or {}).values())
     topics = {**DEFAULT_INPUT_TOPICS, **(topics or {})}
     out_path = Path(out_path)
     _check_paths(Path(in_path), out_path)
@@ -145,7 +149,7 @@ def process(in_path, out_path, settings, *, topics=None, storage=None, force=Fal
                     for name in g.names:
                         written[OUTPUT_TOPICS[name]] += len(g.rows)
 
-            summary = run(reader, topics, AttitudeEngine(settings), on_batch, bar)
+            summary = run(reader, topics, AttitudeEngine(settings), on_batch, bar, required)
             sink.flush()
             summary.written = written
         if out_path.exists():
@@ -197,6 +201,7 @@ def attitude_stream(in_path, settings, topics=None):
     outputs.
 
     """
+    required = set((topics or {}).values())
     topics = {**DEFAULT_INPUT_TOPICS, **(topics or {})}
     reader = reading.open_reader(in_path)
     engine = AttitudeEngine(settings)
@@ -211,7 +216,7 @@ def attitude_stream(in_path, settings, topics=None):
         rpy.append(batch.rpy[rows])
 
     try:
-        summary = run(reader, topics, engine, on_batch)
+        summary = run(reader, topics, engine, on_batch, required=required)
         decoders = {topics['orientation']: conv.decode_quaternion_stamped,
                     topics['imu']: conv.decode_imu}
         absolute = [c for c in reader.connections if c.topic in decoders]

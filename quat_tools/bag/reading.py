@@ -50,7 +50,8 @@ def storage_of(path):
     """Return 'mcap' or 'sqlite3', the storage of the bag at path."""
     path = Path(path)
     files = [path] if path.is_file() else list(path.iterdir())
-    return 'mcap' if any(f.suffix == '.mcap' for f in files) else 'sqlite3'
+    # 'x.mcap' and file-compressed 'x.mcap.zstd' alike
+    return 'mcap' if any('.mcap' in f.suffixes for f in files) else 'sqlite3'
 
 
 def open_reader(path):
@@ -78,13 +79,20 @@ CORRUPT = (sqlite3.Error, struct.error, ValueError, KeyError, IndexError, EOFErr
            AssertionError, TypeError)
 
 
-def input_connections(reader, topics):
+def input_connections(reader, topics, required=()):
     """
     Return the connections of the mapped topics present in the bag.
 
     topics: {input name: topic}. Raises BagError when a mapped topic has a message type
-    other than its input's.
+    other than its input's, and when a topic in ``required`` (mapped on purpose, not by
+    default) is not in the bag at all.
     """
+    present = {c.topic for c in reader.connections}
+    for name, topic in sorted(topics.items()):
+        if topic in required and topic not in present:
+            option = name.replace('_', '-')
+            raise BagError(f'{reader.path}: {topic} (--{option}-topic) is not in the bag; '
+                           f"its topics: {', '.join(sorted(present)) or 'none'}")
     by_topic = {topic: name for name, topic in topics.items()}
     chosen = []
     for conn in reader.connections:

@@ -57,7 +57,19 @@ def replay(in_path, *, rate=1.0, clock=False, topics=None, wait_subscribers=0.0,
         missing = sorted(set(topics or ()) - {c.topic for c in conns})
         if missing:
             raise BagError(f'topics not in the bag: {missing}')
-        classes = {c.topic: message_class(c.msgtype) for c in conns}
+        classes = {}
+        for conn in conns:
+            try:
+                classes[conn.topic] = message_class(conn.msgtype)
+            except BagError:
+                if topics is not None:             # asked for by name: that is an error
+                    raise
+        skipped = sorted({f'{c.topic} ({c.msgtype})' for c in conns
+                          if c.topic not in classes})
+        if skipped:
+            log(f'replay: skipping topics of types rclpy cannot import here: '
+                f"{', '.join(skipped)}")
+        conns = [c for c in conns if c.topic in classes]
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_ALL, depth=1000)
         # Python's own handlers stay: SIGINT and SIGTERM unwind this loop (attitude_tool)
