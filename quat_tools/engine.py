@@ -103,7 +103,7 @@ class AttitudeEngine:
             self.tracker.configure(settings.increment_frame, settings.initial_attitude,
                                    **options)
         self.settings = settings
-        self.frames = Frames(settings, self.tare_quaternion)
+        self._set_tare(self.tare_quaternion)
 
     # -- state -----------------------------------------------------------------------
 
@@ -117,8 +117,7 @@ class AttitudeEngine:
         self.tracker.reset()
         self._clear_time()
         if self.tare_quaternion != IDENTITY:
-            self.tare_quaternion = IDENTITY
-            self.frames = Frames(self.settings)
+            self._set_tare(IDENTITY)
         return self.tracker.attitude
 
     def tare(self, mode):
@@ -132,8 +131,7 @@ class AttitudeEngine:
         """
         untared = self.frames.untared(self.tracker.attitude)
         tare = tare_rotation(untared, mode)
-        self.tare_quaternion = tuple(tare.tolist())
-        self.frames = Frames(self.settings, self.tare_quaternion)
+        self._set_tare(tuple(tare.tolist()))
         self.tracker.reset(core.multiply(tare, untared))
         return tare, self.tracker.attitude
 
@@ -151,6 +149,11 @@ class AttitudeEngine:
         """Reset because the clock (sim time) jumped back; counted as a time jump."""
         self.time_jumps += 1
         return self.reset()
+
+    def _set_tare(self, tare):
+        """Make tare (a tuple of 4 floats) the tare; the frames follow it."""
+        self.tare_quaternion = tare
+        self.frames = Frames(self.settings, tare)
 
     def _clear_time(self):
         self._last_stamp = {}
@@ -245,10 +248,7 @@ class AttitudeEngine:
 
     def _apply(self, name, effect, stamp, value, t, jumped):
         tracker = self.tracker
-        if effect == 'rate' and self.capture is not None:
-            self.capture_result = self.capture.add(t, value)
-            if self.capture_result is not None:
-                self.capture = None
+        received = value
         if not self.frames.identity:
             value = self.frames.convert_one(effect, value)
         if effect == 'vector':
@@ -259,6 +259,10 @@ class AttitudeEngine:
             tracker.apply_increment(value, assume_unit=True)
         else:
             self._integrate(name, value, t)
+            if self.capture is not None:          # accepted rates only, as received
+                self.capture_result = self.capture.add(t, received)
+                if self.capture_result is not None:
+                    self.capture = None
         return Output(name, stamp, tracker.attitude, None, jumped, tuple(tracker.rpy.tolist()),
                       tracker.matrix_entries)
 

@@ -257,3 +257,22 @@ def test_one_message_and_arrays_convert_to_the_same_bits(increment_frame):
         rows = frames.convert(effect, values)
         one = [frames.convert_one(effect, tuple(v)) for v in values.tolist()]
         np.testing.assert_array_equal(rows, one)
+
+
+def test_a_capture_takes_accepted_rates_only():
+    engine = AttitudeEngine(Settings())
+    engine.start_capture(0.1, 0.02)
+    raws, stamps = rates([0.0, 0.0, 0.01], 0.2)
+    # a repeated stamp (bad_dt) with a wild rate: rejected, so not part of the capture
+    raws.insert(5, imu(stamps[4], [0.0, 0.0, 50.0]))
+    stamps.insert(5, stamps[4])
+    for raw, t in zip(raws, stamps):
+        try:
+            engine.feed('imu', raw, lambda t=t: t)
+        except Rejected as rejection:
+            assert rejection.reason == 'bad_dt'
+        if engine.capture_result is not None:
+            break
+    bias, message = engine.take_capture_result()
+    np.testing.assert_allclose(bias, [0.0, 0.0, 0.01], atol=1e-15)
+    assert 'mean of 11 samples' in message
