@@ -21,9 +21,10 @@ all: test
 $(PY):
 	$(PYTHON) -m venv $(VENV)
 
-$(STAMP): setup.py setup.cfg package.xml | $(PY)
+$(STAMP): setup.py setup.cfg package.xml tools/build_tf2_msgs.py | $(PY)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[ros,test,bags]'
+	$(PY) tools/build_tf2_msgs.py
 	touch $(STAMP)
 
 install: $(STAMP)
