@@ -3,6 +3,7 @@
 # quat_tools/parameters.py: python -m quat_tools.parameters > this file
 /**:
   ros__parameters:
+    orientation_type: QuaternionStamped # or PoseStamped, Odometry, TFMessage, ... (read-only)
     base_frame: world              # frame_id of the outputs, the base frame {A}
     body_frame: base_link          # the body frame {B}
     increment_frame: body          # body: q <- q * dq (right-multiply); base: q <- dq * q

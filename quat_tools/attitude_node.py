@@ -29,7 +29,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSPolicyKind, QoSProfil
                        ReliabilityPolicy)
 from std_srvs.srv import Trigger
 
-from .engine import AttitudeEngine, Rejected
+from .engine import AttitudeEngine, Ignored, Rejected
 from .inputs import INPUTS
 from .outputs import OutputPolicy, OUTPUTS
 from .parameters import ParameterError, PARAMETERS, Settings
@@ -53,10 +53,24 @@ _TYPES = {'string': ParameterType.PARAMETER_STRING, 'bool': ParameterType.PARAME
           'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY}
 
 
-def message_class(msgtype):
-    """Return the rclpy message class of a type name like 'sensor_msgs/msg/Imu'."""
+class MissingMessages(Exception):
+    """A message package the parameters need is not importable (e.g. tf2_msgs)."""
+
+
+def message_class(msgtype, needed_for=''):
+    """
+    Return the rclpy message class of a type name like 'sensor_msgs/msg/Imu'.
+
+    Raises MissingMessages, naming the package and what needs it, if it is not importable.
+    """
     package, kind, name = msgtype.split('/')
-    return getattr(importlib.import_module(f'{package}.{kind}'), name)
+    try:
+        return getattr(importlib.import_module(f'{package}.{kind}'), name)
+    except ImportError:
+        hint = (' (make install builds it into .venv; tools/build_tf2_msgs.py)'
+                if package == 'tf2_msgs' else '')
+        raise MissingMessages(f'{msgtype} is not available: the package {package} is not '
+                              f'installed{hint}; needed for {needed_for or msgtype}') from None
 
 
 def descriptor(p):
@@ -113,8 +127,11 @@ class AttitudeNode(Node):
         # several times cheaper than rclpy's conversion of message objects.
         self._subscriptions_by_topic = {
             name: self.create_subscription(
-                message_class(source.msgtype), name, self._input_callback(name), qos,
-                raw=True, event_callbacks=self._subscription_events(name))
+                message_class(source.msgtype_for(self._settings),
+                              f'the {name} input under orientation_type '
+                              f'{self._settings.orientation_type}'),
+                name, self._input_callback(name), qos, raw=True,
+                event_callbacks=self._subscription_events(name))
             for name, source in INPUTS.items()}
         self._reset_service = self.create_service(Trigger, SERVICE_RESET, self._on_reset)
         self._tare_service = self.create_service(Trigger, SERVICE_TARE, self._on_tare)
@@ -193,6 +210,8 @@ class AttitudeNode(Node):
         def callback(raw):
             try:
                 out = feed(topic, raw, now)
+            except Ignored:
+                return                      # not for this node (counted as ignored)
             except Rejected as rejection:
                 self._warn(rejection)
                 return
@@ -307,7 +326,7 @@ class AttitudeNode(Node):
         for topic in INPUTS:
             s = stats[topic]
             values += [(f'{topic} received', s.received), (f'{topic} accepted', s.accepted),
-                       (f'{topic} rejected', s.rejected),
+                       (f'{topic} rejected', s.rejected), (f'{topic} ignored', s.ignored),
                        (f'{topic} time jumps', s.time_jumps)]
             values += [(f'{topic} rejected ({reason})', n)
                        for reason, n in sorted(s.by_reason.items())]
@@ -363,6 +382,9 @@ def main(args=None):
         pass
     except (ParameterError, ParameterException) as exc:
         print(f'attitude_node: invalid parameters: {exc}', file=sys.stderr, flush=True)
+        return 2
+    except MissingMessages as exc:
+        print(f'attitude_node: {exc}', file=sys.stderr, flush=True)
         return 2
     finally:
         if node is not None:

@@ -161,6 +161,69 @@ def decode_imu(raw):
     return stamp, frame, (w, x, y, z), values[4], values[13:16]
 
 
+# The orientations of the pose types, as (doubles after the header, index of the
+# orientation's x among them, whether a child_frame_id string comes first):
+# PoseStamped: position, orientation; PoseWithCovarianceStamped: pose, covariance[36];
+# TransformStamped: child_frame_id, translation, rotation; Odometry: child_frame_id,
+# pose with covariance, twist with covariance (6 + 36).
+POSE_LAYOUTS = {
+    'geometry_msgs/msg/QuaternionStamped': (4, 0, False),
+    'geometry_msgs/msg/PoseStamped': (7, 3, False),
+    'geometry_msgs/msg/PoseWithCovarianceStamped': (7 + 36, 3, False),
+    'geometry_msgs/msg/TransformStamped': (7, 3, True),
+    'nav_msgs/msg/Odometry': (7 + 36 + 6 + 36, 3, True),
+}
+
+
+def decode_orientation(raw, msgtype):
+    """
+    Return (stamp_ns, frame_id, child_frame_id, (w, x, y, z)) of a serialized pose message.
+
+    msgtype is one of POSE_LAYOUTS (child_frame_id is '' for the types without one).
+    """
+    count, at, child = POSE_LAYOUTS[msgtype]
+    e = _endian(raw)
+    stamp, frame, pos = _header(raw, e)
+    child_frame = ''
+    if child:
+        child_frame, pos = _string(raw, e, _align(pos, 4))
+    values, _ = _doubles(raw, e, pos, count)
+    x, y, z, w = values[at:at + 4]
+    return stamp, frame, child_frame, (w, x, y, z)
+
+
+def decode_tf_message(raw):
+    """
+    Return [(stamp_ns, frame_id, child_frame_id, (w, x, y, z))] of a serialized TFMessage.
+
+    Every transform of the message, in order. A sequence length that more transforms
+    than the message can hold is refused (CdrSizeError ``oversized``) before any is read.
+    """
+    e = _endian(raw)
+    try:
+        (n,) = struct.unpack_from(e + 'I', raw, 4)
+    except struct.error:
+        raise CdrError('truncated message') from None
+    # a transform is at least 8 (stamp) + 4 + 1 (frame_id) + 4 + 1 (child) + 56 bytes
+    if 8 + 74 * n > len(raw):
+        raise CdrSizeError('oversized', f'{n} transforms declared, more than the '
+                           f'{len(raw)} bytes of the message can hold')
+    pos = 4
+    out = []
+    for _ in range(n):
+        pos = _align(pos, 4)
+        try:
+            sec, nanosec = struct.unpack_from(e + 'iI', raw, 4 + pos)
+        except struct.error:
+            raise CdrError('truncated message') from None
+        frame, pos = _string(raw, e, pos + 8)
+        pos = _align(pos, 4)
+        child, pos = _string(raw, e, pos)
+        (_, _, _, x, y, z, w), pos = _doubles(raw, e, pos, 7)
+        out.append((sec * NS_PER_S + nanosec, frame, child, (w, x, y, z)))
+    return out
+
+
 def _multiarray_layout(raw, max_dims=None, size=None):
     """
     Return (endian, dims, data_offset, count, where the data start) of a multiarray.
@@ -368,6 +431,46 @@ def encode_matrix_3x3_rows(m):
     out[:, :len(head)] = head
     out[:, len(head):] = np.ascontiguousarray(m).view(np.uint8).reshape(len(m), 72)
     return out
+
+
+def decode_orientation_rows(raws, msgtype):
+    """
+    Decode many serialized pose messages of one type at once (see _stamped_rows).
+
+    Returns (fits (N,) bool, stamps_ns (N,) int64, orientations (N, 4) as (w, x, y, z)):
+    the records that fit share the first one's layout (with its frame_id and, for the
+    types with one, its child_frame_id).
+    """
+    count, at, child = POSE_LAYOUTS[msgtype]
+    if not child:
+        fits, stamps, values, _ = _stamped_rows(raws, count)
+        return fits, stamps, values[:, [at + 3, at, at + 1, at + 2]]
+    n = len(raws)
+    fits = np.zeros(n, dtype=bool)
+    stamps = np.zeros(n, dtype=np.int64)
+    q = np.zeros((n, 4))
+
+    def layout(raw):
+        e = _endian(raw)
+        _, _, pos = _header(raw, e)
+        _, pos = _string(raw, e, _align(pos, 4))
+        _doubles(raw, e, pos, count)
+        return e, pos
+
+    first = _first_layout(raws, layout)
+    if first is None:
+        return fits, stamps, q
+    ref, (e, pos) = first
+    start = 4 + _align(pos, 8) + 8 * at
+    # encapsulation, then both strings with their lengths
+    chosen, rows = _same_layout(raws, ref, np.r_[0:4, 12:4 + pos])
+    fits[chosen] = True
+    sec = np.ascontiguousarray(rows[:, 4:8]).view(e + 'i4')[:, 0].astype(np.int64)
+    nanosec = np.ascontiguousarray(rows[:, 8:12]).view(e + 'u4')[:, 0].astype(np.int64)
+    stamps[chosen] = sec * NS_PER_S + nanosec
+    xyzw = np.ascontiguousarray(rows[:, start:start + 32]).view(e + 'f8')
+    q[chosen] = xyzw[:, [3, 0, 1, 2]]
+    return fits, stamps, q
 
 
 def decode_imu_rows(raws):

@@ -32,19 +32,25 @@ import numpy as np
 
 from . import conversions as conv, core
 from .frames import Frames, GyroCapture, IDENTITY, tare_rotation
-from .inputs import INPUTS, NAMES, Rejected
+from .inputs import Ignored, INPUTS, NAMES, Rejected
 from .parameters import Settings
 
-__all__ = ['AttitudeEngine', 'InputStats', 'Output', 'Rejected', 'Settings']
+__all__ = ['AttitudeEngine', 'Ignored', 'InputStats', 'Output', 'Rejected', 'Settings']
 
 
 @dataclass
 class InputStats:
-    """Counts of one input topic: received = accepted + rejected."""
+    """
+    Counts of one input topic: received = accepted + rejected + ignored.
+
+    ``ignored``: messages not for this node (inputs.Ignored: a TFMessage without the
+    base_frame -> body_frame transform), neither accepted nor rejected.
+    """
 
     received: int = 0
     accepted: int = 0
     rejected: int = 0
+    ignored: int = 0
     time_jumps: int = 0
     by_reason: Counter = field(default_factory=Counter)
     last_rejection: str = ''
@@ -202,7 +208,8 @@ class AttitudeEngine:
             Returns the clock in ns: the node clock live, the bag time offline. Used for
             rotation matrices (no header) and for the IMU dt of zero stamps.
 
-        Returns an Output; raises Rejected (undecodable bytes are ``undecodable``).
+        Returns an Output; raises Rejected (undecodable bytes are ``undecodable``), or
+        its subclass Ignored for a message that is not for this node (counted apart).
 
         """
         source = INPUTS.get(name)
@@ -217,6 +224,9 @@ class AttitudeEngine:
             out = self._apply(name, effect, stamp, value, t, jumped)
         except conv.CdrError as exc:           # undecodable, or too large for the input
             rejection = Rejected(name, exc.reason, str(exc))
+        except Ignored:
+            stats.ignored += 1
+            raise
         except Rejected as exc:
             rejection = exc
         except core.QuatToolsError as exc:

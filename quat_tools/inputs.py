@@ -40,6 +40,15 @@ class Rejected(Exception):
         self.detail = detail
 
 
+class Ignored(Rejected):
+    """
+    A message that is not for this node (a TFMessage without its transform); nothing changed.
+
+    Counted apart from rejections (``InputStats.ignored``) and not warned about: a /tf
+    topic carries every transform of the robot.
+    """
+
+
 class Block(NamedTuple):
     """
     The messages of one input in a block, decoded as arrays.
@@ -84,8 +93,17 @@ class Input:
     """The interface of an input kind (see the module docstring)."""
 
     name = ''
-    msgtype = ''
+    msgtype = ''            # the default message type (the node subscribes with it)
     description = ''
+
+    @property
+    def msgtypes(self):
+        """Return every message type this input reads (the default first)."""
+        return (self.msgtype,)
+
+    def msgtype_for(self, settings):
+        """Return the message type the node subscribes with under these settings."""
+        return self.msgtype
 
     def effect(self, settings):
         """Return how an accepted message moves the tracker: attitude, increment, rate, vector."""
@@ -107,8 +125,15 @@ class Input:
         raise NotImplementedError
 
 
-class _QuaternionInput(Input):
+class Increment(Input):
+    """An incremental rotation, composed in increment_frame."""
+
+    name = 'increment'
     msgtype = 'geometry_msgs/msg/QuaternionStamped'
+    description = 'incremental rotation, composed in increment_frame'
+
+    def effect(self, settings):
+        return 'increment'
 
     def decode(self, raw, settings, tracker, now):
         stamp, _, q = conv.decode_quaternion_stamped(raw)
@@ -119,24 +144,75 @@ class _QuaternionInput(Input):
         return Block(stamps, values, fits & tracker.accepts(values), stamps)
 
 
-class Orientation(_QuaternionInput):
-    """An absolute attitude; replaces the state."""
+# The message types an orientation comes in, by the names orientation_type takes: the
+# stamped quaternion, the pose types (their pose's orientation), and /tf.
+TF_MESSAGE = 'tf2_msgs/msg/TFMessage'
+ORIENTATION_TYPES = {t.rsplit('/', 1)[1]: t for t in (*conv.POSE_LAYOUTS, TF_MESSAGE)}
+
+
+def orientation_type_of(msgtype):
+    """Return the orientation_type name of a full message type name, or None."""
+    name = msgtype.rsplit('/', 1)[-1]
+    return name if ORIENTATION_TYPES.get(name) == msgtype else None
+
+
+def tf_match(base_frame, body_frame):
+    """Return whether a transform's (frame_id, child_frame_id) is the attitude's."""
+    return lambda transform: transform[1] == base_frame and transform[2] == body_frame
+
+
+class Orientation(Input):
+    """
+    An absolute attitude; replaces the state.
+
+    In any of ORIENTATION_TYPES (``settings.orientation_type``): a QuaternionStamped, the
+    orientation of a pose (PoseStamped, PoseWithCovarianceStamped, TransformStamped,
+    Odometry), or of the transform base_frame -> body_frame in a TFMessage (the last one
+    if a message holds several; a message without one is Ignored).
+    """
 
     name = 'orientation'
-    description = 'absolute attitude; replaces the state'
+    msgtype = ORIENTATION_TYPES['QuaternionStamped']
+    description = ('absolute attitude; replaces the state (the message type: '
+                   'orientation_type)')
+
+    @property
+    def msgtypes(self):
+        return tuple(ORIENTATION_TYPES.values())
+
+    def msgtype_for(self, settings):
+        return ORIENTATION_TYPES[settings.orientation_type]
 
     def effect(self, settings):
         return 'attitude'
 
+    def decode(self, raw, settings, tracker, now):
+        stamp, q = self.recorded(raw, settings)
+        return stamp, tracker.unit_quaternion(q, self.name), stamp
 
-class Increment(_QuaternionInput):
-    """An incremental rotation, composed in increment_frame."""
+    def recorded(self, raw, settings):
+        """Return (stamp_ns, (w, x, y, z) as in the message, not yet checked) of one message."""
+        msgtype = ORIENTATION_TYPES[settings.orientation_type]
+        if msgtype != TF_MESSAGE:
+            stamp, _, _, q = conv.decode_orientation(raw, msgtype)
+            return stamp, q
+        transforms = conv.decode_tf_message(raw)
+        mine = list(filter(tf_match(settings.base_frame, settings.body_frame), transforms))
+        if not mine:
+            raise Ignored(self.name, 'other_transforms',
+                          f'no {settings.base_frame} -> {settings.body_frame} transform '
+                          f'among the {len(transforms)} of the message')
+        stamp, _, _, q = mine[-1]
+        return stamp, q
 
-    name = 'increment'
-    description = 'incremental rotation, composed in increment_frame'
-
-    def effect(self, settings):
-        return 'increment'
+    def decode_rows(self, raws, times_ns, settings, tracker):
+        msgtype = ORIENTATION_TYPES[settings.orientation_type]
+        if msgtype == TF_MESSAGE:                 # message by message (feed)
+            n = len(raws)
+            zeros = np.zeros(n, dtype=np.int64)
+            return Block(zeros, np.zeros((n, 4)), np.zeros(n, dtype=bool), zeros)
+        fits, stamps, values = conv.decode_orientation_rows(raws, msgtype)
+        return Block(stamps, values, fits & tracker.accepts(values), stamps)
 
 
 class RotationMatrix(Input):

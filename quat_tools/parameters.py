@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import math
 import re
 
+from .inputs import ORIENTATION_TYPES
+
 ENGINE, OUTPUTS, NODE, SERVICES = 'engine', 'outputs', 'node', 'services'
 KINDS = ('string', 'bool', 'integer', 'double', 'double_array')
 
@@ -67,6 +69,7 @@ class Parameter:
     nonzero: bool = False       # a double_array that may not be all zeros
     read_only: bool = False
     comment: str = ''           # the note beside it in config/attitude_node.yaml
+    offline_note: str = ''      # why attitude_tool does not take it (node-only ones)
 
     @property
     def offline(self):
@@ -136,6 +139,13 @@ class Parameter:
 
 
 PARAMETERS = (
+    Parameter('orientation_type', 'QuaternionStamped', 'string',
+              'message type of the orientation input: QuaternionStamped, or the orientation '
+              'of a pose (PoseStamped, PoseWithCovarianceStamped, TransformStamped, '
+              'nav_msgs Odometry), or of the base_frame -> body_frame transform in a '
+              'tf2_msgs TFMessage (others ignored)', NODE, choices=tuple(ORIENTATION_TYPES),
+              read_only=True, comment='or PoseStamped, Odometry, TFMessage, ... (read-only)',
+              offline_note="offline, the type is read from the bag's connection"),
     Parameter('base_frame', 'world', 'string',
               'frame_id of the outputs: the base frame {A}', OUTPUTS,
               comment='frame_id of the outputs, the base frame {A}'),
@@ -280,8 +290,9 @@ def offline_settings(values):
     """
     for name in values:
         if not parameter(name).offline:
-            raise ParameterError(name, f'{name} is a parameter of the live node only; '
-                                 f'offline: {list(OFFLINE)}')
+            note = parameter(name).offline_note
+            raise ParameterError(name, f'{name} is a parameter of the live node only'
+                                 f"{f' ({note})' if note else ''}; offline: {list(OFFLINE)}")
     return Settings(**values)
 
 

@@ -124,3 +124,65 @@ def tumble_records(seed=3, n=300, period_ns=10_000_000, jump=True, bad=True, pre
     if prefix:
         records = [(prefix + topic, bag_ns, msg) for topic, bag_ns, msg in records]
     return records, truth
+
+
+def _pose(q, position=(0.0, 0.0, 0.0)):
+    w, x, y, z = map(float, q)
+    return T['geometry_msgs/msg/Pose'](
+        position=T['geometry_msgs/msg/Point'](*map(float, position)),
+        orientation=T['geometry_msgs/msg/Quaternion'](x=x, y=y, z=z, w=w))
+
+
+def _transform(q, ns, frame, child, translation=(0.0, 0.0, 0.0)):
+    w, x, y, z = map(float, q)
+    return T['geometry_msgs/msg/TransformStamped'](
+        header=header(ns, frame), child_frame_id=child,
+        transform=T['geometry_msgs/msg/Transform'](
+            translation=T['geometry_msgs/msg/Vector3'](*map(float, translation)),
+            rotation=T['geometry_msgs/msg/Quaternion'](x=x, y=y, z=z, w=w)))
+
+
+ORIENTATION_MSGTYPES = {
+    'QuaternionStamped': 'geometry_msgs/msg/QuaternionStamped',
+    'PoseStamped': 'geometry_msgs/msg/PoseStamped',
+    'PoseWithCovarianceStamped': 'geometry_msgs/msg/PoseWithCovarianceStamped',
+    'TransformStamped': 'geometry_msgs/msg/TransformStamped',
+    'Odometry': 'nav_msgs/msg/Odometry',
+    'TFMessage': 'tf2_msgs/msg/TFMessage',
+}
+
+
+def orientation_msg(kind, q, ns, frame='world', child='base_link', seed=0, others=2):
+    """
+    Return a message of type kind (ORIENTATION_MSGTYPES) that carries the attitude q.
+
+    The other fields (positions, covariances, twists) hold random values; a TFMessage holds
+    the transform frame -> child among ``others`` transforms of other frames.
+    """
+    rng = np.random.default_rng(seed)
+    position = rng.normal(size=3) * 10
+    if kind == 'QuaternionStamped':
+        return quaternion(q, ns, frame)
+    if kind == 'PoseStamped':
+        return T['geometry_msgs/msg/PoseStamped'](header=header(ns, frame),
+                                                  pose=_pose(q, position))
+    covariance = T['geometry_msgs/msg/PoseWithCovariance'](
+        pose=_pose(q, position), covariance=rng.normal(size=36))
+    if kind == 'PoseWithCovarianceStamped':
+        return T['geometry_msgs/msg/PoseWithCovarianceStamped'](header=header(ns, frame),
+                                                                pose=covariance)
+    if kind == 'TransformStamped':
+        return _transform(q, ns, frame, child, position)
+    if kind == 'Odometry':
+        v3 = T['geometry_msgs/msg/Vector3']
+        twist = T['geometry_msgs/msg/TwistWithCovariance'](
+            twist=T['geometry_msgs/msg/Twist'](linear=v3(*rng.normal(size=3)),
+                                               angular=v3(*rng.normal(size=3))),
+            covariance=rng.normal(size=36))
+        return T['nav_msgs/msg/Odometry'](header=header(ns, frame), child_frame_id=child,
+                                          pose=covariance, twist=twist)
+    assert kind == 'TFMessage', kind
+    transforms = [_transform(core.normalize(rng.normal(size=4)), ns + k, f'other_{k}',
+                             f'link_{k}') for k in range(others)]
+    transforms.insert(others // 2, _transform(q, ns, frame, child, position))
+    return T['tf2_msgs/msg/TFMessage'](transforms=transforms)

@@ -21,6 +21,7 @@ from .reading import BagError, DEFAULT_INPUT_TOPICS, STORAGES
 from .writer import BagWriter, Rows
 from .. import conversions as conv
 from ..engine import AttitudeEngine
+from ..inputs import Ignored, INPUTS
 from ..outputs import OutputPolicy, OUTPUTS
 
 OUTPUT_TOPICS = {o.name: f'/{o.name}' for o in OUTPUTS}
@@ -33,6 +34,7 @@ class Summary:
     read: Counter = field(default_factory=Counter)
     written: Counter = field(default_factory=Counter)
     rejected: dict = field(default_factory=dict)
+    ignored: Counter = field(default_factory=Counter)
     time_jumps: int = 0
 
     def lines(self):
@@ -46,15 +48,19 @@ class Summary:
         for topic, reasons in sorted(self.rejected.items()):
             for reason, n in sorted(reasons.items()):
                 out.append(f'  {topic}: {reason} {n}')
+        if self.ignored:
+            out.append(f'ignored {sum(self.ignored.values())} messages without the '
+                       f'attitude transform: {counts(self.ignored)}')
         out.append(f'time jumps (resets): {self.time_jumps}')
         return out
 
 
-def run(reader, topics, engine, on_batch, progress=None, required=()):
+def run(reader, topics, settings, on_batch, progress=None, required=()):
     """
-    Feed every message of the mapped input topics, in bag order, to the engine.
+    Feed every message of the mapped input topics, in bag order, to a new engine.
 
-    ``required``: the topics mapped on purpose, which must be in the bag.
+    ``required``: the topics mapped on purpose, which must be in the bag. The engine runs
+    with ``settings`` and the orientation_type of the bag's orientation topic.
 
     Blocks of consecutive messages go to ``AttitudeEngine.feed_many`` together (the
     same outcome as feeding them one by one); on_batch(batch, bag_ns) is called for each
@@ -64,16 +70,19 @@ def run(reader, topics, engine, on_batch, progress=None, required=()):
     if not chosen:
         # (rosbags reads every connection for an empty list: never pass one)
         raise BagError(reading.no_input_message(reader, topics))
+    engine = AttitudeEngine(reading.bag_settings(reader, chosen, topics, settings))
     summary = Summary()
     by_topic = {topic: name for name, topic in topics.items()}
     names = {conn.id: by_topic[conn.topic] for conn in chosen}
-    stream = reader.messages(connections=chosen)
+    stream = reading.messages(reader, chosen)
+    read = Counter()
     while True:
         block = reading.read_block(reader, stream)
         if not block:
             break
         conns, times, raws = zip(*block)
         ids = Counter(c.id for c in conns)
+        read.update(ids)
         for conn in chosen:
             summary.read[conn.topic] += ids[conn.id]
         times = np.fromiter(times, dtype=np.int64, count=len(block))
@@ -81,9 +90,14 @@ def run(reader, topics, engine, on_batch, progress=None, required=()):
         on_batch(batch, times)
         if progress is not None:
             progress.update(len(block))
+    reading.check_counts(reader, {c.id: read[c.id] for c in chosen})
+    if not read:
+        raise BagError(reading.no_input_message(reader, topics))
     for name, stats in engine.stats.items():
         if stats.by_reason:
             summary.rejected[topics[name]] = dict(stats.by_reason)
+        if stats.ignored:
+            summary.ignored[topics[name]] = stats.ignored
     summary.time_jumps = engine.time_jumps
     return summary
 
@@ -149,7 +163,7 @@ def process(in_path, out_path, settings, *, topics=None, storage=None, force=Fal
                     for name in g.names:
                         written[OUTPUT_TOPICS[name]] += len(g.rows)
 
-            summary = run(reader, topics, AttitudeEngine(settings), on_batch, bar, required)
+            summary = run(reader, topics, settings, on_batch, bar, required)
             sink.flush()
             summary.written = written
         if out_path.exists():
@@ -204,7 +218,6 @@ def attitude_stream(in_path, settings, topics=None):
     required = set((topics or {}).values())
     topics = {**DEFAULT_INPUT_TOPICS, **(topics or {})}
     reader = reading.open_reader(in_path)
-    engine = AttitudeEngine(settings)
     times, att, rpy = [], [], []
     recorded = {}
     t0 = reader.start_time
@@ -216,15 +229,17 @@ def attitude_stream(in_path, settings, topics=None):
         rpy.append(batch.rpy[rows])
 
     try:
-        summary = run(reader, topics, engine, on_batch, required=required)
-        decoders = {topics['orientation']: conv.decode_quaternion_stamped,
-                    topics['imu']: conv.decode_imu}
-        absolute = [c for c in reader.connections if c.topic in decoders]
-        for conn, bag_ns, raw in reader.messages(connections=absolute):
+        summary = run(reader, topics, settings, on_batch, required=required)
+        chosen = reading.input_connections(reader, topics)
+        settings = reading.bag_settings(reader, chosen, topics, settings)
+        absolute = {topics['orientation']: INPUTS['orientation'].recorded,
+                    topics['imu']: lambda raw, _: (None, conv.decode_imu(raw)[2])}
+        for conn, bag_ns, raw in reader.messages(
+                connections=[c for c in chosen if c.topic in absolute]):
             try:
-                q = decoders[conn.topic](raw)[2]
-            except conv.CdrError:
-                continue                     # counted as undecodable by the run above
+                q = absolute[conn.topic](raw, settings)[1]
+            except (conv.CdrError, Ignored):
+                continue                     # counted by the run above
             recorded.setdefault(conn.topic, ([], []))
             recorded[conn.topic][0].append((bag_ns - t0) * 1e-9)
             recorded[conn.topic][1].append(q)

@@ -6,7 +6,7 @@ from pathlib import Path
 import sqlite3
 import struct
 
-from ..inputs import INPUTS
+from ..inputs import INPUTS, orientation_type_of
 
 DEFAULT_INPUT_TOPICS = {name: f'/{name}' for name in INPUTS}
 STORAGES = ('sqlite3', 'mcap')
@@ -84,7 +84,7 @@ def input_connections(reader, topics, required=()):
     Return the connections of the mapped topics present in the bag.
 
     topics: {input name: topic}. Raises BagError when a mapped topic has a message type
-    other than its input's, and when a topic in ``required`` (mapped on purpose, not by
+    its input does not read, and when a topic in ``required`` (mapped on purpose, not by
     default) is not in the bag at all.
     """
     present = {c.topic for c in reader.connections}
@@ -99,11 +99,28 @@ def input_connections(reader, topics, required=()):
         name = by_topic.get(conn.topic)
         if name is None:
             continue
-        if conn.msgtype != INPUTS[name].msgtype:
-            raise BagError(f'topic {conn.topic} has message type {conn.msgtype}, '
-                           f'expected {INPUTS[name].msgtype} for the {name} input')
+        if conn.msgtype not in INPUTS[name].msgtypes:
+            raise BagError(f'{reader.path}: topic {conn.topic} has message type '
+                           f'{conn.msgtype}; the {name} input reads '
+                           f"{' or '.join(INPUTS[name].msgtypes)}")
         chosen.append(conn)
     return chosen
+
+
+def bag_settings(reader, chosen, topics, settings):
+    """
+    Return settings with orientation_type set from the bag's orientation connection.
+
+    (Live, orientation_type is a parameter; offline it is the type recorded.) Raises
+    BagError if the orientation topic was recorded with more than one type.
+    """
+    types = {c.msgtype for c in chosen if c.topic == topics['orientation']}
+    if len(types) > 1:
+        raise BagError(f"{reader.path}: {topics['orientation']} was recorded with several "
+                       f"types ({', '.join(sorted(types))}); map one topic of one type")
+    if not types:
+        return settings
+    return settings.replace(orientation_type=orientation_type_of(types.pop()))
 
 
 def no_input_message(reader, topics):
@@ -111,9 +128,9 @@ def no_input_message(reader, topics):
     conns = sorted(reader.connections, key=lambda c: c.topic)
     present = ', '.join(f'{c.topic} ({c.msgtype}, {c.msgcount})' for c in conns)
     hint = ('; none of them has a type the tool reads ('
-            + ', '.join(sorted({i.msgtype for i in INPUTS.values()})) + ')')
+            + ', '.join(sorted({t for i in INPUTS.values() for t in i.msgtypes})) + ')')
     for conn in conns:
-        usable = [name for name, i in INPUTS.items() if i.msgtype == conn.msgtype]
+        usable = [name for name, i in INPUTS.items() if conn.msgtype in i.msgtypes]
         if usable:
             option = usable[0].replace('_', '-')
             hint = f'; map a topic to an input, e.g. --{option}-topic {conn.topic}'
@@ -127,6 +144,55 @@ def message_total(reader, topics):
     """Return how many messages the mapped input topics hold (for a progress bar)."""
     wanted = set(topics.values())
     return sum(c.msgcount for c in reader.connections if c.topic in wanted)
+
+
+def messages(reader, connections):
+    """
+    Yield (connection, bag_ns, raw) of the given connections, in bag order, like rosbags.
+
+    Unlike ``Reader.messages``, a storage file's connection is matched to the metadata's by
+    topic, type and type hash only, not by the offered QoS: rosbag2 has written bags whose
+    metadata.yaml and storage file disagree on the QoS, and rosbags then yields nothing for
+    that topic. Message-compressed bags are decompressed as rosbags does. ``connections``
+    must not be empty (rosbags reads every connection for an empty list).
+    """
+    if not connections:
+        raise ValueError('no connections to read')
+    storages = getattr(reader.storage, 'storages', None)
+    if storages is None:                      # a bare .db3 / .mcap file: one storage
+        yield from reader.messages(connections=connections)
+        return
+    decompress = None
+    if reader.compression_mode == 'message':
+        decompress = importlib.import_module('rosbags.rosbag2.reader').zstd.decompress
+    for storage in storages:
+        mapped = {}
+        for own in storage.connections:
+            conn = next((c for c in connections if c.topic == own.topic
+                         and c.msgtype == own.msgtype
+                         and (not own.digest or not c.digest or own.digest == c.digest)),
+                        None)
+            if conn is not None:
+                mapped[own.id] = conn
+        if not mapped:
+            continue
+        own = [c for c in storage.connections if c.id in mapped]
+        for conn, bag_ns, raw in storage.messages(own, None, None):
+            yield mapped[conn.id], bag_ns, (decompress(raw) if decompress else raw)
+
+
+def check_counts(reader, read):
+    """
+    Raise BagError if fewer messages were read than the bag's metadata counts.
+
+    read: {connection id: messages read}. What was counted but could not be read would
+    otherwise be lost without a word.
+    """
+    short = [f'{c.topic} {read.get(c.id, 0)} of {c.msgcount}' for c in reader.connections
+             if c.id in read and read[c.id] < c.msgcount]
+    if short:
+        raise BagError(f'{reader.path}: read fewer messages than metadata.yaml counts '
+                       f"({', '.join(short)}); the storage files miss some")
 
 
 def _bounded(stream):

@@ -7,8 +7,10 @@ nothing is dropped on the way; with ``clock`` the bag time is published on ``/cl
 before each message, for nodes running with ``use_sim_time``.
 """
 
+from collections import Counter
 import time
 
+from . import reading
 from .reading import BagError, need, open_reader
 
 
@@ -70,6 +72,9 @@ def replay(in_path, *, rate=1.0, clock=False, topics=None, wait_subscribers=0.0,
             log(f'replay: skipping topics of types rclpy cannot import here: '
                 f"{', '.join(skipped)}")
         conns = [c for c in conns if c.topic in classes]
+        if not conns:
+            raise BagError(f'{reader.path}: nothing to replay (no topic of an importable '
+                           'type)')
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_ALL, depth=1000)
         # Python's own handlers stay: SIGINT and SIGTERM unwind this loop (attitude_tool)
@@ -88,11 +93,12 @@ def replay(in_path, *, rate=1.0, clock=False, topics=None, wait_subscribers=0.0,
             total = sum(c.msgcount for c in conns)
             bar = progress(total) if progress else None
             count = 0
+            read = Counter()
             start_wall = time.monotonic()
             start_bag = None
             tick = Clock()
             try:
-                for conn, bag_ns, raw in reader.messages(connections=conns):
+                for conn, bag_ns, raw in reading.messages(reader, conns):
                     if start_bag is None:
                         start_bag = bag_ns
                     if rate:
@@ -105,6 +111,7 @@ def replay(in_path, *, rate=1.0, clock=False, topics=None, wait_subscribers=0.0,
                         clock_pub.publish(tick)
                     pubs[conn.topic].publish(bytes(raw))
                     count += 1
+                    read[conn.id] += 1
                     if bar is not None:
                         bar.update(1)
             finally:
@@ -114,6 +121,7 @@ def replay(in_path, *, rate=1.0, clock=False, topics=None, wait_subscribers=0.0,
                 if pub is not None and pub.get_subscription_count() and not pub.wait_for_all_acked(
                         Duration(seconds=30)):
                     log(f'replay: {topic}: not every message was acknowledged in 30 s')
+            reading.check_counts(reader, {c.id: read[c.id] for c in conns})
             return count
         finally:
             node.destroy_node()
