@@ -1,5 +1,5 @@
 """
-attitude_tool: attitude_node's job on recordings (process, replay, plot).
+attitude_tool: attitude_node's job on recordings (info, process, replay, plot).
 
 Expected failures (a missing or damaged bag, a refused parameter, a missing optional
 package) are one line on stderr and exit code 2; anything else is a bug and shows its
@@ -64,6 +64,12 @@ def build_parser():
     parser = argparse.ArgumentParser(
         prog='attitude_tool', description='attitude_node on rosbag2 recordings.')
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
+
+    i = sub.add_parser('info', help='what a bag holds and which topics the tool reads',
+                       description='Print the storage, duration and message counts of '
+                       'IN_BAG, every topic with its type, and which topics process would '
+                       'read as which input, or could read with a --<input>-topic mapping.')
+    i.add_argument('in_bag', metavar='IN_BAG')
 
     p = sub.add_parser('process', help='apply the node to a bag, write its outputs to a new '
                        'bag', description='Read the input topics of IN_BAG, apply exactly '
@@ -148,9 +154,13 @@ def _run(argv):
     from .bag.reading import BagError, MissingDependency
     from .parameters import ParameterError
     args = build_parser().parse_args(argv)
-    say = (lambda *a: None) if args.quiet else print
+    say = (lambda *a: None) if getattr(args, 'quiet', False) else print
     try:
-        if args.command == 'process':
+        if args.command == 'info':
+            from .bag.info import describe
+            for line in describe(args.in_bag):
+                print(line)
+        elif args.command == 'process':
             from .bag.processing import process
             summary = process(args.in_bag, args.out_bag, _settings(args),
                               topics=_topics(args), storage=args.storage, force=args.force,
