@@ -58,6 +58,16 @@ def _rate(text):
     return value
 
 
+def _jobs(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not an integer: {text!r}') from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f'must be >= 1, got {text}')
+    return value
+
+
 def build_parser():
     """Return the argument parser of attitude_tool."""
     from .bag.reading import STORAGES
@@ -74,9 +84,14 @@ def build_parser():
     p = sub.add_parser('process', help='apply the node to a bag, write its outputs to a new '
                        'bag', description='Read the input topics of IN_BAG, apply exactly '
                        "attitude_node's rules and write /attitude, /rpy, /attitude_matrix, "
-                       "/vector_rotated to OUT_BAG, each output at its input's bag time.")
-    p.add_argument('in_bag', metavar='IN_BAG')
-    p.add_argument('out_bag', metavar='OUT_BAG')
+                       "/vector_rotated to OUT_BAG, each output at its input's bag time. "
+                       'With several inputs, or a folder of bags (a folder without '
+                       'metadata.yaml), the last argument is an output folder: each bag '
+                       'goes to OUT_DIR/<its name>, in parallel worker processes.')
+    p.add_argument('paths', nargs='+', metavar='IN_BAG... OUT',
+                   help='IN_BAG OUT_BAG, or IN_BAG_OR_FOLDER... OUT_DIR')
+    p.add_argument('--jobs', type=_jobs, default=None, metavar='N',
+                   help='worker processes for several bags (default: the number of cores)')
     _add_input_options(p)
     p.add_argument('--storage', choices=STORAGES, help='output storage (default: as the input)')
     p.add_argument('--force', action='store_true', help='replace an existing OUT_BAG')
@@ -149,25 +164,66 @@ def main(argv=None):
         return EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED
 
 
+def _process(args, say):
+    """Run process on one bag (IN_BAG OUT_BAG) or on many (... OUT_DIR); the exit code."""
+    from .bag import many
+    from .bag.reading import BagError
+    if len(args.paths) < 2:
+        raise BagError('process needs an input and an output: IN_BAG OUT_BAG, or '
+                       'IN_BAG_OR_FOLDER... OUT_DIR')
+    *inputs, out = args.paths
+    settings = _settings(args)
+    if len(inputs) == 1 and many.is_bag(inputs[0]):
+        from .bag.processing import process
+        summary = process(inputs[0], out, settings, topics=_topics(args),
+                          storage=args.storage, force=args.force,
+                          progress=_progress_factory(args))
+        for line in summary.lines():
+            say(line)
+        say(f'wrote {out}')
+        return 0
+    pairs = many.plan(many.expand(inputs), out)
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise BagError(f'{out}: exists and is not a folder (the output of several bags is '
+                       'a folder)')
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+
+    def report(o):
+        if o.error:
+            print(f'{o.bag}: failed: {o.error}', file=sys.stderr, flush=True)
+        else:
+            say(f'{o.bag}: read {o.read}, wrote {o.written}, rejected {o.rejected} '
+                f'messages -> {o.out}', flush=True)
+    try:
+        outcomes = many.process_many(pairs, settings, topics=_topics(args),
+                                     storage=args.storage, force=args.force,
+                                     jobs=args.jobs, on_outcome=report)
+    finally:
+        if created and not any(out.iterdir()):
+            out.rmdir()                          # nothing succeeded: no output folder
+    ok = [o for o in outcomes if not o.error]
+    say(f'total: {len(ok)} of {len(outcomes)} bags processed, read '
+        f'{sum(o.read for o in ok)}, wrote {sum(o.written for o in ok)}, rejected '
+        f'{sum(o.rejected for o in ok)} messages'
+        + (f'; {len(outcomes) - len(ok)} failed' if len(ok) < len(outcomes) else ''))
+    return 0 if len(ok) == len(outcomes) else EXIT_ERROR
+
+
 def _run(argv):
     """Parse the command line and run one subcommand; expected failures: exit code 2."""
     from .bag.reading import BagError, MissingDependency
     from .parameters import ParameterError
     args = build_parser().parse_args(argv)
-    say = (lambda *a: None) if getattr(args, 'quiet', False) else print
+    say = (lambda *a, **k: None) if getattr(args, 'quiet', False) else print
     try:
         if args.command == 'info':
             from .bag.info import describe
             for line in describe(args.in_bag):
                 print(line)
         elif args.command == 'process':
-            from .bag.processing import process
-            summary = process(args.in_bag, args.out_bag, _settings(args),
-                              topics=_topics(args), storage=args.storage, force=args.force,
-                              progress=_progress_factory(args))
-            for line in summary.lines():
-                say(line)
-            say(f'wrote {args.out_bag}')
+            return _process(args, say)
         elif args.command == 'replay':
             from .bag.replay import replay
             count = replay(args.in_bag, rate=args.rate, clock=args.clock, topics=args.topics,

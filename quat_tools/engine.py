@@ -100,7 +100,8 @@ class AttitudeEngine:
     def configure(self, settings):
         """Apply new settings at run time; the attitude and continuity are kept."""
         options = {'norm_tolerance': settings.norm_tolerance,
-                   'matrix_atol': settings.matrix_tolerance}
+                   'matrix_atol': settings.matrix_tolerance,
+                   'rpy_restart_angle': settings.rpy_restart_angle}
         if self.tracker is None:
             self.tracker = core.AttitudeTracker(settings.increment_frame,
                                                 settings.initial_attitude, **options)
@@ -119,8 +120,13 @@ class AttitudeEngine:
         return self.tracker.attitude
 
     def reset(self):
-        """Return to initial_attitude; clear continuity, all time references and the tare."""
-        self.tracker.reset()
+        """
+        Return to initial_attitude; clear continuity, all time references and the tare.
+
+        The continuous RPY goes on from the new attitude as after a jump (principal branch,
+        roll and yaw the nearest to their values before, rpy_restart_angle).
+        """
+        self.tracker.reset(keep_turns=True)
         self._clear_time()
         if self.tare_quaternion != IDENTITY:
             self._set_tare(IDENTITY)

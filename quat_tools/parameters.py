@@ -183,6 +183,13 @@ PARAMETERS = (
               'the node (a restarted source, a bag loop); older by this or less is rejected '
               'as stale', ENGINE, bounds=Range(0.0, 1e9, low_open=True),
               comment="s; a larger jump back in a topic's stamps resets"),
+    Parameter('rpy_restart_angle', math.pi / 2, 'double',
+              'rad; where consecutive attitudes are more than this apart (an estimator '
+              'reset, a crash), and after a reset, the continuous RPY restarts on the '
+              'principal branch (pitch in [-pi/2, pi/2]) with roll and yaw the nearest to '
+              'their previous values modulo a full turn; pi: only after a reset', ENGINE,
+              bounds=Range(0.0, math.pi, low_open=True),
+              comment='rad (90 deg); a larger step of the attitude restarts the RPY branch'),
     Parameter('input_convention', 'enu_flu', 'string',
               'enu_flu: inputs are REP 103 (ENU base, FLU body); ned_frd: NED base and '
               'forward-right-down body (PX4, aerospace IMUs), converted to ENU / FLU first',

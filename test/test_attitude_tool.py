@@ -156,7 +156,8 @@ def test_not_a_bag(tmp_path):
     junk = tmp_path / 'junk'
     junk.mkdir()
     (junk / 'notes.txt').write_text('not a bag')
-    assert 'not a readable rosbag2 bag' in error_line(tool('process', junk, tmp_path / 'o'))
+    assert 'a folder without metadata.yaml and without bags in it' in error_line(
+        tool('process', junk, tmp_path / 'o'))
     text = tmp_path / 'file.db3'
     text.write_text('this is no sqlite database')
     assert 'not a readable rosbag2 bag' in error_line(tool('process', text, tmp_path / 'o2'))

@@ -383,9 +383,13 @@ def continuous_rpy(rpy, previous=None):
     return rpy_chain(components(rpy), state)[0]
 
 
-def rpy_chain(first, state):
+def rpy_chain(first, state, restart=None):
     """
     Continue a continuous RPY stream (the rule of continuous_rpy) from a chain state.
+
+    A restart row (after a jump of the attitude, or a reset) takes the principal form
+    (pitch in [-pi/2, pi/2]) with no whole turns of pitch, and roll and yaw the nearest
+    to the previous output row modulo a full turn; the rows after it continue from it.
 
     The state is the last row's chosen form as computed (roll, pitch, yaw in their
     principal ranges, or the alternative form) and its whole turns per angle; the output
@@ -399,6 +403,8 @@ def rpy_chain(first, state):
         Shape (n,) each: roll, pitch, yaw as computed (``_kernels.rpy_angles``).
     state : tuple or None
         ``(form, turns)``, two triples of floats, of the row before; None at the start.
+    restart : ndarray
+        Shape (n,) bool, optional: the rows where the chain restarts.
 
     Returns
     -------
@@ -431,6 +437,10 @@ def rpy_chain(first, state):
     constant[1:] = choose[0] == choose[1]
     value[1:] = choose[0]
     flip[1:] = ~constant[1:] & choose[0]
+    if restart is not None:
+        constant[restart] = True          # the principal form, whatever came before
+        value[restart] = False
+        flip[restart] = False
     last = np.maximum.accumulate(np.where(constant, np.arange(n), 0))
     parity = np.cumsum(flip)
     use_second = value[last] ^ ((parity - parity[last]) & 1).astype(bool)
@@ -445,11 +455,15 @@ def rpy_chain(first, state):
     turns = np.cumsum(whole_turns_array(steps), axis=0)
     if state is not None:
         turns += np.array(state[1])
+    if restart is not None and restart.any():
+        # pitch counts its turns from 0 again at each restart row
+        since = np.maximum.accumulate(np.where(restart, np.arange(n), -1))
+        turns[:, 1] -= np.where(since >= 0, turns[np.maximum(since, 0), 1], 0.0)
     out = chosen - TWO_PI * turns
     return out, (tuple(chosen[-1].tolist()), tuple(turns[-1].tolist()))
 
 
-def rpy_chain_step(first, state):
+def rpy_chain_step(first, state, restart=False):
     """
     Continue a continuous RPY stream by one row: rpy_chain for Python floats.
 
@@ -461,6 +475,8 @@ def rpy_chain_step(first, state):
         Roll, pitch, yaw as computed.
     state : tuple or None
         As rpy_chain.
+    restart : bool
+        The row restarts the chain (as rpy_chain's ``restart``).
 
     Returns
     -------
@@ -471,10 +487,11 @@ def rpy_chain_step(first, state):
         return tuple(first), (tuple(first), (0.0, 0.0, 0.0))
     ref, (tr, tp, ty) = state
     second = rpy_alternative(*first)
-    r, p, y = (second if prefers_second(rpy_distance(second, ref, round),
-                                        rpy_distance(first, ref, round)) else first)
+    r, p, y = (first if restart or not prefers_second(rpy_distance(second, ref, round),
+                                                      rpy_distance(first, ref, round))
+               else second)
     tr += whole_turns(r - ref[0])
-    tp += whole_turns(p - ref[1])
+    tp = 0.0 if restart else tp + whole_turns(p - ref[1])
     ty += whole_turns(y - ref[2])
     return ((r - TWO_PI * tr, p - TWO_PI * tp, y - TWO_PI * ty),
             ((r, p, y), (float(tr), float(tp), float(ty))))

@@ -215,6 +215,13 @@ class AttitudeTracker:
         any nonzero finite norm is normalized).
     matrix_atol : float
         The tolerance of ``set_matrix`` on ``max |R^T R - I|``.
+    rpy_restart_angle : float
+        Optional, rad in (0, pi]: where consecutive outputs are more than this apart
+        (``dot < cos(angle / 2)``: an estimator reset, a crash), the continuous RPY
+        restarts on the principal branch (pitch in [-pi/2, pi/2], no whole turns of it)
+        with roll and yaw the nearest to their previous values modulo a full turn, instead
+        of running on along a far branch (``core.rpy_chain``'s ``restart``). Default None:
+        never (pi: never either, no step is larger).
 
     Examples
     --------
@@ -231,13 +238,14 @@ class AttitudeTracker:
     """
 
     def __init__(self, increment_frame='body', initial=None, *, norm_tolerance=None,
-                 matrix_atol=1e-6):
+                 matrix_atol=1e-6, rpy_restart_angle=None):
+        self._pending = []
         self.configure(increment_frame, initial, norm_tolerance=norm_tolerance,
-                       matrix_atol=matrix_atol)
+                       matrix_atol=matrix_atol, rpy_restart_angle=rpy_restart_angle)
         self.reset()
 
     def configure(self, increment_frame='body', initial=None, *, norm_tolerance=None,
-                  matrix_atol=1e-6):
+                  matrix_atol=1e-6, rpy_restart_angle=None):
         """
         Change the settings (the constructor's parameters) and keep the current state.
 
@@ -253,12 +261,18 @@ class AttitudeTracker:
         if not matrix_atol >= 0.0:
             raise InvalidInputError(f'matrix_atol must be >= 0, got {matrix_atol!r}',
                                     'bad_tolerance')
+        if rpy_restart_angle is not None and not 0.0 < rpy_restart_angle <= math.pi:
+            raise InvalidInputError(f'rpy_restart_angle must be in (0, pi], got '
+                                    f'{rpy_restart_angle!r}', 'bad_tolerance')
         # the initial attitude is normalized, never refused for its norm
         start = IDENTITY if initial is None else _unit(initial, 'initial', None)
         self._body = increment_frame == 'body'
         self._norm_tolerance = norm_tolerance
         self._matrix_atol = matrix_atol
         self._initial = start
+        # a restart where the dot of consecutive outputs is below this (-1: never)
+        self._restart_dot = (-1.0 if rpy_restart_angle is None or rpy_restart_angle >= math.pi
+                             else math.cos(rpy_restart_angle / 2.0))
 
     @property
     def increment_frame(self):
@@ -290,16 +304,25 @@ class AttitudeTracker:
         self._settle()
         return np.array(self._rpy)
 
-    def reset(self, q=None):
+    def reset(self, q=None, *, keep_turns=False):
         """
         Go back to the initial attitude (or to q), clearing all continuity state.
+
+        With ``keep_turns`` the RPY chain goes on instead, restarting at the new attitude
+        as after a jump (see rpy_restart_angle): the principal branch, with roll and yaw
+        the nearest to their values before the reset modulo a full turn.
 
         Returns the new attitude, ndarray (4,).
         """
         start = self._initial if q is None else _unit(q, 'reset attitude', None)
+        if keep_turns:
+            self._settle()
+        else:
+            self._rpy = None
+            self._rpy_state = None        # see core.rpy_chain
+            self._resolved = start        # the last output whose RPY is resolved
+        self._restart = True              # the next RPY row (if a chain goes on) restarts
         self._q = start
-        self._rpy = None
-        self._rpy_state = None        # see core.rpy_chain
         self._pending = [start]
         return np.array(start)
 
@@ -554,8 +577,13 @@ class AttitudeTracker:
         """Resolve the RPY of the outputs not yet resolved (pending)."""
         pending = self._pending
         if len(pending) == 1:
-            self._rpy, self._rpy_state = rpy_chain_step(_scalar_rpy(pending[0]),
-                                                        self._rpy_state)
+            q = pending[0]
+            p = self._resolved
+            restart = self._restart or (
+                q[0] * p[0] + q[1] * p[1] + q[2] * p[2] + q[3] * p[3] < self._restart_dot)
+            self._rpy, self._rpy_state = rpy_chain_step(_scalar_rpy(q), self._rpy_state,
+                                                        restart)
+            self._resolved, self._restart = q, False
         elif pending:
             self._flush()
         pending.clear()
@@ -567,7 +595,18 @@ class AttitudeTracker:
 
     def _rpy_stream(self, c):
         """Continue the RPY chain through the outputs c (components); their RPY (n, 3)."""
+        restart = None
+        if self._restart_dot > -1.0 or self._restart:
+            dots = np.empty(len(c[0]))
+            p = self._resolved
+            dots[0] = c[0][0] * p[0] + c[1][0] * p[1] + c[2][0] * p[2] + c[3][0] * p[3]
+            dots[1:] = (c[0][1:] * c[0][:-1] + c[1][1:] * c[1][:-1] + c[2][1:] * c[2][:-1]
+                        + c[3][1:] * c[3][:-1])
+            restart = dots < self._restart_dot
+            restart[0] |= self._restart
         rpy, self._rpy_state = rpy_chain(rpy_angles(c, np.arctan2, np.hypot, np.where),
-                                         self._rpy_state)
+                                         self._rpy_state, restart)
         self._rpy = tuple(rpy[-1].tolist())
+        self._resolved = tuple(float(x[-1]) for x in c)
+        self._restart = False
         return rpy

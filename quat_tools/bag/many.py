@@ -1,0 +1,177 @@
+"""
+``attitude_tool process`` on many recordings at once, in parallel worker processes.
+
+The inputs are bags (a folder with metadata.yaml, or a bare ``.db3`` / ``.mcap`` file)
+or folders of bags (a folder without metadata.yaml: each bag folder and each bare storage
+file directly in it). Each bag is processed by ``processing.process`` exactly as alone,
+into ``OUT_DIR/<its name>``, by one of ``jobs`` worker processes; a bag that fails fails
+alone, with its reason. Workers are forked, take bags from a queue and are stopped by
+pid (SIGTERM) when the run is interrupted, each removing its partial output as a single
+run does.
+"""
+
+from dataclasses import dataclass
+import multiprocessing
+import os
+from pathlib import Path
+import queue
+import signal
+import traceback
+
+from .reading import BagError
+
+BARE = ('.db3', '.mcap')
+
+
+@dataclass
+class Outcome:
+    """What became of one bag: its output and summary lines, or why it failed."""
+
+    bag: Path
+    out: Path
+    lines: list = None
+    error: str = ''
+    read: int = 0
+    written: int = 0
+    rejected: int = 0
+
+
+def is_bag(path):
+    """Return whether path is one bag: a folder with metadata.yaml, or a bare storage file."""
+    path = Path(path)
+    if path.is_dir():
+        return (path / 'metadata.yaml').exists()
+    return path.is_file() and path.suffix in BARE
+
+
+def expand(paths):
+    """
+    Return the bags of the given paths, in order; BagError for a path that holds none.
+
+    A bag is itself; a folder without metadata.yaml stands for the bags directly in it.
+    """
+    bags = []
+    for path in map(Path, paths):
+        if not path.exists():
+            raise BagError(f'{path}: no such file or directory')
+        if is_bag(path):
+            bags.append(path)
+            continue
+        if not path.is_dir():
+            raise BagError(f'{path}: not a bag (a folder with metadata.yaml, or a .db3 / '
+                           '.mcap file)')
+        inside = sorted(p for p in path.iterdir() if is_bag(p))
+        if not inside:
+            raise BagError(f'{path}: a folder without metadata.yaml and without bags in it')
+        bags.extend(inside)
+    return bags
+
+
+def output_name(bag):
+    """Return the name of a bag's output in the output folder (bare files: the stem)."""
+    bag = Path(bag)
+    return bag.name if bag.is_dir() else bag.name.split('.')[0]
+
+
+def plan(bags, out_dir):
+    """Return [(bag, output path)]; BagError if two bags would share an output."""
+    out_dir = Path(out_dir)
+    outs = {}
+    for bag in bags:
+        out = out_dir / output_name(bag)
+        if out in outs:
+            raise BagError(f'{bag} and {outs[out]} would both be written to {out}; '
+                           'process them into separate folders')
+        outs[out] = bag
+    return [(bag, out) for out, bag in outs.items()]
+
+
+def _one(bag, out, settings, topics, storage, force):
+    from .processing import process
+    try:
+        summary = process(bag, out, settings, topics=topics, storage=storage, force=force)
+    except BagError as exc:
+        return Outcome(bag, out, error=str(exc))
+    rejected = sum(sum(r.values()) for r in summary.rejected.values())
+    return Outcome(bag, out, summary.lines(), read=sum(summary.read.values()),
+                   written=sum(summary.written.values()), rejected=rejected)
+
+
+def _stop(signum, frame):
+    raise KeyboardInterrupt()
+
+
+def _worker(tasks, results, args):
+    """Take (index, bag, out) from tasks until None; put (index, Outcome) in results."""
+    signal.signal(signal.SIGTERM, _stop)      # unwinds process(), which cleans up
+    try:
+        while True:
+            task = tasks.get()
+            if task is None:
+                signal.signal(signal.SIGTERM, signal.SIG_DFL)
+                return
+            index, bag, out = task
+            try:
+                outcome = _one(bag, out, *args)
+            except Exception:                 # a bug: shown with its traceback, not lost
+                outcome = Outcome(bag, out, error='internal error:\n' + traceback.format_exc())
+            results.put((index, outcome))
+    except BaseException:      # interrupted (SIGINT, SIGTERM): process() has cleaned up
+        os._exit(1)
+
+
+def process_many(pairs, settings, *, topics=None, storage=None, force=False, jobs=None,
+                 on_outcome=None):
+    """
+    Process (bag, output) pairs in up to ``jobs`` worker processes; return the Outcomes.
+
+    on_outcome(outcome) is called in this process as each bag finishes. With one job the
+    bags are processed here, one after the other.
+    """
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len(pairs)))
+    args = (settings, topics, storage, force)
+    outcomes = [None] * len(pairs)
+    if jobs == 1:
+        for k, (bag, out) in enumerate(pairs):
+            outcomes[k] = _one(bag, out, *args)
+            if on_outcome:
+                on_outcome(outcomes[k])
+        return outcomes
+    context = multiprocessing.get_context('fork')
+    tasks, results = context.Queue(), context.Queue()
+    for k, (bag, out) in enumerate(pairs):
+        tasks.put((k, bag, out))
+    for _ in range(jobs):
+        tasks.put(None)
+    workers = [context.Process(target=_worker, args=(tasks, results, args), daemon=True)
+               for _ in range(jobs)]
+    for w in workers:
+        w.start()
+    finished = False
+    try:
+        done = 0
+        while done < len(pairs):
+            try:
+                k, outcome = results.get(timeout=0.5)
+            except queue.Empty:
+                if not any(w.is_alive() for w in workers):
+                    raise BagError('the worker processes ended before every bag was '
+                                   'processed') from None
+                continue
+            outcomes[k] = outcome
+            done += 1
+            if on_outcome:
+                on_outcome(outcome)
+        finished = True
+    finally:
+        for w in workers:
+            if finished:
+                w.join(30)                       # each has taken its None and returns
+            if w.is_alive():
+                os.kill(w.pid, signal.SIGTERM)   # interrupted: each removes its partial
+        for w in workers:
+            w.join(30)
+            if w.is_alive():
+                w.kill()
+                w.join()
+    return outcomes
