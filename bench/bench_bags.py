@@ -12,6 +12,7 @@ as a recorder stores them). Run with ``make bench``.
 """
 
 import argparse
+import os
 from pathlib import Path
 import shutil
 import tempfile
@@ -19,7 +20,7 @@ import time
 
 import numpy as np
 from quat_tools import core
-from quat_tools.bag import processing, reading
+from quat_tools.bag import many, processing, reading
 from quat_tools.parameters import Settings
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import get_typestore, Stores
@@ -137,8 +138,33 @@ def main(argv=None):
             print(f'{name}: attitude_tool process ({written} outputs): '
                   f'{count / t_proc:10.0f} msg/s ({t_proc:.2f} s)')
             print(f'{name}: ratio process / read-only: {t_read / t_proc:.2f} (goal >= 0.8)')
+        bench_jobs(work, work / f'in_{storages[0]}_orientation', args.repeat)
     finally:
         shutil.rmtree(work, ignore_errors=True)
+
+
+def bench_jobs(work, bag, repeat):
+    """Two copies of a bag through process_many with --jobs 1 and --jobs 2 (goal 1.4x)."""
+    folder = work / 'two_bags'
+    folder.mkdir()
+    for name in ('first', 'second'):
+        shutil.copytree(bag, folder / name)
+    pairs = many.plan(many.expand([folder]), work / 'many_out')
+    (work / 'many_out').mkdir()
+    best = {}
+    for _ in range(repeat):
+        for jobs in (1, 2):
+            start = time.perf_counter()
+            outcomes = many.process_many(pairs, Settings(), jobs=jobs)
+            best[jobs] = min(best.get(jobs, float('inf')), time.perf_counter() - start)
+            assert not any(o.error for o in outcomes)
+            shutil.rmtree(work / 'many_out')
+            (work / 'many_out').mkdir()
+    total = sum(o.read for o in outcomes)
+    for jobs, seconds in best.items():
+        print(f'two bags ({total} messages): process --jobs {jobs}: {seconds:.2f} s')
+    print(f'two bags: ratio --jobs 2 / --jobs 1: {best[1] / best[2]:.2f} (goal >= 1.4 on 2 '
+          f'cores; {os.cpu_count()} here)')
 
 
 if __name__ == '__main__':

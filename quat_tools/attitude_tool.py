@@ -19,6 +19,10 @@ EXIT_INTERRUPTED = 130          # 128 + SIGINT
 EXIT_TERMINATED = 143           # 128 + SIGTERM
 
 
+# what an interrupted run leaves, said in its last line (set when a run knows better)
+_left = {'replay': 'the messages published so far stay published'}
+
+
 class Terminated(BaseException):
     """SIGTERM arrived: unwinds like KeyboardInterrupt, so that every cleanup runs."""
 
@@ -158,8 +162,7 @@ def main(argv=None):
     except (KeyboardInterrupt, Terminated) as exc:
         name = 'SIGTERM' if isinstance(exc, Terminated) else 'SIGINT'
         command = (argv if argv is not None else sys.argv[1:])[:1]
-        done = ('the messages published so far stay published' if command == ['replay']
-                else 'no output left behind')
+        done = _left.get(command[0] if command else '', 'no output left behind')
         print(f'attitude_tool: interrupted ({name}); {done}', file=sys.stderr)
         return EXIT_TERMINATED if isinstance(exc, Terminated) else EXIT_INTERRUPTED
 
@@ -189,6 +192,7 @@ def _process(args, say):
                        'a folder)')
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
+    _left['process'] = 'the bags finished so far are kept, no partial output left'
 
     def report(o):
         if o.error:
