@@ -45,8 +45,13 @@ def write_input(path, n, storage):
             writer.write(conn, ns, store.serialize_cdr(msg, msgtype))
 
 
-def write_mixed(path, n, storage):
-    """Write a recording of n messages: IMU at 1 kHz, vectors at 200 Hz, orientation 10 Hz."""
+def write_mixed(path, n, storage, shared=False):
+    """
+    Write a recording of n messages: IMU at 1 kHz, vectors at 200 Hz, orientation 10 Hz.
+
+    shared: the vectors' bag times coincide with IMU bag times (as in converted datasets
+    and simulation recordings); otherwise they are 1 ns later.
+    """
     store = get_typestore(Stores.ROS2_JAZZY)
     t = store.types
     rng = np.random.default_rng(1)
@@ -77,7 +82,8 @@ def write_mixed(path, n, storage):
             if k % 5 == 0 and count < n:
                 msg = t['geometry_msgs/msg/Vector3Stamped'](
                     header=header(ns + 1, ''), vector=v3(*rng.normal(size=3)))
-                writer.write(conns['/vector'], ns + 1, store.serialize_cdr(msg, types['/vector']))
+                writer.write(conns['/vector'], ns if shared else ns + 1,
+                             store.serialize_cdr(msg, types['/vector']))
                 count += 1
             if k % 100 == 50 and count < n:
                 w, x, y, z = core.from_axis_angle(rng.normal(size=3), rng.uniform(0, 3))
@@ -113,8 +119,10 @@ def main(argv=None):
     try:
         cases = [(storage, 'orientation', write_input) for storage in storages]
         cases += [(storage, 'mixed', write_mixed) for storage in storages]
+        cases += [(storage, 'mixed, shared times',
+                   lambda p, n, s: write_mixed(p, n, s, shared=True)) for storage in storages]
         for storage, what, write in cases:
-            bag = work / f'in_{storage}_{what}'
+            bag = work / (f"in_{storage}_" + what.replace(", ", "_").replace(" ", "_"))
             start = time.perf_counter()
             write(bag, args.n, storage)
             name = f'{storage}, {what}'
@@ -130,7 +138,7 @@ def main(argv=None):
                 summary = processing.process(bag, out, Settings())
                 t_proc = min(t_proc, time.perf_counter() - start)
                 assert count == args.n == sum(summary.read.values())
-                assert not summary.rejected or what == 'mixed'
+                assert not summary.rejected or what.startswith('mixed')
                 shutil.rmtree(out)
             written = sum(summary.written.values())
             print(f'{name}: rosbags read + deserialize only: {count / t_read:10.0f} msg/s '

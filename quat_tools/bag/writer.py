@@ -150,15 +150,18 @@ class BagWriter:
             w.max_timestamp = max(w.max_timestamp, int(np.max(g.bag_ns)))
         if self.kind == 'mcap':
             self._chunk.add(self, groups)
-        elif len(groups) == 1 or not _shared_times(groups):
-            # rosbag2 readers order by timestamp (then row id): rows of different times
-            # come back in time order whichever statement stored them
-            for g in groups:
-                for lo in range(0, len(g.bag_ns), _BLOCK):
-                    self._insert(g.names, g.bag_ns[lo:lo + _BLOCK],
-                                 [p[lo:lo + _BLOCK] for p in g.parts])
+        elif len(groups) == 1:
+            self._insert_group(groups[0], slice(None))
         else:
-            self._insert_in_order(groups)
+            # rosbag2 readers order by timestamp, then row id (the order of insertion):
+            # rows of different times come back in time order whichever statement stored
+            # them, and rows of one time in the order they were stored. So the k-th row
+            # of every time (by rank) is stored in the k-th pass ("layer"), each group's
+            # rows of a pass in one bulk statement.
+            for _, rows in _layers(groups):
+                for g, take in zip(groups, rows):
+                    if len(take):
+                        self._insert_group(g, take)
 
     def flush(self):
         """Store whatever is pending (the last MCAP chunk); call before closing the writer."""
@@ -170,6 +173,12 @@ class BagWriter:
     def _one_by_one(self, groups):
         for name, t, data in _in_order(groups):
             self.writer.write(self.connections[name], t, data)
+
+    def _insert_group(self, g, take):
+        """Store rows ``take`` (indices or a slice) of group g in bulk statements."""
+        bag_ns, parts = g.bag_ns[take], [p[take] for p in g.parts]
+        for lo in range(0, len(bag_ns), _BLOCK):
+            self._insert(g.names, bag_ns[lo:lo + _BLOCK], [p[lo:lo + _BLOCK] for p in parts])
 
     def _insert(self, names, bag_ns, parts):
         conns = [self.connections[name] for name in names]
@@ -188,21 +197,28 @@ class BagWriter:
         blob = (np.concatenate(parts, axis=1) if len(parts) > 1 else parts[0]).tobytes()
         self.writer.storage.cursor.execute(sql, (blob, json.dumps(bag_ns.tolist())))
 
-    def _insert_in_order(self, groups):
-        rows = ((self.connections[name].id, t, data) for name, t, data in _in_order(groups))
-        self.writer.storage.cursor.executemany(
-            'INSERT INTO messages (topic_id, timestamp, data) VALUES(?, ?, ?)', rows)
 
 
-def _shared_times(groups):
-    """Return whether two groups have a row at the same bag time."""
-    seen = set()
-    for g in groups:
-        times = set(np.unique(g.bag_ns).tolist())
-        if seen & times:
-            return True
-        seen |= times
-    return False
+def _layers(groups):
+    """
+    Yield (layer, [row indices of each group]) for layer 0, 1, ...
+
+    A row's layer is its position among all rows of its bag time, by rank: storing layer
+    after layer gives every time's rows in rank order (see BagWriter.add).
+    """
+    times = np.concatenate([np.asarray(g.bag_ns, dtype=np.int64) for g in groups])
+    ranks = np.concatenate([g.ranks() for g in groups])
+    order = np.lexsort((ranks, times))
+    sorted_times = times[order]
+    positions = np.arange(len(order))
+    start = np.ones(len(order), dtype=bool)
+    start[1:] = sorted_times[1:] != sorted_times[:-1]
+    layer = np.empty(len(order), dtype=np.int64)
+    layer[order] = positions - np.maximum.accumulate(np.where(start, positions, 0))
+    bounds = np.cumsum([0] + [len(g.bag_ns) for g in groups])
+    per_group = [layer[lo:hi] for lo, hi in zip(bounds[:-1], bounds[1:])]
+    for k in range(int(layer.max()) + 1 if len(layer) else 0):
+        yield k, [np.flatnonzero(g == k) for g in per_group]
 
 
 def _in_order(groups):
