@@ -122,7 +122,7 @@ def main(argv=None):
         cases += [(storage, 'mixed, shared times',
                    lambda p, n, s: write_mixed(p, n, s, shared=True)) for storage in storages]
         for storage, what, write in cases:
-            bag = work / (f"in_{storage}_" + what.replace(", ", "_").replace(" ", "_"))
+            bag = work / (f'in_{storage}_' + what.replace(', ', '_').replace(' ', '_'))
             start = time.perf_counter()
             write(bag, args.n, storage)
             name = f'{storage}, {what}'

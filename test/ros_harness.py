@@ -100,8 +100,8 @@ class Client:
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
         self.pub = {name: self.node.create_publisher(self.INPUTS[name], name, qos)
-                    for name in (inputs or self.INPUTS)}
-        self.received = {name: [] for name in (outputs or self.OUTPUTS)}
+                    for name in (self.INPUTS if inputs is None else inputs)}
+        self.received = {name: [] for name in (self.OUTPUTS if outputs is None else outputs)}
         self._subs = [self.node.create_subscription(
             self.OUTPUTS[name], name, self.received[name].append, qos)
             for name in self.received]

@@ -6,7 +6,7 @@ import subprocess
 import time
 
 from bag_factory import read_bag, SEC, tumble_records, vector, write_bag
-from helpers import ros_env, tool, TOOL
+from helpers import ros_env, TOOL, tool
 import numpy as np
 import pytest
 from quat_tools import core
@@ -15,7 +15,7 @@ from quat_tools.bag import many
 
 @pytest.fixture(scope='module')
 def bags(tmp_path_factory):
-    """Return a folder of bags (two folders, a bare file, one bag without input) and a bag."""
+    """Make a folder of bags (folders, a bare file), a bag, and bad bags; return the root."""
     root = tmp_path_factory.mktemp('many')
     folder = root / 'folder'
     folder.mkdir()
@@ -126,8 +126,8 @@ def long_bags(tmp_path_factory):
 
 
 @pytest.mark.parametrize('sig, code', [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_a_signal_stops_every_worker_and_leaves_no_partial_output(tmp_path, long_bags,
-                                                                   sig, code):
+def test_a_signal_stops_every_worker_and_leaves_no_partial_output(
+        tmp_path, long_bags, sig, code):
     out = tmp_path / 'out'
     proc = subprocess.Popen([TOOL, 'process', str(long_bags), str(out), '--jobs', '2'],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,

@@ -180,3 +180,37 @@ def test_replay_skips_topics_of_types_it_cannot_import_and_says_so(tmp_path):
     asked = subprocess.run([TOOL, 'replay', str(tmp_path / 'bag'), '--topics', '/custom'],
                            capture_output=True, text=True, env=ros_env(), timeout=120)
     assert asked.returncode == 2 and f'{custom} is not available' in asked.stderr
+
+
+@pytest.mark.parametrize('kind', ['Odometry', 'TFMessage'])
+def test_an_odometry_or_tf_recording_replays_into_the_node_as_process_gives_it(
+        tmp_path, start_node, make_client, kind):
+    from bag_factory import orientation_msg, ORIENTATION_MSGTYPES
+    from quat_tools import core
+    ns = unique_namespace('types')
+    rng = np.random.default_rng(8)
+    qs = core.from_axis_angle([0.1, 1.0, 0.3], 0.3 * np.arange(40))
+    qs *= rng.choice([-1.0, 1.0], size=(40, 1))
+    topic = f'{ns}/orientation'
+    records = [(topic, SEC + k * 10**7,
+                orientation_msg(kind, q, 7 * SEC + k * 10**7, seed=k,
+                                frame='map' if k % 10 == 9 else 'world'))
+               for k, q in enumerate(qs)]
+    bag = write_bag(tmp_path / 'bag', records, types={topic: ORIENTATION_MSGTYPES[kind]})
+    run = subprocess.run([TOOL, 'process', str(bag), str(tmp_path / 'offline'),
+                          '--orientation-topic', topic], capture_output=True, text=True,
+                         timeout=300)
+    assert run.returncode == 0, run.stderr
+    offline = [m for _, m in read_bag(tmp_path / 'offline')['/attitude']]
+    assert len(offline) == (36 if kind == 'TFMessage' else 40)
+    node = start_node({'orientation_type': kind}, namespace=ns)
+    client = make_client(ns, inputs=[], outputs=['attitude'])
+    client.wait_for_node()
+    proc = start_replay(bag, '--wait-subscribers', '30')
+    finish(proc, client)
+    live = client.wait_for('attitude', len(offline))
+    assert node.stop() == 0
+    assert [stamp_ns(m) for m in live] == [stamp_ns(m) for m in offline]
+    np.testing.assert_array_equal(
+        [[m.quaternion.w, m.quaternion.x, m.quaternion.y, m.quaternion.z] for m in live],
+        [[m.quaternion.w, m.quaternion.x, m.quaternion.y, m.quaternion.z] for m in offline])

@@ -16,10 +16,10 @@ from .reading import BagError, need, open_reader
 
 def message_class(msgtype):
     """Return the rclpy message class of a type name, or raise BagError."""
-    from ..attitude_node import message_class as find
+    from ..attitude_node import message_class as find, MissingMessages
     try:
         return find(msgtype)
-    except (ValueError, ImportError, AttributeError):
+    except (ValueError, ImportError, AttributeError, MissingMessages):
         raise BagError(f'message type {msgtype} is not available to rclpy here') from None
 
 

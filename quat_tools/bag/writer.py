@@ -198,7 +198,6 @@ class BagWriter:
         self.writer.storage.cursor.execute(sql, (blob, json.dumps(bag_ns.tolist())))
 
 
-
 def _layers(groups):
     """
     Yield (layer, [row indices of each group]) for layer 0, 1, ...
