@@ -15,7 +15,7 @@ from quat_tools.bag import many
 
 @pytest.fixture(scope='module')
 def bags(tmp_path_factory):
-    """Make a folder of bags (folders, a bare file), a bag, and bad bags; return the root."""
+    """Make a folder with bag folders and a bare file, a bag, and bad bags; return the root."""
     root = tmp_path_factory.mktemp('many')
     folder = root / 'folder'
     folder.mkdir()
