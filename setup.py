@@ -28,6 +28,7 @@ TEST_TOOLS = [
     'pydocstyle',
     'colcon-common-extensions',
     'mcap',          # an independent MCAP reader, to check the bags attitude_tool writes
+    'mcap-ros2-support',     # and its independent ROS 2 message decoder
 ]
 
 setup(

@@ -23,6 +23,11 @@
     tare_mode: yaw                 # or full
     publish_rpy: true
     publish_matrix: true
+    publish_tf: false
+    reverse_tf: false
+    tf_max_rate: 0.0               # Hz; 0: every attitude output
+    publish_imu: false
+    orientation_stddev: 0.01       # rad; attitude_imu's orientation covariance diag(stddev^2)
     qos_reliability: reliable      # or best_effort (read-only)
     qos_history: keep_all          # or keep_last (read-only)
     qos_depth: 1000                # (read-only)

@@ -117,11 +117,20 @@ class AttitudeNode(Node):
         self._last_report = time.monotonic()
 
         qos = self._qos()
-        # every output has its publisher, so that switching one on at run time works
-        self._output_publishers = {
-            o.name: self.create_publisher(message_class(o.msgtype), o.name, qos,
-                                          event_callbacks=self._publisher_events(o.name))
-            for o in OUTPUTS}
+        # every output has its publisher, so that switching one on at run time works;
+        # one of a message package that is not installed (tf2_msgs) only if it is on
+        self._output_publishers = {}
+        self._missing_outputs = {}
+        for o in OUTPUTS:
+            try:
+                cls = message_class(o.msgtype, f'{o.switch or o.name}')
+            except MissingMessages as exc:
+                if o.switch and getattr(self._settings, o.switch):
+                    raise
+                self._missing_outputs[o.switch] = str(exc)
+                continue
+            self._output_publishers[o.name] = self.create_publisher(
+                cls, o.topic, qos, event_callbacks=self._publisher_events(o.topic))
         self._pub_diagnostics = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
         # Inputs are taken serialized and decoded by the engine (quat_tools.conversions):
         # several times cheaper than rclpy's conversion of message objects.
@@ -160,6 +169,10 @@ class AttitudeNode(Node):
             self._settings.replace(**changes)
         except ParameterError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        for name, value in changes.items():
+            if value is True and name in self._missing_outputs:
+                return SetParametersResult(successful=False,
+                                           reason=self._missing_outputs[name])
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, params):
@@ -168,7 +181,7 @@ class AttitudeNode(Node):
             return
         self._settings = self._settings.replace(**changes)
         self._engine.configure(self._settings)
-        self._policy = OutputPolicy(self._settings)
+        self._policy = OutputPolicy(self._settings, self._policy.gate)
         self.get_logger().info(f'parameters changed: {changes}')
 
     def _qos(self):
@@ -220,7 +233,7 @@ class AttitudeNode(Node):
                     f"'{topic}' jumped back in time by more than time_jump_threshold "
                     f'({self._settings.time_jump_threshold:g} s): the source '
                     'restarted; reset to initial_attitude')
-            for name, message in self._policy.messages(out):
+            for name, message in self._policy.messages(out, now()):
                 publishers[name].publish(message)
             if out.vector is None:
                 self._outputs += 1
@@ -251,6 +264,7 @@ class AttitudeNode(Node):
 
     def _on_reset(self, request, response):
         q = self._engine.reset()
+        self._policy.gate.reset()
         response.success = True
         response.message = f'reset to initial_attitude {q.tolist()}'
         self.get_logger().info(f'~/reset: {response.message}')
@@ -296,6 +310,7 @@ class AttitudeNode(Node):
     def _on_clock_jump(self, jump):
         if jump.delta.nanoseconds < 0:
             self._engine.clock_jumped_back()
+            self._policy.gate.reset()
             self.get_logger().info(
                 f'the clock jumped back by {-jump.delta.nanoseconds * 1e-9:.3f} s '
                 '(sim time restarted): reset to initial_attitude')

@@ -34,7 +34,8 @@ class Batch(NamedTuple):
     Row k belongs to message ``index[k]`` of the run (rows in message order); its
     ``stamps[k]`` is the output's stamp. ``is_vector[k]`` tells a rotated vector
     (``vector[k]``, rotated by ``attitude[k]``; ``rpy[k]`` is NaN) from a new attitude
-    (``attitude[k]`` and ``rpy[k]``; ``vector[k]`` is NaN).
+    (``attitude[k]`` and ``rpy[k]``; ``vector[k]`` is NaN). ``jumped[k]``: the engine
+    reset for a time jump before that output's message (Output.time_jump).
     """
 
     index: np.ndarray
@@ -43,6 +44,7 @@ class Batch(NamedTuple):
     rpy: np.ndarray
     vector: np.ndarray
     is_vector: np.ndarray
+    jumped: np.ndarray
 
 
 def _batch(index, stamps, attitude, rpy=None, vector=None):
@@ -51,7 +53,7 @@ def _batch(index, stamps, attitude, rpy=None, vector=None):
     return Batch(np.asarray(index, dtype=np.int64), np.asarray(stamps, dtype=np.int64),
                  np.asarray(attitude, dtype=np.float64).reshape(n, 4),
                  nan if rpy is None else rpy, nan if vector is None else vector,
-                 np.full(n, vector is not None))
+                 np.full(n, vector is not None), np.zeros(n, dtype=bool))
 
 
 def _join(pieces, order=False):
@@ -77,9 +79,11 @@ class _Outputs:
     def one(self, index, out):
         """Add the Output of message index, fed by engine.feed()."""
         if out.vector is None:
-            self.loose.append((index, out.stamp_ns, out.attitude, out.rpy, _NAN3))
+            self.loose.append((index, out.stamp_ns, out.attitude, out.rpy, _NAN3,
+                               out.time_jump))
         else:
-            self.loose.append((index, out.stamp_ns, out.attitude, _NAN3, out.vector))
+            self.loose.append((index, out.stamp_ns, out.attitude, _NAN3, out.vector,
+                               out.time_jump))
 
     def add(self, batch):
         """Add a Batch."""
@@ -93,14 +97,15 @@ class _Outputs:
 
     def _close(self):
         if self.loose:
-            index, stamps, att, rpy, vec = zip(*self.loose)
+            index, stamps, att, rpy, vec, jumped = zip(*self.loose)
             m = len(index)
             self.pieces.append(Batch(
                 np.array(index, dtype=np.int64), np.array(stamps, dtype=np.int64),
                 np.array(att, dtype=np.float64).reshape(m, 4),
                 np.array(rpy, dtype=np.float64).reshape(m, 3),
                 np.array(vec, dtype=np.float64).reshape(m, 3),
-                np.array([v is not _NAN3 for v in vec], dtype=bool)))
+                np.array([v is not _NAN3 for v in vec], dtype=bool),
+                np.array(jumped, dtype=bool)))
             self.loose = []
 
 

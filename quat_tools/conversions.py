@@ -300,6 +300,97 @@ def encode_vector3_stamped(stamp_ns, frame_id, v):
     return packer.pack(_ENCAPSULATION_LE, sec, nanosec, len(text), text, v[0], v[1], v[2])
 
 
+_TF = {}
+
+
+def _tf_struct(frame_id, child_frame_id):
+    """Return (struct, frame text, child text) of a TFMessage holding one transform."""
+    key = (frame_id, child_frame_id)
+    packer = _TF.get(key)
+    if packer is None:
+        frame = frame_id.encode('utf-8') + b'\x00'
+        child = child_frame_id.encode('utf-8') + b'\x00'
+        pos = 16 + len(frame)                        # body position after frame_id
+        pad1 = _align(pos, 4) - pos
+        pos += pad1 + 4 + len(child)
+        pad2 = _align(pos, 8) - pos
+        packer = struct.Struct(f'<4sIiII{len(frame)}s{pad1}xI{len(child)}s{pad2}x7d')
+        _TF[key] = packer = (packer, frame, child)
+    return packer
+
+
+def encode_tf_message(stamp_ns, frame_id, child_frame_id, q):
+    """
+    Return a serialized tf2_msgs/TFMessage of one transform (little-endian CDR).
+
+    frame_id -> child_frame_id, rotation q = (w, x, y, z), translation zero.
+    """
+    packer, frame, child = _tf_struct(frame_id, child_frame_id)
+    sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
+    return packer.pack(_ENCAPSULATION_LE, 1, sec, nanosec, len(frame), frame, len(child),
+                       child, 0.0, 0.0, 0.0, q[1], q[2], q[3], q[0])
+
+
+def encode_tf_message_rows(stamps_ns, frame_id, child_frame_id, q):
+    """Return rows (N, L) uint8: encode_tf_message of each q (N, 4) (w, x, y, z)."""
+    packer, _, _ = _tf_struct(frame_id, child_frame_id)
+    q = np.asarray(q, dtype=np.float64)
+    n = len(q)
+    head = np.frombuffer(encode_tf_message(0, frame_id, child_frame_id, (1.0, 0, 0, 0)),
+                         dtype=np.uint8)
+    out = np.empty((n, packer.size), dtype=np.uint8)
+    out[:] = head
+    sec, nanosec = np.divmod(np.asarray(stamps_ns, dtype=np.int64), NS_PER_S)
+    out[:, 8:12] = sec.astype('<i4').view(np.uint8).reshape(n, 4)
+    out[:, 12:16] = nanosec.astype('<u4').view(np.uint8).reshape(n, 4)
+    out[:, -32:] = np.ascontiguousarray(q[:, [1, 2, 3, 0]], dtype='<f8').view(
+        np.uint8).reshape(n, 32)
+    return out
+
+
+# sensor_msgs/Imu after its header: orientation (4), orientation_covariance (9),
+# angular_velocity (3), its covariance (9), linear_acceleration (3), its covariance (9)
+IMU_DOUBLES = 4 + 9 + 3 + 9 + 3 + 9
+
+
+def encode_imu(stamp_ns, frame_id, values):
+    """
+    Return a serialized sensor_msgs/Imu (little-endian CDR).
+
+    values: the IMU_DOUBLES float64 after the header, orientation as (x, y, z, w) as on
+    the wire (see imu_values).
+    """
+    packer, text = _stamped_struct(frame_id, IMU_DOUBLES)
+    sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
+    return packer.pack(_ENCAPSULATION_LE, sec, nanosec, len(text), text, *values)
+
+
+def imu_values(q, orientation_covariance, motion):
+    """
+    Return the IMU_DOUBLES values of an Imu: q = (w, x, y, z), 9 covariance entries, motion.
+
+    Works for one message (sequences) and for rows (arrays (N, 4), (N, 9), (N, 24)); motion
+    is angular_velocity, its covariance, linear_acceleration, its covariance (24 values).
+    """
+    q = np.asarray(q, dtype=np.float64)
+    return np.concatenate([q[..., [1, 2, 3, 0]],
+                           np.broadcast_to(orientation_covariance, q.shape[:-1] + (9,)),
+                           np.broadcast_to(motion, q.shape[:-1] + (24,))], axis=-1)
+
+
+def encode_imu_rows(stamps_ns, frame_id, values):
+    """Return rows (N, L) uint8: encode_imu of each row of values (N, IMU_DOUBLES)."""
+    return _stamped_records(stamps_ns, frame_id, np.asarray(values, dtype=np.float64))
+
+
+def decode_imu_motion(raw):
+    """Return the 24 values after orientation_covariance of a serialized Imu (see imu_values)."""
+    e = _endian(raw)
+    _, _, pos = _header(raw, e)
+    values, _ = _doubles(raw, e, pos, IMU_DOUBLES)
+    return values[13:]
+
+
 # layout rows (3, stride 9), cols (3, stride 3), data_offset 0, then 9 float64
 _MATRIX = struct.Struct('<4sI I5s3xII I5s3xII I I 4x 9d')
 _MATRIX_LAYOUT = (_ENCAPSULATION_LE, 2, 5, b'rows\x00', 3, 9, 5, b'cols\x00', 3, 3, 0, 9)
@@ -482,6 +573,12 @@ def decode_imu_rows(raws):
     """
     fits, stamps, values, _ = _stamped_rows(raws, 4 + 9 + 3)
     return fits, stamps, values[:, [3, 0, 1, 2]], values[:, 4], values[:, 13:16]
+
+
+def decode_imu_motion_rows(raws):
+    """Return (fits (N,) bool, the 24 motion values of each (N, 24)) of serialized Imus."""
+    fits, _, values, _ = _stamped_rows(raws, IMU_DOUBLES)
+    return fits, values[:, 13:]
 
 
 def decode_float64_multiarray_rows(raws, size=None):

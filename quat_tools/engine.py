@@ -64,6 +64,8 @@ class Output(NamedTuple):
     pitch, yaw (3,) and ``matrix`` the 9 entries of R row-major; ``vector`` is None. For a
     vector: ``vector`` the rotated vector and ``attitude`` the attitude that rotated it;
     ``rpy`` and ``matrix`` are None. ``time_jump``: the engine reset before this message.
+    ``source``: the serialized input message, for an attitude from an ``imu`` message (the
+    Imu output copies its motion), else None.
     """
 
     topic: str
@@ -73,6 +75,7 @@ class Output(NamedTuple):
     time_jump: bool = False
     rpy: tuple = None
     matrix: tuple = None
+    source: bytes = None
 
 
 class AttitudeEngine:
@@ -227,7 +230,7 @@ class AttitudeEngine:
             stamp, value, t = source.decode(raw, self.settings, self.tracker, now)
             effect = source.effect(self.settings)
             jumped = self._check_order(name, stamp)
-            out = self._apply(name, effect, stamp, value, t, jumped)
+            out = self._apply(name, effect, stamp, value, t, jumped, raw)
         except conv.CdrError as exc:           # undecodable, or too large for the input
             rejection = Rejected(name, exc.reason, str(exc))
         except Ignored:
@@ -262,7 +265,7 @@ class AttitudeEngine:
 
     # -- internals -------------------------------------------------------------------
 
-    def _apply(self, name, effect, stamp, value, t, jumped):
+    def _apply(self, name, effect, stamp, value, t, jumped, raw=None):
         tracker = self.tracker
         received = value
         if not self.frames.identity:
@@ -280,7 +283,7 @@ class AttitudeEngine:
                 if self.capture_result is not None:
                     self.capture = None
         return Output(name, stamp, tracker.attitude, None, jumped, tuple(tracker.rpy.tolist()),
-                      tracker.matrix_entries)
+                      tracker.matrix_entries, raw if name == 'imu' else None)
 
     def _integrate(self, name, omega, t):
         """Integrate a rate from the IMU time reference to t (ns), or start the reference."""

@@ -89,6 +89,29 @@ class Frames:
         """Return body-frame vectors v, (3,) or (N, 3), in FLU."""
         return core.rotate(core.conjugate(self.c_body), v, assume_unit=True)
 
+    def imu_motion(self, motion):
+        """
+        Return an Imu's motion values (see conversions.imu_values), (24,) or (N, 24), in FLU.
+
+        Angular velocity less the bias and linear acceleration rotated by ``R*`` into the
+        body frame, their covariances ``C -> M C M^T`` (M the matrix of ``R*``); a
+        covariance whose element 0 is -1 (REP 145: not provided) is kept as it is.
+        """
+        motion = np.array(motion, dtype=np.float64)
+        if self.identity:
+            return motion
+        turn = core.conjugate(self.right)
+        m = core.to_matrix(turn, assume_unit=True)
+        out = motion.copy()
+        out[..., 0:3] = core.rotate(turn, motion[..., 0:3] - self.bias, assume_unit=True)
+        out[..., 12:15] = core.rotate(turn, motion[..., 12:15], assume_unit=True)
+        for at in (3, 15):
+            cov = motion[..., at:at + 9].reshape(motion.shape[:-1] + (3, 3))
+            rotated = (m @ cov @ m.T).reshape(motion.shape[:-1] + (9,))
+            given = (motion[..., at] != -1.0)[..., None]
+            out[..., at:at + 9] = np.where(given, rotated, motion[..., at:at + 9])
+        return out
+
     def convert_one(self, effect, value):
         """Return one input's value (a tuple of floats) converted, as a tuple of floats."""
         if effect == 'attitude':

@@ -1,12 +1,14 @@
 """
 The outputs of attitude_node, free of ROS: which are on, and their serialized messages.
 
-``OUTPUTS`` lists every output once: its name (the node's relative topic name, the bag
-tool's topic), its message type, what it is published for (a new attitude, or a rotated
-vector), the parameter that switches it, and its encoders for one message and for a block
-of rows, side by side. ``OutputPolicy`` applies the parameters: the node publishes the
-(name, bytes) pairs that ``messages`` returns for an engine Output, and the bag tool stores
-the rows that ``rows`` returns for a batch, so both give the same bytes.
+``OUTPUTS`` lists every output once: its name, its topic (relative, so that namespaces and
+remapping work, except ``/tf``, which tf2 requires absolute), its message type, what it is
+published for (a new attitude, or a rotated vector), the parameter that switches it, and
+its encoders for one message and for a block of rows, side by side. ``OutputPolicy``
+applies the parameters: the node publishes the (name, bytes) pairs that ``messages``
+returns for an engine Output, and the bag tool stores the rows that ``rows`` returns for a
+batch, so both give the same bytes. ``TfGate`` holds the broadcast rules of /tf (no stamp
+twice, ``tf_max_rate``), the one piece of output state.
 """
 
 from typing import NamedTuple
@@ -14,41 +16,93 @@ from typing import NamedTuple
 import numpy as np
 
 from . import conversions as conv, core
+from .frames import Frames
 
 
 class OutputKind(NamedTuple):
     """One output: its definition (see the module docstring)."""
 
     name: str
+    topic: str
     msgtype: str
     of: str                 # 'attitude' or 'vector': the outputs it is published with
     switch: str             # the bool parameter that turns it on ('' : always on)
     description: str
-    encode: object          # encode(output, frame) -> bytes, for one engine Output
-    encode_rows: object     # encode_rows(batch, rows, frame) -> (n, L) uint8, for a block
+    encode: object          # encode(output, policy) -> bytes, for one engine Output
+    encode_rows: object     # encode_rows(batch, rows, policy, sources) -> (n, L) uint8
+
+
+class Sources(NamedTuple):
+    """The input messages of a batch's run: ``names[k]``, ``raws[k]`` of message k."""
+
+    names: list
+    raws: list
+
+
+def _tf(o, policy):
+    parent, child = policy.tf_frames
+    q = core.conjugate(o.attitude) if policy.reverse_tf else o.attitude
+    return conv.encode_tf_message(o.stamp_ns, parent, child, q)
+
+
+def _tf_rows(b, rows, policy, sources):
+    parent, child = policy.tf_frames
+    q = b.attitude[rows]
+    return conv.encode_tf_message_rows(b.stamps[rows], parent, child,
+                                       core.conjugate(q) if policy.reverse_tf else q)
+
+
+def _imu(o, policy):
+    motion = policy.no_motion
+    if o.topic == 'imu' and o.source is not None:
+        motion = policy.frames.imu_motion(conv.decode_imu_motion(o.source))
+    values = conv.imu_values(o.attitude, policy.orientation_covariance, motion)
+    return conv.encode_imu(o.stamp_ns, policy.body_frame, values.tolist())
+
+
+def _imu_rows(b, rows, policy, sources):
+    motion = np.broadcast_to(policy.no_motion, (len(rows), 24)).copy()
+    index = b.index[rows]
+    from_imu = np.array([sources.names[k] == 'imu' for k in index.tolist()], dtype=bool)
+    if from_imu.any():
+        picked = [sources.raws[k] for k in index[from_imu].tolist()]
+        fits, values = conv.decode_imu_motion_rows(picked)
+        for j in np.flatnonzero(~fits):          # another layout: one by one
+            values[j] = conv.decode_imu_motion(picked[j])
+        motion[from_imu] = policy.frames.imu_motion(values)
+    values = conv.imu_values(b.attitude[rows], policy.orientation_covariance, motion)
+    return conv.encode_imu_rows(b.stamps[rows], policy.body_frame, values)
 
 
 OUTPUTS = (
-    OutputKind('attitude', 'geometry_msgs/msg/QuaternionStamped', 'attitude', '',
+    OutputKind('attitude', 'attitude', 'geometry_msgs/msg/QuaternionStamped', 'attitude', '',
                'the attitude: unit, sign-continuous, the input stamp, frame_id base_frame',
-               lambda o, frame: conv.encode_quaternion_stamped(o.stamp_ns, frame, o.attitude),
-               lambda b, rows, frame: conv.encode_quaternion_stamped_rows(
-                   b.stamps[rows], frame, b.attitude[rows])),
-    OutputKind('rpy', 'geometry_msgs/msg/Vector3Stamped', 'attitude', 'publish_rpy',
+               lambda o, p: conv.encode_quaternion_stamped(o.stamp_ns, p.frame, o.attitude),
+               lambda b, rows, p, s: conv.encode_quaternion_stamped_rows(
+                   b.stamps[rows], p.frame, b.attitude[rows])),
+    OutputKind('rpy', 'rpy', 'geometry_msgs/msg/Vector3Stamped', 'attitude', 'publish_rpy',
                'continuous multi-turn roll, pitch, yaw (x, y, z) in rad',
-               lambda o, frame: conv.encode_vector3_stamped(o.stamp_ns, frame, o.rpy),
-               lambda b, rows, frame: conv.encode_vector3_stamped_rows(
-                   b.stamps[rows], frame, b.rpy[rows])),
-    OutputKind('attitude_matrix', 'std_msgs/msg/Float64MultiArray', 'attitude',
-               'publish_matrix', 'R row-major, layout rows/cols 3x3, strides 9, 3',
-               lambda o, frame: conv.encode_matrix_3x3(o.matrix),
-               lambda b, rows, frame: conv.encode_matrix_3x3_rows(
+               lambda o, p: conv.encode_vector3_stamped(o.stamp_ns, p.frame, o.rpy),
+               lambda b, rows, p, s: conv.encode_vector3_stamped_rows(
+                   b.stamps[rows], p.frame, b.rpy[rows])),
+    OutputKind('attitude_matrix', 'attitude_matrix', 'std_msgs/msg/Float64MultiArray',
+               'attitude', 'publish_matrix', 'R row-major, layout rows/cols 3x3, strides 9, 3',
+               lambda o, p: conv.encode_matrix_3x3(o.matrix),
+               lambda b, rows, p, s: conv.encode_matrix_3x3_rows(
                    core.to_matrix(b.attitude[rows], assume_unit=True).reshape(-1, 9))),
-    OutputKind('vector_rotated', 'geometry_msgs/msg/Vector3Stamped', 'vector', '',
-               'the rotated vector, the input stamp, frame_id base_frame',
-               lambda o, frame: conv.encode_vector3_stamped(o.stamp_ns, frame, o.vector),
-               lambda b, rows, frame: conv.encode_vector3_stamped_rows(
-                   b.stamps[rows], frame, b.vector[rows])),
+    OutputKind('attitude_imu', 'attitude_imu', 'sensor_msgs/msg/Imu', 'attitude',
+               'publish_imu', 'the attitude as an Imu: frame_id body_frame, orientation '
+               'covariance diag(orientation_stddev^2), the motion of an imu input',
+               _imu, _imu_rows),
+    OutputKind('tf', '/tf', 'tf2_msgs/msg/TFMessage', 'attitude', 'publish_tf',
+               'one transform base_frame -> body_frame (reverse_tf: body_frame -> '
+               'base_frame, inverted), rotation the attitude, translation zero',
+               _tf, _tf_rows),
+    OutputKind('vector_rotated', 'vector_rotated', 'geometry_msgs/msg/Vector3Stamped',
+               'vector', '', 'the rotated vector, the input stamp, frame_id base_frame',
+               lambda o, p: conv.encode_vector3_stamped(o.stamp_ns, p.frame, o.vector),
+               lambda b, rows, p, s: conv.encode_vector3_stamped_rows(
+                   b.stamps[rows], p.frame, b.vector[rows])),
 )
 NAMES = tuple(o.name for o in OUTPUTS)
 BY_NAME = {o.name: o for o in OUTPUTS}
@@ -62,11 +116,76 @@ class OutputGroup(NamedTuple):
     parts: tuple
 
 
-class OutputPolicy:
-    """The outputs that are on, and their frame, under a Settings (quat_tools.parameters)."""
+class TfGate:
+    """
+    Which attitudes are broadcast on /tf: never a stamp twice, at most tf_max_rate.
 
-    def __init__(self, settings):
+    An attitude is broadcast when its stamp is newer than the last one broadcast (tf2
+    listeners warn about repeated data) and, with a rate limit, when at least 1 /
+    tf_max_rate has passed since the last broadcast on the clock (the node clock live, the
+    bag time offline): the attitude arriving then, the newest, is the one broadcast.
+    After a reset or a time jump the next attitude is broadcast whatever its stamp.
+    """
+
+    def __init__(self):
+        self.reset()
+
+    def reset(self):
+        """Forget the last broadcast (after a reset or a time jump)."""
+        self.stamp = None
+        self.time = None
+
+    def admit(self, stamp_ns, now_ns, period_ns):
+        """Return whether to broadcast an attitude of this stamp now (and note it)."""
+        if self.stamp is not None and stamp_ns <= self.stamp:
+            return False
+        if period_ns and self.time is not None and now_ns - self.time < period_ns:
+            return False
+        self.stamp, self.time = stamp_ns, now_ns
+        return True
+
+    def admit_rows(self, stamps, times, period_ns):
+        """Return the mask of admit() over rows (stamps and clock times, int64 arrays)."""
+        n = len(stamps)
+        if n == 0:
+            return np.zeros(0, dtype=bool)
+        if period_ns:
+            return np.fromiter((self.admit(s, t, period_ns)
+                                for s, t in zip(stamps.tolist(), times.tolist())),
+                               dtype=bool, count=n)
+        floor = np.iinfo(np.int64).min if self.stamp is None else self.stamp
+        before = np.empty(n, dtype=np.int64)
+        before[0] = floor
+        before[1:] = np.maximum(np.maximum.accumulate(stamps[:-1]), floor)
+        mask = stamps > before
+        if mask.any():
+            last = int(np.flatnonzero(mask)[-1])
+            self.stamp, self.time = int(stamps[last]), int(times[last])
+        return mask
+
+
+class OutputPolicy:
+    """
+    The outputs that are on, their frames and encodings, under a Settings.
+
+    ``gate``: the TfGate to continue (the node keeps its gate when parameters change).
+    """
+
+    def __init__(self, settings, gate=None):
         self.frame = settings.base_frame
+        self.body_frame = settings.body_frame
+        self.reverse_tf = settings.reverse_tf
+        self.tf_frames = ((settings.body_frame, settings.base_frame) if settings.reverse_tf
+                          else (settings.base_frame, settings.body_frame))
+        self.tf_period_ns = (round(1e9 / settings.tf_max_rate) if settings.tf_max_rate
+                             else 0)
+        variance = settings.orientation_stddev ** 2
+        self.orientation_covariance = np.diag([variance] * 3).ravel()
+        no_motion = np.zeros(24)
+        no_motion[3] = no_motion[15] = -1.0           # REP 145: not provided
+        self.no_motion = no_motion
+        self.frames = Frames(settings)
+        self.gate = gate or TfGate()
         on = [o for o in OUTPUTS if not o.switch or getattr(settings, o.switch)]
         self.of_attitude = tuple(o for o in on if o.of == 'attitude')
         self.of_vector = tuple(o for o in on if o.of == 'vector')
@@ -76,19 +195,56 @@ class OutputPolicy:
         """Return the names of the outputs that are on."""
         return tuple(o.name for o in self.of_attitude + self.of_vector)
 
-    def messages(self, out):
-        """Return [(output name, serialized message)] for one engine Output, in order."""
-        kinds = self.of_attitude if out.vector is None else self.of_vector
-        return [(o.name, o.encode(out, self.frame)) for o in kinds]
+    def messages(self, out, now_ns=0):
+        """
+        Return [(output name, serialized message)] for one engine Output, in order.
 
-    def rows(self, batch):
-        """Return the OutputGroups of a batch (attitude rows, then vector rows)."""
+        now_ns: the clock (for tf_max_rate).
+        """
+        if out.vector is not None:
+            return [(o.name, o.encode(out, self)) for o in self.of_vector]
+        if out.time_jump:
+            self.gate.reset()
+        pairs = []
+        for o in self.of_attitude:
+            if o.name == 'tf' and not self.gate.admit(out.stamp_ns, now_ns,
+                                                      self.tf_period_ns):
+                continue
+            pairs.append((o.name, o.encode(out, self)))
+        return pairs
+
+    def rows(self, batch, times_ns, sources):
+        """
+        Return the OutputGroups of a batch (attitude rows, then vector rows).
+
+        times_ns (n,) int64: the clock of each batch row (its input's bag time offline);
+        sources: the run's input messages (Sources), for the Imu output's motion.
+        """
         groups = []
         for mask, kinds in ((~batch.is_vector, self.of_attitude),
                             (batch.is_vector, self.of_vector)):
             rows = np.flatnonzero(mask)
-            if len(rows) and kinds:
-                groups.append(OutputGroup(tuple(o.name for o in kinds), rows,
-                                          tuple(o.encode_rows(batch, rows, self.frame)
-                                                for o in kinds)))
+            if not (len(rows) and kinds):
+                continue
+            plain = tuple(o for o in kinds if o.name != 'tf')
+            if plain:
+                groups.append(OutputGroup(tuple(o.name for o in plain), rows, tuple(
+                    o.encode_rows(batch, rows, self, sources) for o in plain)))
+            if len(plain) < len(kinds):
+                tf_rows = rows[self._admitted(batch, rows, times_ns)]
+                if len(tf_rows):
+                    groups.append(OutputGroup(('tf',), tf_rows, (
+                        BY_NAME['tf'].encode_rows(batch, tf_rows, self, sources),)))
         return groups
+
+    def _admitted(self, batch, rows, times_ns):
+        """Return the mask of attitude rows broadcast on /tf (TfGate), time jumps included."""
+        mask = np.zeros(len(rows), dtype=bool)
+        stamps, times = batch.stamps[rows], np.asarray(times_ns)[rows]
+        jumps = np.flatnonzero(batch.jumped[rows]).tolist()
+        for lo, hi in zip([0] + jumps, jumps + [len(rows)]):
+            if lo in jumps:
+                self.gate.reset()
+            mask[lo:hi] = self.gate.admit_rows(stamps[lo:hi], times[lo:hi],
+                                               self.tf_period_ns)
+        return mask

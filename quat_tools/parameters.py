@@ -217,6 +217,24 @@ PARAMETERS = (
     Parameter('publish_rpy', True, 'bool', 'publish continuous roll, pitch, yaw on rpy',
               OUTPUTS),
     Parameter('publish_matrix', True, 'bool', 'publish R on attitude_matrix', OUTPUTS),
+    Parameter('publish_tf', False, 'bool',
+              'broadcast the attitude on /tf (tf2_msgs/TFMessage): base_frame -> body_frame, '
+              'the input stamp, translation zero', OUTPUTS),
+    Parameter('reverse_tf', False, 'bool',
+              'broadcast body_frame -> base_frame (the inverse) instead, for trees where the '
+              'body frame already has a parent', OUTPUTS),
+    Parameter('tf_max_rate', 0.0, 'double',
+              'highest /tf broadcast rate in Hz (0: every attitude output; the node clock, '
+              'the bag time offline); the newest attitude wins', OUTPUTS,
+              bounds=Range(0.0, 1e6), comment='Hz; 0: every attitude output'),
+    Parameter('publish_imu', False, 'bool',
+              'publish attitude_imu (sensor_msgs/Imu): frame_id body_frame, the orientation '
+              'and its covariance; the motion of an imu input, else not provided (-1)',
+              OUTPUTS),
+    Parameter('orientation_stddev', 0.01, 'double',
+              "rad; attitude_imu's orientation covariance is diag(stddev^2)", OUTPUTS,
+              bounds=Range(0.0, math.pi, low_open=True),
+              comment="rad; attitude_imu's orientation covariance diag(stddev^2)"),
     Parameter('qos_reliability', 'reliable', 'string', 'reliability of inputs and outputs',
               NODE, choices=('reliable', 'best_effort'), read_only=True,
               comment='or best_effort (read-only)'),

@@ -24,6 +24,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+OUTPUT_TOPICS = {o.name: o.topic for o in OUTPUT_KINDS}
 RELIABLE_ALL = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                           history=HistoryPolicy.KEEP_ALL, depth=1000)
 _counter = itertools.count()
@@ -103,7 +104,7 @@ class Client:
                     for name in (self.INPUTS if inputs is None else inputs)}
         self.received = {name: [] for name in (self.OUTPUTS if outputs is None else outputs)}
         self._subs = [self.node.create_subscription(
-            self.OUTPUTS[name], name, self.received[name].append, qos)
+            self.OUTPUTS[name], OUTPUT_TOPICS[name], self.received[name].append, qos)
             for name in self.received]
 
     def spin_until(self, condition, timeout=15.0, what='condition'):

@@ -35,11 +35,11 @@ def test_every_input_and_output_is_in_the_topic_tables_with_its_type():
     for name, source in INPUTS.items():
         assert short(source.msgtype) in inputs[name], name
     outputs = table_rows('| output | type | content |')
-    assert set(outputs) >= {o.name for o in OUTPUTS}
+    assert set(outputs) >= {o.topic for o in OUTPUTS}         # by topic: /tf is absolute
     for o in OUTPUTS:
-        assert short(o.msgtype) in outputs[o.name], o.name
+        assert short(o.msgtype) in outputs[o.topic], o.name
         if o.switch:
-            assert f'`{o.switch}`' in outputs[o.name], o.name
+            assert f'`{o.switch}`' in outputs[o.topic], o.name
 
 
 def test_every_parameter_is_in_the_parameter_table_with_its_default_and_range():

@@ -86,7 +86,8 @@ MUTATIONS = [
     ('time_jump_threshold_may_be_zero', 'quat_tools/parameters.py',
      'bounds=Range(0.0, 1e9, low_open=True)', 'bounds=Range(0.0, 1e9)', ENGINE),
     ('imu_max_dt_range_7200', 'quat_tools/parameters.py',
-     'Range(0.0, 3600.0, low_open=True)', 'Range(0.0, 7200.0, low_open=True)', ENGINE),
+     "'dt)', ENGINE, bounds=Range(0.0, 3600.0, low_open=True)",
+     "'dt)', ENGINE, bounds=Range(0.0, 7200.0, low_open=True)", ENGINE),
     ('string_without_terminator', 'quat_tools/conversions.py',
      'start + n > len(raw) or raw[start + n - 1] != 0', 'start + n > len(raw)', ENGINE),
     ('quaternion_encoded_in_wxyz', 'quat_tools/conversions.py',
@@ -135,7 +136,8 @@ MUTATIONS = [
     ('node_warns_without_throttle', 'quat_tools/attitude_node.py', 'WARN_PERIOD_S = 1.0',
      'WARN_PERIOD_S = 0.0', ['test/test_node.py::test_warnings_are_throttled_with_a_count']),
     ('node_ignores_publish_rpy', 'quat_tools/attitude_node.py',
-     '        self._policy = OutputPolicy(self._settings)\n        self.get_logger',
+     '        self._policy = OutputPolicy(self._settings, self._policy.gate)\n'
+     '        self.get_logger',
      '        self.get_logger',
      ['test/test_node_params.py::test_invalid_values_are_refused_and_valid_ones_take_effect']),
 ]

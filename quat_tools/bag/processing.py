@@ -22,9 +22,10 @@ from .writer import BagWriter, Rows
 from .. import conversions as conv
 from ..engine import AttitudeEngine
 from ..inputs import Ignored, INPUTS
-from ..outputs import OutputPolicy, OUTPUTS
+from ..outputs import OutputPolicy, OUTPUTS, Sources
 
-OUTPUT_TOPICS = {o.name: f'/{o.name}' for o in OUTPUTS}
+# in a bag every topic is absolute: the node's relative names under /
+OUTPUT_TOPICS = {o.name: '/' + o.topic.lstrip('/') for o in OUTPUTS}
 
 
 @dataclass
@@ -63,8 +64,9 @@ def run(reader, topics, settings, on_batch, progress=None, required=()):
     with ``settings`` and the orientation_type of the bag's orientation topic.
 
     Blocks of consecutive messages go to ``AttitudeEngine.feed_many`` together (the
-    same outcome as feeding them one by one); on_batch(batch, bag_ns) is called for each
-    block, with its messages' bag times (ndarray int64). Returns a Summary.
+    same outcome as feeding them one by one); on_batch(batch, bag_ns, sources) is called
+    for each block, with its messages' bag times (ndarray int64) and the messages
+    (outputs.Sources). Returns a Summary.
     """
     chosen = reading.input_connections(reader, topics, required)
     if not chosen:
@@ -86,8 +88,9 @@ def run(reader, topics, settings, on_batch, progress=None, required=()):
         for conn in chosen:
             summary.read[conn.topic] += ids[conn.id]
         times = np.fromiter(times, dtype=np.int64, count=len(block))
-        batch = engine.feed_many([names[c.id] for c in conns], raws, times.tolist())
-        on_batch(batch, times)
+        run_names = [names[c.id] for c in conns]
+        batch = engine.feed_many(run_names, raws, times.tolist())
+        on_batch(batch, times, Sources(run_names, raws))
         if progress is not None:
             progress.update(len(block))
     reading.check_counts(reader, {c.id: read[c.id] for c in chosen})
@@ -154,11 +157,12 @@ def process(in_path, out_path, settings, *, topics=None, storage=None, force=Fal
             sink = BagWriter(writer, conns)
             written = Counter()
 
-            def on_batch(batch, bag_ns):
+            def on_batch(batch, bag_ns, sources):
                 # the same serialized messages attitude_node publishes, in its order
                 at = bag_ns[batch.index]
-                groups = policy.rows(batch)
-                sink.add([Rows(g.names, at[g.rows], g.parts, g.rows) for g in groups])
+                groups = policy.rows(batch, at, sources)
+                sink.add([Rows(g.names, at[g.rows], g.parts, rank)
+                          for g, rank in zip(groups, _ranks(groups))])
                 for g in groups:
                     for name in g.names:
                         written[OUTPUT_TOPICS[name]] += len(g.rows)
@@ -180,6 +184,21 @@ def process(in_path, out_path, settings, *, topics=None, storage=None, force=Fal
         if bar is not None:
             bar.close()
     return summary
+
+
+def _ranks(groups):
+    """
+    Return each group's ranks: its rows' places among all, by batch row, then group.
+
+    (A batch row can be in two groups: /tf takes a subset of the attitude rows.)
+    """
+    rows = np.concatenate([g.rows for g in groups]) if groups else np.empty(0, np.int64)
+    which = np.concatenate([np.full(len(g.rows), k) for k, g in enumerate(groups)]) \
+        if groups else np.empty(0, np.int64)
+    rank = np.empty(len(rows), dtype=np.int64)
+    rank[np.lexsort((which, rows))] = np.arange(len(rows))
+    bounds = np.cumsum([0] + [len(g.rows) for g in groups])
+    return [rank[lo:hi] for lo, hi in zip(bounds[:-1], bounds[1:])]
 
 
 def _check_paths(in_path, out_path):
@@ -222,7 +241,7 @@ def attitude_stream(in_path, settings, topics=None):
     recorded = {}
     t0 = reader.start_time
 
-    def on_batch(batch, bag_ns):
+    def on_batch(batch, bag_ns, sources):
         rows = ~batch.is_vector
         times.append((bag_ns[batch.index[rows]] - t0) * 1e-9)
         att.append(batch.attitude[rows])
