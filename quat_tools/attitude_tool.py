@@ -88,7 +88,8 @@ def build_parser():
     p = sub.add_parser('process', help='apply the node to a bag, write its outputs to a new '
                        'bag', description='Read the input topics of IN_BAG, apply exactly '
                        "attitude_node's rules and write /attitude, /rpy, /attitude_matrix, "
-                       "/vector_rotated to OUT_BAG, each output at its input's bag time. "
+                       '/vector_rotated (and /tf, /attitude_imu when switched on) to '
+                       "OUT_BAG, each output at its input's bag time. "
                        'With several inputs, or a folder of bags (a folder without '
                        'metadata.yaml), the last argument is an output folder: each bag '
                        'goes to OUT_DIR/<its name>, in parallel worker processes.')

@@ -25,6 +25,7 @@ from std_msgs.msg import Float64MultiArray
 from . import conversions as conv, core, processes
 
 NAMESPACE = '/quat_tools_demo'
+BODY_FRAME = 'demo_body'            # the demo's own frame on /tf (absolute, shared)
 RATE_HZ = 200
 DURATION_S = 6.0
 AXIS = np.array([0.2, 0.5, 1.0]) / np.linalg.norm([0.2, 0.5, 1.0])
@@ -55,11 +56,21 @@ class Demo:
         n.create_subscription(Vector3Stamped, 'rpy', self.rpy.append, QOS)
         n.create_subscription(Vector3Stamped, 'vector_rotated', self.vec.append, QOS)
         n.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+        self.tf = []                 # the demo body's transforms seen on /tf
+        try:
+            from tf2_msgs.msg import TFMessage
+        except ImportError:          # tf2_msgs not built here: the demo runs without /tf
+            self.tf = None
+        else:
+            n.create_subscription(TFMessage, '/tf', self._on_tf, QOS)
         self.truth = core.AttitudeTracker()
         self.rng = np.random.default_rng(7)
         self.sent = {'increment': 0, 'orientation': 0, 'rotation_matrix': 0, 'vector': 0,
                      'malformed': 0}
         self.step = 0
+
+    def _on_tf(self, msg):
+        self.tf.extend(t for t in msg.transforms if t.child_frame_id == BODY_FRAME)
 
     def _on_diagnostics(self, msg):
         for status in msg.status:
@@ -120,11 +131,14 @@ def main():
     os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID')})
     print(f'starting attitude_node in {NAMESPACE} (ROS_DOMAIN_ID={env["ROS_DOMAIN_ID"]}, '
           'discovery on localhost only)')
-    node = subprocess.Popen(processes.node_command(NAMESPACE), env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
     context = Context()
     rclpy.init(context=context)
     demo = Demo(context)
+    params = {'body_frame': BODY_FRAME}
+    if demo.tf is not None:
+        params.update(publish_tf='true', tf_max_rate=50.0)
+    node = subprocess.Popen(processes.node_command(NAMESPACE, params), env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     executor = SingleThreadedExecutor(context=context)
     executor.add_node(demo.node)
     ok = False
@@ -186,7 +200,23 @@ def report(demo, expected):
     print(f'  continuous rpy (deg): {np.degrees(demo.truth.rpy).round(1).tolist()} (truth)')
     rejected = {k: v for k, v in s.items() if 'rejected (' in k}
     print(f'  rejected by the node: {rejected or "none reported yet"}')
-    return len(out) == expected and not np.any(dots < 0) and err < 1e-9
+    tf_ok = True
+    if demo.tf is None:
+        print('  /tf: tf2_msgs is not installed here (make install builds it); not shown')
+    else:
+        sent = {tuple(conv.quaternion_from_msg(m.quaternion)) for m in demo.att}
+        broadcast = [tuple(conv.quaternion_from_msg(t.transform.rotation)) for t in demo.tf]
+        # every transform is one of the attitude outputs, sign and all
+        tf_ok = bool(broadcast) and all(q in sent for q in broadcast)
+        if broadcast:
+            last = demo.tf[-1]
+            print(f'  /tf: received {len(demo.tf)} transforms {last.header.frame_id} -> '
+                  f'{last.child_frame_id} (publish_tf, tf_max_rate 50 Hz), each one of the '
+                  f'attitudes above: {tf_ok}; view them in RViz (Fixed Frame: world, a TF '
+                  'display) or Foxglove (3D panel)')
+        else:
+            print('  /tf: no transform received')
+    return len(out) == expected and not np.any(dots < 0) and err < 1e-9 and tf_ok
 
 
 if __name__ == '__main__':
