@@ -85,16 +85,26 @@ def test_live_and_offline_give_the_same_stream(tmp_path, start_node, make_client
     records, _ = tumble_records(prefix=ns)
     bag = write_bag(tmp_path / 'bag', records)
     # offline
+    frame = f'body{ns.replace("/", "_")}'           # this test's own frame on /tf
+    outputs = {'publish_tf': 'true', 'publish_imu': 'true', 'body_frame': frame}
     run = subprocess.run([TOOL, 'process', str(bag), str(tmp_path / 'offline'),
                           '--orientation-topic', f'{ns}/orientation',
                           '--increment-topic', f'{ns}/increment',
-                          '--vector-topic', f'{ns}/vector'],
+                          '--vector-topic', f'{ns}/vector',
+                          *[a for k, v in outputs.items() for a in ('-p', f'{k}:={v}')]],
                          capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
     offline = read_bag(tmp_path / 'offline')
     # live: the same bag replayed into a running node
-    node = start_node({'use_sim_time': True}, namespace=ns)
-    client = make_client(ns, inputs=[], outputs=['attitude', 'rpy', 'vector_rotated'])
+    node = start_node({'use_sim_time': True, **outputs}, namespace=ns)
+    client = make_client(ns, inputs=[], outputs=['attitude', 'rpy', 'vector_rotated',
+                                                 'attitude_imu'])
+    from quat_tools.attitude_node import message_class
+    transforms = []
+    client.node.create_subscription(
+        message_class('tf2_msgs/msg/TFMessage'), '/tf',
+        lambda m: transforms.extend(t for t in m.transforms if t.child_frame_id == frame),
+        RELIABLE_ALL)
     client.wait_for_node()
     proc = start_replay(bag, '--clock', '--rate', '1', '--wait-subscribers', '30')
     finish(proc, client)
@@ -102,6 +112,9 @@ def test_live_and_offline_give_the_same_stream(tmp_path, start_node, make_client
     live_att = client.wait_for('attitude', n_att)
     live_rpy = client.wait_for('rpy', n_att)
     live_vec = client.wait_for('vector_rotated', n_vec)
+    live_imu = client.wait_for('attitude_imu', n_att)
+    off_tf = [m.transforms[0] for _, m in offline['/tf']]
+    client.spin_until(lambda: len(transforms) >= len(off_tf), what='the transforms')
     assert node.stop() == 0
     assert len(live_att) == n_att and len(live_vec) == n_vec
     assert [stamp_ns(m) for m in live_att] == [stamp_ns(m) for _, m in offline['/attitude']]
@@ -117,6 +130,21 @@ def test_live_and_offline_give_the_same_stream(tmp_path, start_node, make_client
     v_off = np.array([[m.vector.x, m.vector.y, m.vector.z] for _, m in offline['/vector_rotated']])
     np.testing.assert_allclose(v_live, v_off, rtol=0, atol=1e-12)
     assert [stamp_ns(m) for m in live_vec] == [stamp_ns(m) for _, m in offline['/vector_rotated']]
+    # /tf and attitude_imu: the same messages live and offline
+    assert len(transforms) == len(off_tf) > 0
+    assert [stamp_ns(t) for t in transforms] == [stamp_ns(t) for t in off_tf]
+    np.testing.assert_allclose(
+        [[t.transform.rotation.w, t.transform.rotation.x, t.transform.rotation.y,
+          t.transform.rotation.z] for t in transforms],
+        [[t.transform.rotation.w, t.transform.rotation.x, t.transform.rotation.y,
+          t.transform.rotation.z] for t in off_tf], rtol=0, atol=1e-12)
+    off_imu = [m for _, m in offline['/attitude_imu']]
+    assert [stamp_ns(m) for m in live_imu] == [stamp_ns(m) for m in off_imu]
+    assert all(m.header.frame_id == frame for m in live_imu)
+    np.testing.assert_allclose([m.orientation.w for m in live_imu],
+                               [m.orientation.w for m in off_imu], rtol=0, atol=1e-12)
+    assert [list(m.angular_velocity_covariance) for m in live_imu] == \
+        [list(m.angular_velocity_covariance) for m in off_imu]
     # the bag had bad messages and a time jump: both runs rejected and reset alike
     assert 'rejected 18 messages' in run.stdout and 'time jumps (resets): 1' in run.stdout
     assert 'jumped back in time' in node.log
