@@ -8,11 +8,14 @@ deserializing every message, and ``processing.process`` end to end (read, the no
 write /attitude, /rpy, /attitude_matrix to a new bag). Reported in messages per second and
 as the ratio process / baseline (goal: at least 0.8). The same then for a mixed recording
 of N messages (IMU rates at 1 kHz, vectors at 200 Hz, orientations at 10 Hz, interleaved
-as a recorder stores them). Run with ``make bench``.
+as a recorder stores them), with vectors at their own bag times and at IMU bag times, and
+with /tf and attitude_imu switched on; and two bags through ``--jobs 1`` and ``--jobs 2``.
+Run with ``make bench``.
 """
 
 import argparse
 import os
+import re
 from pathlib import Path
 import shutil
 import tempfile
@@ -117,12 +120,16 @@ def main(argv=None):
     storages = reading.STORAGES if args.storage == 'both' else (args.storage,)
     work = Path(tempfile.mkdtemp(prefix='quat_tools_bench_'))
     try:
-        cases = [(storage, 'orientation', write_input) for storage in storages]
-        cases += [(storage, 'mixed', write_mixed) for storage in storages]
+        plain, tf_imu = Settings(), Settings(publish_tf=True, publish_imu=True)
+        cases = [(storage, 'orientation', write_input, plain) for storage in storages]
+        cases += [(storage, 'mixed', write_mixed, plain) for storage in storages]
         cases += [(storage, 'mixed, shared times',
-                   lambda p, n, s: write_mixed(p, n, s, shared=True)) for storage in storages]
-        for storage, what, write in cases:
-            bag = work / (f'in_{storage}_' + what.replace(', ', '_').replace(' ', '_'))
+                   lambda p, n, s: write_mixed(p, n, s, shared=True), plain)
+                  for storage in storages]
+        cases += [(storage, 'mixed, /tf and attitude_imu on', write_mixed, tf_imu)
+                  for storage in storages]
+        for storage, what, write, settings in cases:
+            bag = work / (f'in_{storage}_' + re.sub(r'\W+', '_', what))
             start = time.perf_counter()
             write(bag, args.n, storage)
             name = f'{storage}, {what}'
@@ -135,7 +142,7 @@ def main(argv=None):
                 t_read = min(t_read, time.perf_counter() - start)
                 out = work / f'out_{k}'
                 start = time.perf_counter()
-                summary = processing.process(bag, out, Settings())
+                summary = processing.process(bag, out, settings)
                 t_proc = min(t_proc, time.perf_counter() - start)
                 assert count == args.n == sum(summary.read.values())
                 assert not summary.rejected or what.startswith('mixed')

@@ -15,6 +15,7 @@ Run with ``make bench``; ``--quick`` for a short run.
 import argparse
 import json
 import os
+import re
 from pathlib import Path
 import subprocess
 import sys
@@ -34,12 +35,14 @@ def _qos():
 
 # -- roles, each in its own process ------------------------------------------------------
 
-def run_relay(namespace, raw=False):
+def run_relay(namespace, raw=False, tf_imu=False):
     """
     Relay orientation to attitude, rpy and attitude_matrix with no mathematics.
 
     With raw, take and publish serialized messages (as attitude_node does): the input
-    bytes go out on attitude, fixed pre-serialized bytes on rpy and attitude_matrix.
+    bytes go out on attitude, fixed pre-serialized bytes on rpy and attitude_matrix, and
+    with tf_imu also on /tf and attitude_imu (the publishes of the node with publish_tf
+    and publish_imu).
     """
     from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
     import rclpy
@@ -75,6 +78,21 @@ def run_relay(namespace, raw=False):
             pub_r.publish(rpy_raw)
             pub_m.publish(mat_raw)
 
+        if tf_imu:
+            from sensor_msgs.msg import Imu
+            from tf2_msgs.msg import TFMessage
+            pub_t = node.create_publisher(TFMessage, '/tf', qos)
+            pub_i = node.create_publisher(Imu, 'attitude_imu', qos)
+            tf_raw = conv.encode_tf_message(0, 'world', 'base_link', (1.0, 0.0, 0.0, 0.0))
+            imu_raw = conv.encode_imu(0, 'base_link', [0.0] * conv.IMU_DOUBLES)
+
+            def relay(msg):                                 # noqa: F811
+                pub_q.publish(msg)
+                pub_r.publish(rpy_raw)
+                pub_m.publish(mat_raw)
+                pub_t.publish(tf_raw)
+                pub_i.publish(imu_raw)
+
     node.create_subscription(QuaternionStamped, 'orientation', relay, qos, raw=raw)
     print('ready:', flush=True)
     try:
@@ -86,7 +104,7 @@ def run_relay(namespace, raw=False):
         rclpy.try_shutdown()
 
 
-def run_receiver(namespace, count, idle):
+def run_receiver(namespace, count, idle, tf_imu=False):
     """Receive attitude until count messages or idle seconds without one; print JSON."""
     from geometry_msgs.msg import QuaternionStamped
     import rclpy
@@ -108,6 +126,11 @@ def run_receiver(namespace, count, idle):
     extra = [node.create_subscription(Vector3Stamped, 'rpy', lambda m: None, _qos()),
              node.create_subscription(Float64MultiArray, 'attitude_matrix', lambda m: None,
                                       _qos())]
+    if tf_imu:
+        from sensor_msgs.msg import Imu
+        from tf2_msgs.msg import TFMessage
+        extra += [node.create_subscription(TFMessage, '/tf', lambda m: None, _qos()),
+                  node.create_subscription(Imu, 'attitude_imu', lambda m: None, _qos())]
     executor = EventsExecutor()
     executor.add_node(node)
     while sub.get_publisher_count() == 0 or any(s.get_publisher_count() == 0 for s in extra):
@@ -179,19 +202,24 @@ def _wait_ready(proc, timeout=30.0):
 
 def measure(target, count, rate, idle=3.0):
     """Run one measurement against target ('node' or 'relay'); return a result dict."""
-    label = target.replace(' ', '_')
+    label = re.sub(r'\W+', '_', target)
     namespace = f'/bench{os.getpid()}_{label}_{int(rate)}_{count}'
     me = [sys.executable, str(HERE)]
-    if target == 'node':
-        target_proc = _start(processes.node_command(
-            namespace, {'publish_rpy': 'true', 'publish_matrix': 'true'}), log=subprocess.STDOUT)
+    tf_imu = target.endswith('+tf+imu')
+    extra = ['--tf-imu'] if tf_imu else []
+    if target.startswith('node'):
+        params = {'publish_rpy': 'true', 'publish_matrix': 'true'}
+        if tf_imu:
+            params.update(publish_tf='true', publish_imu='true')
+        target_proc = _start(processes.node_command(namespace, params),
+                             log=subprocess.STDOUT)
     else:
-        role = 'raw_relay' if target == 'raw relay' else 'relay'
-        target_proc = _start(me + ['--role', role, '--ns', namespace])
+        role = 'relay' if target == 'relay' else 'raw_relay'
+        target_proc = _start(me + ['--role', role, '--ns', namespace, *extra])
     try:
         _wait_ready(target_proc)
         receiver = _start(me + ['--role', 'receiver', '--ns', namespace, '--count',
-                                str(count), '--idle', str(idle)])
+                                str(count), '--idle', str(idle), *extra])
         driver = _start(me + ['--role', 'driver', '--ns', namespace, '--count', str(count),
                               '--rate', str(rate)])
         _wait_ready(receiver)
@@ -226,11 +254,12 @@ def main(argv=None):
     parser.add_argument('--idle', type=float, default=3.0)
     parser.add_argument('--quick', action='store_true', help='fewer and shorter runs')
     parser.add_argument('--json', help='also write the results to this file')
+    parser.add_argument('--tf-imu', action='store_true', help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.role in ('relay', 'raw_relay'):
-        return run_relay(args.ns, raw=args.role == 'raw_relay')
+        return run_relay(args.ns, raw=args.role == 'raw_relay', tf_imu=args.tf_imu)
     if args.role == 'receiver':
-        return run_receiver(args.ns, args.count, args.idle)
+        return run_receiver(args.ns, args.count, args.idle, args.tf_imu)
     if args.role == 'driver':
         return run_driver(args.ns, args.count, args.rate)
 
@@ -238,13 +267,13 @@ def main(argv=None):
     rates = [1000, 3000, 5000] if args.quick else [1000, 2000, 3000, 4000, 5000, 6000, 7000,
                                                    8000, 10000]
     results = []
-    targets = ('relay', 'raw relay', 'node')
+    targets = ('relay', 'raw relay', 'node', 'raw relay+tf+imu', 'node+tf+imu')
     print('attitude_node vs bare relays (same publishes, no mathematics), reliable keep_all;')
     print('relay: rclpy message objects; raw relay: serialized messages, as the node uses')
     for target in targets:
         r = measure(target, 10000, 0.0)
         results.append({**r, 'case': 'burst 10000'})
-        print(f"  burst of 10000 as fast as possible -> {target:9}: received {r['received']}, "
+        print(f"  burst of 10000 as fast as possible -> {target:16}: received {r['received']}, "
               f"lost {r['lost']}, offered {r['send_rate_hz']:.0f} msg/s, delivered "
               f"{r['throughput_hz']:.0f} msg/s (first publish to last receipt)")
     best = {}
@@ -254,7 +283,7 @@ def main(argv=None):
             r = measure(target, int(rate * seconds), rate)
             results.append({**r, 'case': f'paced {rate} Hz'})
             ok = kept_up(r)
-            print(f"  {target:9} at {rate:5d} Hz (offered {r['send_rate_hz']:6.0f}): lost "
+            print(f"  {target:16} at {rate:5d} Hz (offered {r['send_rate_hz']:6.0f}): lost "
                   f"{r['lost']:5d}, latency median {r['latency_ms_median']:.2f} ms, p99 "
                   f"{r['latency_ms_p99']:.2f} ms, last {r['latency_ms_last']:.1f} ms"
                   f"{'' if ok else '  <- fell behind'}")
@@ -263,15 +292,16 @@ def main(argv=None):
             best[target] = rate
     burst = {x['target']: x['throughput_hz'] for x in results if x['case'] == 'burst 10000'}
     ratio = {}
-    for base in ('relay', 'raw relay'):
-        ratio[base] = best['node'] / best[base] if best[base] else float('nan')
-        print(f'against the {base}: highest rate kept up with zero loss {best[base]} Hz vs node '
-              f"{best['node']} Hz, ratio {ratio[base]:.2f} (goal >= 0.8); burst delivery "
-              f"{burst[base]:.0f} vs {burst['node']:.0f} msg/s, ratio "
-              f"{burst['node'] / burst[base]:.2f}")
+    for base, mine in (('relay', 'node'), ('raw relay', 'node'),
+                       ('raw relay+tf+imu', 'node+tf+imu')):
+        ratio[f'{mine} / {base}'] = r = best[mine] / best[base] if best[base] else float('nan')
+        print(f'{mine} against the {base}: highest rate kept up with zero loss {best[base]} '
+              f'Hz vs {best[mine]} Hz, ratio {r:.2f} (goal >= 0.8); burst delivery '
+              f'{burst[base]:.0f} vs {burst[mine]:.0f} msg/s, ratio '
+              f'{burst[mine] / burst[base]:.2f}')
     for target in targets:
         r = next(x for x in results if x['target'] == target and x['rate_hz'] == 1000)
-        print(f"latency at 1 kHz, {target:9}: median {r['latency_ms_median']:.3f} ms, p99 "
+        print(f"latency at 1 kHz, {target:16}: median {r['latency_ms_median']:.3f} ms, p99 "
               f"{r['latency_ms_p99']:.3f} ms")
     if args.json:
         with open(args.json, 'w') as f:

@@ -383,6 +383,32 @@ def encode_imu_rows(stamps_ns, frame_id, values):
     return _stamped_records(stamps_ns, frame_id, np.asarray(values, dtype=np.float64))
 
 
+def encode_imu_with_motion(stamp_ns, frame_id, head, motion):
+    """
+    Return a serialized Imu of 13 values (orientation x, y, z, w, its covariance), then motion.
+
+    motion: the 192 bytes (24 float64, little-endian) of imu_motion_bytes, as received.
+    """
+    packer, text = _stamped_struct(frame_id, 13)
+    sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
+    return packer.pack(_ENCAPSULATION_LE, sec, nanosec, len(text), text, *head) + motion
+
+
+def imu_motion_bytes(raw):
+    """
+    Return the 192 bytes of a serialized Imu's motion (see imu_values), or None.
+
+    None for a big-endian message (its bytes are not those of the little-endian output).
+    Raises CdrError for bytes that are no Imu.
+    """
+    e = _endian(raw)
+    _, _, pos = _header(raw, e)
+    start = 4 + _align(pos, 8) + 8 * 13
+    if start + 192 > len(raw):
+        raise CdrError('truncated message')
+    return bytes(raw[start:start + 192]) if e == '<' else None
+
+
 def decode_imu_motion(raw):
     """Return the 24 values after orientation_covariance of a serialized Imu (see imu_values)."""
     e = _endian(raw)

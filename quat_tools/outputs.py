@@ -41,7 +41,8 @@ class Sources(NamedTuple):
 
 def _tf(o, policy):
     parent, child = policy.tf_frames
-    q = core.conjugate(o.attitude) if policy.reverse_tf else o.attitude
+    w, x, y, z = o.attitude.tolist()
+    q = (w, -x, -y, -z) if policy.reverse_tf else (w, x, y, z)
     return conv.encode_tf_message(o.stamp_ns, parent, child, q)
 
 
@@ -53,11 +54,18 @@ def _tf_rows(b, rows, policy, sources):
 
 
 def _imu(o, policy):
-    motion = policy.no_motion
+    w, x, y, z = o.attitude.tolist()
+    head = (x, y, z, w) + policy.covariance_values
     if o.topic == 'imu' and o.source is not None:
-        motion = policy.frames.imu_motion(conv.decode_imu_motion(o.source))
-    values = conv.imu_values(o.attitude, policy.orientation_covariance, motion)
-    return conv.encode_imu(o.stamp_ns, policy.body_frame, values.tolist())
+        if policy.frames.identity:
+            motion = conv.imu_motion_bytes(o.source)     # as received, byte for byte
+            if motion is not None:
+                return conv.encode_imu_with_motion(o.stamp_ns, policy.body_frame, head,
+                                                   motion)
+        motion = tuple(policy.frames.imu_motion(conv.decode_imu_motion(o.source)).tolist())
+    else:
+        motion = policy.no_motion_values
+    return conv.encode_imu(o.stamp_ns, policy.body_frame, head + motion)
 
 
 def _imu_rows(b, rows, policy, sources):
@@ -184,6 +192,9 @@ class OutputPolicy:
         no_motion = np.zeros(24)
         no_motion[3] = no_motion[15] = -1.0           # REP 145: not provided
         self.no_motion = no_motion
+        # the same as tuples of floats, for one message
+        self.no_motion_values = tuple(no_motion.tolist())
+        self.covariance_values = tuple(self.orientation_covariance.tolist())
         self.frames = Frames(settings)
         self.gate = gate or TfGate()
         on = [o for o in OUTPUTS if not o.switch or getattr(settings, o.switch)]

@@ -30,6 +30,9 @@ CORE = ['test/test_streams.py', 'test/test_tracker.py', 'test/test_ties.py',
 ENGINE = ['test/test_engine_rules.py', 'test/test_batch.py', 'test/test_parameters.py']
 BAGS = ['test/test_bag_writer.py', 'test/test_attitude_tool.py']
 FRAMES = ['test/test_frames.py']
+RECORDINGS = ['test/test_orientation_types.py', 'test/test_bag_variants.py',
+              'test/test_rpy_restart.py', 'test/test_tf_imu.py', 'test/test_many.py',
+              'test/test_plot.py']
 
 # name, file, original, mutated, tests
 MUTATIONS = [
@@ -140,6 +143,35 @@ MUTATIONS = [
      '        self.get_logger',
      '        self.get_logger',
      ['test/test_node_params.py::test_invalid_values_are_refused_and_valid_ones_take_effect']),
+    ('rpy_restart_at_the_boundary', 'quat_tools/core/_tracker.py',
+     'restart = dots < self._restart_dot', 'restart = dots <= self._restart_dot', RECORDINGS),
+    ('rpy_restart_at_the_boundary_one_by_one', 'quat_tools/core/_tracker.py',
+     'q[3] * p[3] < self._restart_dot)', 'q[3] * p[3] <= self._restart_dot)', RECORDINGS),
+    ('rpy_restart_keeps_pitch_turns', 'quat_tools/core/_streams.py',
+     "        turns[:, 1] -= np.where(since >= 0, turns[np.maximum(since, 0), 1], 0.0)\n",
+     '', RECORDINGS),
+    ('reset_clears_the_rpy_turns', 'quat_tools/engine.py',
+     'self.tracker.reset(keep_turns=True)', 'self.tracker.reset()', RECORDINGS),
+    ('tf_first_matching_transform', 'quat_tools/inputs.py', 'stamp, _, _, q = mine[-1]',
+     'stamp, _, _, q = mine[0]', RECORDINGS),
+    ('tf_repeats_a_stamp', 'quat_tools/outputs.py',
+     'if self.stamp is not None and stamp_ns <= self.stamp:',
+     'if self.stamp is not None and stamp_ns < self.stamp:', RECORDINGS),
+    ('tf_rate_limit_exclusive', 'quat_tools/outputs.py',
+     'now_ns - self.time < period_ns:', 'now_ns - self.time <= period_ns:', RECORDINGS),
+    ('tf_not_again_after_a_jump', 'quat_tools/outputs.py',
+     '            if lo in jumps:\n                self.gate.reset()\n', '', RECORDINGS),
+    ('imu_motion_keeps_the_bias', 'quat_tools/frames.py',
+     'motion[..., 0:3] - self.bias', 'motion[..., 0:3]', RECORDINGS),
+    ('metadata_counts_unchecked', 'quat_tools/bag/reading.py', '    if short:\n',
+     '    if False:\n', RECORDINGS),
+    ('qos_must_match', 'quat_tools/bag/reading.py',
+     "    storages = getattr(reader.storage, 'storages', None)\n",
+     '    storages = None\n', RECORDINGS),
+    ('layers_reverse_ties', 'quat_tools/bag/writer.py',
+     'order = np.lexsort((ranks, times))', 'order = np.lexsort((-ranks, times))', BAGS),
+    ('plot_without_gaps', 'quat_tools/bag/plot.py', 'gaps = np.flatnonzero(dt > limit) + 1',
+     'gaps = np.flatnonzero(dt > np.inf) + 1', RECORDINGS),
 ]
 
 
