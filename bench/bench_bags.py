@@ -15,8 +15,8 @@ Run with ``make bench``.
 
 import argparse
 import os
-import re
 from pathlib import Path
+import re
 import shutil
 import tempfile
 import time

@@ -15,8 +15,8 @@ Run with ``make bench``; ``--quick`` for a short run.
 import argparse
 import json
 import os
-import re
 from pathlib import Path
+import re
 import subprocess
 import sys
 import time

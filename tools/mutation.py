@@ -148,7 +148,7 @@ MUTATIONS = [
     ('rpy_restart_at_the_boundary_one_by_one', 'quat_tools/core/_tracker.py',
      'q[3] * p[3] < self._restart_dot)', 'q[3] * p[3] <= self._restart_dot)', RECORDINGS),
     ('rpy_restart_keeps_pitch_turns', 'quat_tools/core/_streams.py',
-     "        turns[:, 1] -= np.where(since >= 0, turns[np.maximum(since, 0), 1], 0.0)\n",
+     '        turns[:, 1] -= np.where(since >= 0, turns[np.maximum(since, 0), 1], 0.0)\n',
      '', RECORDINGS),
     ('reset_clears_the_rpy_turns', 'quat_tools/engine.py',
      'self.tracker.reset(keep_turns=True)', 'self.tracker.reset()', RECORDINGS),
