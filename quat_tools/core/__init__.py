@@ -25,13 +25,15 @@ from ._convert import (from_axis_angle, from_matrix, from_rpy, is_rotation, rota
                        to_axis_angle, to_matrix, to_rpy)
 from ._errors import (InvalidInputError, InvalidQuaternionError, InvalidRotationError,
                       QuatToolsError)
+from ._interp import angular_velocity, AttitudeHistory, ExtrapolationError, interpolate, slerp
 from ._streams import compose, continuous_rpy, make_continuous, unwrap
 from ._tracker import AttitudeTracker
 
 __all__ = [
-    'AttitudeTracker', 'InvalidInputError', 'InvalidQuaternionError', 'InvalidRotationError',
-    'QuatToolsError', 'canonical',
-    'compose', 'conjugate', 'continuous_rpy', 'from_axis_angle', 'from_matrix', 'from_rpy',
-    'inverse', 'is_rotation', 'left_matrix', 'make_continuous', 'multiply', 'norm', 'normalize',
-    'right_matrix', 'rotate', 'to_axis_angle', 'to_matrix', 'to_rpy', 'unwrap',
+    'AttitudeHistory', 'AttitudeTracker', 'ExtrapolationError', 'InvalidInputError',
+    'InvalidQuaternionError', 'InvalidRotationError', 'QuatToolsError', 'angular_velocity',
+    'canonical', 'compose', 'conjugate', 'continuous_rpy', 'from_axis_angle', 'from_matrix',
+    'from_rpy', 'interpolate', 'inverse', 'is_rotation', 'left_matrix', 'make_continuous',
+    'multiply', 'norm', 'normalize', 'right_matrix', 'rotate', 'slerp', 'to_axis_angle',
+    'to_matrix', 'to_rpy', 'unwrap',
 ]

@@ -1,0 +1,347 @@
+"""
+Attitudes between samples: SLERP, interpolation of a sampled stream, angular velocity.
+
+For unit quaternions the rotation carrying p to q is ``r = p* q`` (MATH 2.6.1: the
+conjugate is the inverse of a unit quaternion; MATH 2.6.3: right-multiply for the body
+frame). Written as Euler parameters ``r = (cos(phi), sin(phi) k)`` (MATH 2.6.2) it turns by
+``2 phi`` about k, and the fraction t of it is ``(cos(t phi), sin(t phi) k)``. With the
+shorter arc (``phi`` in [0, pi/2]: q negated where ``dot(p, q) < 0``), ``slerp(p, q, t) =
+p (cos(t phi), sin(t phi) k)``. ``phi = atan2(|r_v|, r_w)`` and ``sin(t phi) / sin(phi)``
+(with its limit t for ``phi -> 0``) keep it accurate for nearly equal inputs, where
+``acos`` of the dot loses half the digits.
+"""
+
+import bisect
+import math
+
+import numpy as np
+
+from ._algebra import as_quaternion, as_real, components, conjugate, multiply, normalize
+from ._errors import InvalidInputError, QuatToolsError
+from ._kernels import hamilton
+
+# below this half-angle sin(t phi) / sin(phi) is taken as t (their difference is below
+# phi^2 / 6 relatively, under 1e-17 here)
+_SMALL = 1e-8
+
+
+class ExtrapolationError(QuatToolsError):
+    """
+    A time outside the samples: no extrapolation (as tf2's "extrapolation" errors).
+
+    ``reason``: ``too_old`` (before the first sample, or older than a history keeps) or
+    ``future`` (after the last sample).
+    """
+
+
+def _unit(q, name):
+    """
+    Return q normalized, rows that are unit to rounding kept bit for bit.
+
+    (So that slerp at t = 0 and interpolate at a sample's stamp give back the caller's
+    unit quaternion exactly, not its renormalization.)
+    """
+    q = as_quaternion(q, name)
+    unit = normalize(q)
+    n2 = np.sum(q * q, axis=-1, keepdims=True)
+    return np.where(np.abs(n2 - 1.0) <= 4.5e-16, q, unit)
+
+
+def _fraction_scale(phi, t):
+    """Return sin(t phi) / sin(phi), with its limit t where phi is tiny (arrays)."""
+    small = phi < _SMALL
+    safe = np.where(small, 1.0, phi)
+    return np.where(small, t, np.sin(t * safe) / np.sin(safe))
+
+
+def slerp(p, q, t):
+    """
+    Return the spherical linear interpolation from p (t = 0) to q (t = 1).
+
+    Along the shorter arc (q and -q are the same rotation); the result has p's sign.
+    Broadcasts p (..., 4), q (..., 4) and t (...).
+
+    Parameters
+    ----------
+    p, q : array_like
+        Shape (..., 4), scalar-first (w, x, y, z); normalized first.
+    t : array_like
+        Fractions, finite; 0 gives p exactly, values outside [0, 1] extrapolate along the
+        same great circle.
+
+    Returns
+    -------
+    ndarray, shape (..., 4), unit norm
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from quat_tools import core
+    >>> q = core.from_axis_angle([0.0, 0.0, 1.0], np.pi / 2)
+    >>> core.slerp([1.0, 0.0, 0.0, 0.0], q, 0.5).round(12)     # half of 90 deg about z
+    array([0.92387953, 0.        , 0.        , 0.38268343])
+    >>> core.slerp([1.0, 0.0, 0.0, 0.0], -q, 0.5).round(12)    # -q: the same, shorter arc
+    array([0.92387953, 0.        , 0.        , 0.38268343])
+
+    """
+    p = _unit(p, 'p')
+    q = _unit(q, 'q')
+    t = as_real(t, 't', InvalidInputError)
+    if not np.all(np.isfinite(t)):
+        raise InvalidInputError(f't must be finite, got {t}', 'non_finite')
+    try:
+        shape = np.broadcast_shapes(p.shape[:-1], q.shape[:-1], t.shape)
+    except ValueError:
+        raise InvalidInputError(f'p {p.shape}, q {q.shape} and t {t.shape} do not '
+                                'broadcast', 'wrong_shape') from None
+    r = multiply(conjugate(p), q)
+    r = np.where((r[..., :1] < 0.0), -r, r)              # the shorter arc
+    w, x, y, z = components(r)
+    n = np.sqrt(x * x + y * y + z * z)
+    phi = np.arctan2(n, w)
+    tb = np.broadcast_to(t, shape)
+    scale = _fraction_scale(phi, tb)
+    # (cos(t phi), sin(t phi) k) with k = r_v / |r_v| = r_v / sin(phi)
+    step = np.stack([np.cos(tb * phi), scale * x, scale * y, scale * z], axis=-1)
+    out = multiply(p, step)
+    return np.where((tb == 0.0)[..., None], np.broadcast_to(p, shape + (4,)), out)
+
+
+def _stamps(stamps, n):
+    s = as_real(stamps, 'stamps', InvalidInputError)
+    if s.ndim != 1 or len(s) != n:
+        raise InvalidInputError(f'stamps: expected shape ({n},), got {s.shape}',
+                                'wrong_shape')
+    if not np.all(np.isfinite(s)):
+        raise InvalidInputError('stamps must be finite', 'non_finite')
+    if n > 1 and np.any(np.diff(s) < 0):
+        k = int(np.argmax(np.diff(s) < 0))
+        raise InvalidInputError(f'stamps must be non-decreasing: stamps[{k + 1}] = '
+                                f'{s[k + 1]!r} < stamps[{k}] = {s[k]!r}', 'not_sorted')
+    return s
+
+
+def interpolate(stamps, qs, at):
+    """
+    Return the attitude of a sampled stream at the times ``at``, by SLERP.
+
+    Between the two samples around a time (the shorter arc from the earlier one); a time
+    equal to a sample's stamp gives that sample exactly (the last of equal stamps).
+
+    Parameters
+    ----------
+    stamps : array_like
+        Shape (N,), float seconds, non-decreasing.
+    qs : array_like
+        Shape (N, 4), scalar-first; normalized first.
+    at : array_like
+        Shape (M,) or a scalar, float seconds within [stamps[0], stamps[-1]].
+
+    Returns
+    -------
+    ndarray, shape (M, 4) (or (4,) for a scalar ``at``)
+
+    Raises
+    ------
+    ExtrapolationError
+        For a time before the first stamp (``too_old``) or after the last (``future``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from quat_tools import core
+    >>> qs = core.from_axis_angle([0, 0, 1], [0.0, 1.0])
+    >>> float(core.to_axis_angle(core.interpolate([0.0, 2.0], qs, 0.5))[1].round(12))
+    0.25
+
+    """
+    qs = _unit(qs, 'qs')
+    if qs.ndim != 2:
+        raise InvalidInputError(f'qs: expected shape (N, 4), got {qs.shape}', 'wrong_shape')
+    s = _stamps(stamps, len(qs))
+    a = as_real(at, 'at', InvalidInputError)
+    scalar = a.ndim == 0
+    a = a.reshape(-1)
+    if not np.all(np.isfinite(a)):
+        raise InvalidInputError('at must be finite', 'non_finite')
+    if len(s) == 0:
+        raise ExtrapolationError('no samples to interpolate', 'future')
+    if len(a) and a.min() < s[0]:
+        raise ExtrapolationError(f'time {a.min()!r} is before the first sample at '
+                                 f'{s[0]!r} (extrapolation into the past)', 'too_old')
+    if len(a) and a.max() > s[-1]:
+        raise ExtrapolationError(f'time {a.max()!r} is after the last sample at '
+                                 f'{s[-1]!r} (extrapolation into the future)', 'future')
+    k = np.clip(np.searchsorted(s, a, side='right') - 1, 0, len(s) - 1)
+    exact = s[k] == a
+    nxt = np.minimum(k + 1, len(s) - 1)
+    span = s[nxt] - s[k]
+    t = np.where(exact | (span <= 0), 0.0, (a - s[k]) / np.where(span > 0, span, 1.0))
+    out = slerp(qs[k], qs[nxt], t)
+    out[exact] = qs[k[exact]]
+    return out[0] if scalar else out
+
+
+def angular_velocity(stamps, qs, frame='body'):
+    """
+    Return the constant angular velocity that carries each sample to the next, rad/s.
+
+    ``frame='body'``: w in the body frame, ``q_{k+1} = q_k exp(w dt / 2)``; ``'base'``:
+    in the base frame, ``q_{k+1} = exp(w dt / 2) q_k`` (MATH 2.6.3). Along the shorter
+    arc; exact for a rotation at a constant rate (the inverse of
+    AttitudeTracker.integrate_angular_velocity).
+
+    Parameters
+    ----------
+    stamps : array_like
+        Shape (N,), float seconds, strictly increasing.
+    qs : array_like
+        Shape (N, 4), scalar-first; normalized first.
+    frame : str
+        'body' or 'base'.
+
+    Returns
+    -------
+    ndarray, shape (N-1, 3)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from quat_tools import core
+    >>> qs = core.from_axis_angle([0, 0, 1], [0.0, 0.5, 1.0])
+    >>> core.angular_velocity([0.0, 0.25, 0.5], qs).round(12)
+    array([[0., 0., 2.],
+           [0., 0., 2.]])
+
+    """
+    if frame not in ('body', 'base'):
+        raise InvalidInputError(f"frame must be 'body' or 'base', got {frame!r}", 'bad_frame')
+    qs = normalize(as_quaternion(qs, 'qs'))
+    if qs.ndim != 2:
+        raise InvalidInputError(f'qs: expected shape (N, 4), got {qs.shape}', 'wrong_shape')
+    s = _stamps(stamps, len(qs))
+    dt = np.diff(s)
+    if np.any(dt <= 0):
+        k = int(np.argmax(dt <= 0))
+        raise InvalidInputError(f'stamps must increase: dt = {dt[k]!r} s at {k}', 'bad_dt')
+    a, b = qs[:-1], qs[1:]
+    r = multiply(conjugate(a), b) if frame == 'body' else multiply(b, conjugate(a))
+    r = np.where(r[:, :1] < 0.0, -r, r)
+    w, x, y, z = components(r)
+    n = np.sqrt(x * x + y * y + z * z)
+    small = n < _SMALL
+    # rotation angle 2 atan2(|r_v|, r_w) about r_v / |r_v|; its limit 2 / r_w at 0
+    factor = np.where(small, 2.0 / np.maximum(w, 1e-300),
+                      2.0 * np.arctan2(n, w) / np.where(small, 1.0, n))
+    return np.stack([x, y, z], axis=-1) * (factor / dt)[:, None]
+
+
+def _slerp_floats(p, q, t):
+    """Return slerp of one pair of unit quaternions, tuples of floats (AttitudeHistory)."""
+    pc = (p[0], -p[1], -p[2], -p[3])
+    w, x, y, z = hamilton(pc, q)
+    if w < 0.0:
+        w, x, y, z = -w, -x, -y, -z
+    n = math.sqrt(x * x + y * y + z * z)
+    phi = math.atan2(n, w)
+    scale = t if phi < _SMALL else math.sin(t * phi) / math.sin(phi)
+    return hamilton(p, (math.cos(t * phi), scale * x, scale * y, scale * z))
+
+
+class AttitudeHistory:
+    """
+    The last ``duration`` seconds of (stamp, attitude) samples, looked up by SLERP.
+
+    Stamps are integer nanoseconds (as everywhere in the engine). Samples may arrive out
+    of stamp order (they are kept sorted); the history keeps what lies within
+    ``duration`` of the newest stamp and at most ``max_samples`` samples, so its memory is
+    bounded.
+
+    Parameters
+    ----------
+    duration : float
+        Seconds, > 0.
+    max_samples : int
+        The most samples kept (the oldest go first).
+
+    Examples
+    --------
+    >>> from quat_tools import core
+    >>> h = core.AttitudeHistory(10.0)
+    >>> h.add(0, [1.0, 0.0, 0.0, 0.0])
+    >>> h.add(2_000_000_000, core.from_axis_angle([0, 0, 1], 1.0))
+    >>> float(core.to_axis_angle(h.at(500_000_000))[1].round(12))
+    0.25
+
+    """
+
+    def __init__(self, duration, max_samples=1_000_000):
+        if not (isinstance(duration, (int, float)) and math.isfinite(duration)
+                and duration > 0):
+            raise InvalidInputError(f'duration must be a finite number > 0, got '
+                                    f'{duration!r}', 'bad_duration')
+        self.duration_ns = int(round(duration * 1e9))
+        self.max_samples = int(max_samples)
+        self.clear()
+
+    def __len__(self):
+        return len(self._stamps)
+
+    def clear(self):
+        """Forget every sample."""
+        self._stamps = []
+        self._qs = []
+
+    @property
+    def span(self):
+        """Return (oldest, newest) stamp in ns, or None when empty."""
+        return (self._stamps[0], self._stamps[-1]) if self._stamps else None
+
+    def add(self, stamp_ns, q):
+        """Add a sample: an integer stamp (ns) and a quaternion (normalized)."""
+        stamp_ns = int(stamp_ns)
+        q = _unit(q, 'q')
+        if q.shape != (4,):
+            raise InvalidInputError(f'q: expected shape (4,), got {q.shape}', 'wrong_shape')
+        q = tuple(q.tolist())
+        stamps = self._stamps
+        if not stamps or stamp_ns >= stamps[-1]:
+            stamps.append(stamp_ns)
+            self._qs.append(q)
+        else:
+            k = bisect.bisect_right(stamps, stamp_ns)
+            stamps.insert(k, stamp_ns)
+            self._qs.insert(k, q)
+        oldest = stamps[-1] - self.duration_ns
+        drop = bisect.bisect_left(stamps, oldest)
+        drop = max(drop, len(stamps) - self.max_samples)
+        if drop > 0:
+            del stamps[:drop]
+            del self._qs[:drop]
+
+    def at(self, stamp_ns):
+        """
+        Return the attitude at a stamp (ns), ndarray (4,), by SLERP between its samples.
+
+        A stamp equal to a sample's gives that sample exactly (the last of equal stamps).
+        Raises ExtrapolationError: ``too_old`` before the oldest sample kept, ``future``
+        after the newest (or with no sample yet).
+        """
+        stamp_ns = int(stamp_ns)
+        stamps = self._stamps
+        if not stamps:
+            raise ExtrapolationError('no attitude yet', 'future')
+        if stamp_ns < stamps[0]:
+            raise ExtrapolationError(
+                f'stamp {stamp_ns} is {(stamps[0] - stamp_ns) * 1e-9:.6g} s before the '
+                f'oldest attitude kept ({stamps[0]}; the history keeps '
+                f'{self.duration_ns * 1e-9:g} s)', 'too_old')
+        if stamp_ns > stamps[-1]:
+            raise ExtrapolationError(
+                f'stamp {stamp_ns} is {(stamp_ns - stamps[-1]) * 1e-9:.6g} s after the '
+                f'newest attitude ({stamps[-1]})', 'future')
+        k = bisect.bisect_right(stamps, stamp_ns) - 1
+        if stamps[k] == stamp_ns:
+            return np.array(self._qs[k])
+        t = (stamp_ns - stamps[k]) / (stamps[k + 1] - stamps[k])
+        return np.array(_slerp_floats(self._qs[k], self._qs[k + 1], t))

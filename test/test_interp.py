@@ -1,0 +1,171 @@
+"""SLERP, interpolation of a sampled stream, angular velocity, AttitudeHistory (scipy oracle)."""
+
+import math
+
+from hypothesis import given, strategies as st
+import numpy as np
+import pytest
+from quat_tools import core
+from scipy.spatial.transform import Rotation, Slerp
+
+SEC = 10**9
+
+
+def to_scipy(q):
+    return Rotation.from_quat(np.asarray(q)[..., [1, 2, 3, 0]])
+
+
+def same_rotation(a, b, atol):
+    dots = np.abs(np.sum(np.asarray(a) * np.asarray(b), axis=-1))
+    np.testing.assert_allclose(dots, 1.0, rtol=0, atol=atol)
+
+
+def random_q(rng, n):
+    return core.normalize(rng.normal(size=(n, 4)))
+
+
+def test_slerp_against_scipy_with_the_sign_of_p():
+    rng = np.random.default_rng(0)
+    p, q = random_q(rng, 500), random_q(rng, 500)
+    t = rng.uniform(0, 1, 500)
+    out = core.slerp(p, q, t)
+    for k in range(0, 500, 7):
+        ref = Slerp([0.0, 1.0], to_scipy(np.stack([p[k], q[k]])))([t[k]])
+        same_rotation(out[k], ref.as_quat()[0][[3, 0, 1, 2]], 1e-14)
+    np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1.0, atol=1e-15)
+    assert (np.sum(out * p, axis=1) > 0).all()          # the shorter arc, from p
+    np.testing.assert_array_equal(core.slerp(p, q, 0.0), p)       # t = 0: p exactly
+    same_rotation(core.slerp(p, q, 1.0), q, 1e-15)
+    same_rotation(core.slerp(p, -q, t), out, 1e-15)               # q and -q alike
+
+
+def test_slerp_is_accurate_for_nearly_equal_and_opposite_inputs():
+    p = core.from_axis_angle([0.3, 0.1, 1.0], 0.7)
+    for gap in (1e-6, 1e-9, 1e-12, 1e-15):
+        q = core.multiply(p, core.from_axis_angle([1.0, 0.0, 0.0], gap))
+        half = core.slerp(p, q, 0.5)
+        angle = core.to_axis_angle(core.multiply(core.conjugate(p), half))[1]
+        assert abs(angle - gap / 2) <= 2e-16, gap       # rounding, not sqrt(eps) of acos
+        np.testing.assert_allclose(core.slerp(p, -q, 0.5), half, atol=1e-16)
+    # exactly opposite signs of one rotation: the same rotation for every t
+    same_rotation(core.slerp(p, -p, 0.3), p, 1e-15)
+
+
+def test_slerp_broadcasts_and_refuses_bad_input():
+    p = core.from_axis_angle([0, 0, 1], [0.0, 1.0])
+    out = core.slerp(p[:, None, :], p[None, :, :], np.array([0.25, 0.5]))
+    assert out.shape == (2, 2, 4)
+    with pytest.raises(core.InvalidInputError) as info:
+        core.slerp(p, p, [0.1, 0.2, 0.3])
+    assert info.value.reason == 'wrong_shape'
+    with pytest.raises(core.InvalidInputError):
+        core.slerp(p[0], p[1], math.nan)
+    with pytest.raises(core.InvalidQuaternionError):
+        core.slerp([0, 0, 0, 0], p[1], 0.5)
+
+
+@given(st.floats(0.0, 1.0), st.floats(-20.0, 20.0), st.floats(0.0, 1.0))
+def test_slerp_follows_one_great_circle_at_constant_speed(angle_fraction, offset, t):
+    """Slerp(p, q, t) of q = p R(theta) is p R(t theta) (theta < pi: the shorter arc)."""
+    theta = angle_fraction * math.pi * 0.999
+    p = core.from_axis_angle([0.2, -0.4, 1.0], offset)
+    q = core.multiply(p, core.from_axis_angle([0.5, 0.5, -0.1], theta))
+    expected = core.multiply(p, core.from_axis_angle([0.5, 0.5, -0.1], t * theta))
+    same_rotation(core.slerp(p, q, t), expected, 1e-14)
+
+
+def test_interpolate_between_samples_and_exactly_at_them():
+    rng = np.random.default_rng(1)
+    stamps = np.cumsum(rng.uniform(0.01, 0.1, 50))
+    qs = random_q(rng, 50)
+    at = rng.uniform(stamps[0], stamps[-1], 300)
+    out = core.interpolate(stamps, qs, at)
+    ref = Slerp(stamps, to_scipy(qs))(at).as_quat()[:, [3, 0, 1, 2]]
+    same_rotation(out, ref, 1e-13)
+    np.testing.assert_array_equal(core.interpolate(stamps, qs, stamps), qs)   # exactly
+    np.testing.assert_array_equal(core.interpolate(stamps, qs, stamps[7]), qs[7])
+    # equal stamps: a time equal to them gives the last of them
+    dup = np.array([0.0, 1.0, 1.0, 2.0])
+    np.testing.assert_array_equal(core.interpolate(dup, qs[:4], 1.0), qs[2])
+
+
+def test_interpolate_never_extrapolates():
+    stamps, qs = [1.0, 2.0], core.from_axis_angle([0, 0, 1], [0.0, 1.0])
+    with pytest.raises(core.ExtrapolationError) as info:
+        core.interpolate(stamps, qs, [1.5, 0.999])
+    assert info.value.reason == 'too_old' and 'into the past' in str(info.value)
+    with pytest.raises(core.ExtrapolationError) as info:
+        core.interpolate(stamps, qs, 2.0000001)
+    assert info.value.reason == 'future' and 'into the future' in str(info.value)
+    assert isinstance(info.value, ValueError)
+    with pytest.raises(core.InvalidInputError) as info:
+        core.interpolate([2.0, 1.0], qs, 1.5)
+    assert info.value.reason == 'not_sorted'
+
+
+@pytest.mark.parametrize('frame', ['body', 'base'])
+def test_angular_velocity_is_exact_for_a_constant_rate(frame):
+    omega = np.array([0.4, -1.1, 2.5])
+    tracker = core.AttitudeTracker(frame, initial=core.from_axis_angle([1, 2, 3], 0.8))
+    stamps, qs = [0.0], [tracker.attitude]
+    for k in range(1, 40):
+        dt = 0.01 * (1 + k % 3)
+        tracker.integrate_angular_velocity(omega, dt)
+        stamps.append(stamps[-1] + dt)
+        qs.append(tracker.attitude)
+    w = core.angular_velocity(stamps, qs, frame)
+    assert w.shape == (39, 3)
+    np.testing.assert_allclose(w, np.broadcast_to(omega, w.shape), rtol=0, atol=1e-12)
+    # the signs of the samples do not matter (the shorter arc)
+    flipped = np.array(qs) * np.where(np.arange(40) % 2, -1.0, 1.0)[:, None]
+    np.testing.assert_allclose(core.angular_velocity(stamps, flipped, frame), w, atol=1e-12)
+
+
+def test_angular_velocity_refuses_bad_stamps():
+    qs = core.from_axis_angle([0, 0, 1], [0.0, 0.1, 0.2])
+    for stamps, reason in (([0.0, 0.0, 1.0], 'bad_dt'), ([0.0, 1.0], 'wrong_shape'),
+                           ([0.0, 2.0, 1.0], 'not_sorted')):
+        with pytest.raises(core.InvalidInputError) as info:
+            core.angular_velocity(stamps, qs)
+        assert info.value.reason == reason
+    with pytest.raises(core.InvalidInputError):
+        core.angular_velocity([0.0, 1.0, 2.0], qs, frame='world')
+    np.testing.assert_allclose(core.angular_velocity([0.0, 1e-3], [qs[0], qs[0]]), 0.0)
+
+
+def test_history_looks_up_by_slerp_and_keeps_its_duration():
+    h = core.AttitudeHistory(1.0)
+    rng = np.random.default_rng(3)
+    qs = random_q(rng, 30)
+    stamps = (np.arange(30) * 0.1 * SEC).astype(np.int64)
+    order = rng.permutation(30)
+    for k in order:                                   # out of order: kept sorted
+        h.add(int(stamps[k]), qs[k])
+    # only the last second (of the newest stamp) is kept
+    assert h.span == (int(stamps[-1]) - SEC, int(stamps[-1]))
+    assert len(h) == 11
+    np.testing.assert_array_equal(h.at(int(stamps[25])), qs[25])       # exactly a sample
+    mid = int(stamps[25]) + SEC // 40
+    ref = Slerp([0.0, 1.0], to_scipy(qs[25:27]))([0.25]).as_quat()[0][[3, 0, 1, 2]]
+    same_rotation(h.at(mid), ref, 1e-14)
+    with pytest.raises(core.ExtrapolationError) as info:
+        h.at(int(stamps[-1]) - SEC - 1)
+    assert info.value.reason == 'too_old'
+    with pytest.raises(core.ExtrapolationError) as info:
+        h.at(int(stamps[-1]) + 1)
+    assert info.value.reason == 'future'
+    h.clear()
+    assert len(h) == 0 and h.span is None
+    with pytest.raises(core.ExtrapolationError) as info:
+        h.at(0)
+    assert info.value.reason == 'future'
+
+
+def test_history_memory_is_bounded():
+    h = core.AttitudeHistory(1e6, max_samples=1000)
+    for k in range(5000):
+        h.add(k, [1.0, 0.0, 0.0, 0.0])
+    assert len(h) == 1000 and h.span == (4000, 4999)
+    for bad in (0.0, -1.0, math.inf, math.nan, '1'):
+        with pytest.raises(core.InvalidInputError):
+            core.AttitudeHistory(bad)
