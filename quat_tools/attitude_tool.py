@@ -1,5 +1,7 @@
 """
-attitude_tool: attitude_node's job on recordings (info, process, replay, plot).
+attitude_tool: attitude_node's job on recordings.
+
+Subcommands: info, process, export, resample, replay, plot.
 
 Expected failures (a missing or damaged bag, a refused parameter, a missing optional
 package) are one line on stderr and exit code 2; anything else is a bug and shows its
@@ -62,6 +64,13 @@ def _rate(text):
     return value
 
 
+def _positive(text):
+    value = _rate(text)
+    if not value > 0.0 or value == float('inf'):
+        raise argparse.ArgumentTypeError(f'must be a finite number > 0, got {text}')
+    return value
+
+
 def _jobs(text):
     try:
         value = int(text)
@@ -115,6 +124,31 @@ def build_parser():
                    help='first wait up to SECONDS for a subscriber on every topic '
                    '(and on /clock with --clock)')
     _add_output_options(r)
+
+    e = sub.add_parser('export', help='the attitude stream of a bag as CSV',
+                       description='Write the attitude stream process gives (one row per '
+                       'attitude output) as CSV: stamp_ns,w,x,y,z,roll,pitch,yaw,wx,wy,wz '
+                       '(wx, wy, wz: the body angular velocity from the row before; empty '
+                       'on the first row and after a repeated or earlier stamp).')
+    e.add_argument('in_bag', metavar='IN_BAG')
+    e.add_argument('-o', '--output', required=True, metavar='FILE.csv')
+    e.add_argument('--degrees', action='store_true',
+                   help='roll, pitch, yaw in deg and wx, wy, wz in deg/s (default rad)')
+    e.add_argument('--force', action='store_true', help='replace an existing FILE.csv')
+    _add_input_options(e)
+    _add_output_options(e, progress=False)
+
+    s = sub.add_parser('resample', help='the attitude stream at a fixed rate, by SLERP',
+                       description='Write the attitude stream process gives, sampled '
+                       'every 1/HZ s by SLERP (each run of stamps separately; a time jump '
+                       'starts a new one), as /attitude and /rpy to OUT_BAG.')
+    s.add_argument('in_bag', metavar='IN_BAG')
+    s.add_argument('out_bag', metavar='OUT_BAG')
+    s.add_argument('--rate', type=_positive, required=True, metavar='HZ')
+    s.add_argument('--storage', choices=STORAGES, help='output storage (default: as the input)')
+    s.add_argument('--force', action='store_true', help='replace an existing OUT_BAG')
+    _add_input_options(s)
+    _add_output_options(s, progress=False)
 
     f = sub.add_parser('plot', help='a PNG of the recorded and the continuous attitude',
                        description='Plot the input quaternions as recorded against the '
@@ -229,6 +263,16 @@ def _run(argv):
                 print(line)
         elif args.command == 'process':
             return _process(args, say)
+        elif args.command == 'export':
+            from .bag.export import export_csv
+            rows = export_csv(args.in_bag, args.output, _settings(args), topics=_topics(args),
+                              degrees=args.degrees, force=args.force)
+            say(f'wrote {args.output}: {rows} attitudes')
+        elif args.command == 'resample':
+            from .bag.export import resample
+            n = resample(args.in_bag, args.out_bag, _settings(args), args.rate,
+                         topics=_topics(args), storage=args.storage, force=args.force)
+            say(f'wrote {args.out_bag}: {n} attitudes at {args.rate:g} Hz')
         elif args.command == 'replay':
             from .bag.replay import replay
             count = replay(args.in_bag, rate=args.rate, clock=args.clock, topics=args.topics,

@@ -8,6 +8,7 @@ have published. Nothing here imports rclpy.
 """
 
 from collections import Counter
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 import os
 from pathlib import Path
@@ -22,7 +23,7 @@ from .writer import BagWriter, Rows
 from .. import conversions as conv
 from ..engine import AttitudeEngine
 from ..inputs import Ignored, INPUTS
-from ..outputs import OutputPolicy, OUTPUTS, Sources
+from ..outputs import BY_NAME, OutputPolicy, OUTPUTS, Sources
 
 # in a bag every topic is absolute: the node's relative names under /
 OUTPUT_TOPICS = {o.name: '/' + o.topic.lstrip('/') for o in OUTPUTS}
@@ -131,30 +132,16 @@ def process(in_path, out_path, settings, *, topics=None, storage=None, force=Fal
     Summary
 
     """
-    rosbag2 = reading.need('rosbags.rosbag2')
     required = set((topics or {}).values())
     topics = {**DEFAULT_INPUT_TOPICS, **(topics or {})}
-    out_path = Path(out_path)
-    _check_paths(Path(in_path), out_path)
-    if out_path.exists() and not force:
-        raise BagError(f'{out_path}: exists; not overwritten without --force')
+    _check_output(in_path, out_path, force)
     reader = reading.open_reader(in_path)
-    storage = storage or reading.storage_of(in_path)
-    if storage not in STORAGES:
-        raise BagError(f'unknown storage {storage!r}; use one of {list(STORAGES)}')
-    partial = out_path.with_name(f'.{out_path.name}.partial-{os.getpid()}')
-    shutil.rmtree(partial, ignore_errors=True)
-    bar = progress(reading.message_total(reader, topics)) if progress else None
+    bar = None
     policy = OutputPolicy(settings)
     try:
-        store = reading.typestore()
-        plugin = (rosbag2.StoragePlugin.MCAP if storage == 'mcap'
-                  else rosbag2.StoragePlugin.SQLITE3)
-        with rosbag2.Writer(partial, version=9, storage_plugin=plugin) as writer:
-            conns = {o.name: writer.add_connection(OUTPUT_TOPICS[o.name], o.msgtype,
-                                                   typestore=store)
-                     for o in OUTPUTS if o.name in policy.names}
-            sink = BagWriter(writer, conns)
+        bar = progress(reading.message_total(reader, topics)) if progress else None
+        names = [o.name for o in OUTPUTS if o.name in policy.names]
+        with output_bag(out_path, storage or reading.storage_of(in_path), names) as sink:
             written = Counter()
 
             def on_batch(batch, bag_ns, sources):
@@ -168,8 +155,46 @@ def process(in_path, out_path, settings, *, topics=None, storage=None, force=Fal
                         written[OUTPUT_TOPICS[name]] += len(g.rows)
 
             summary = run(reader, topics, settings, on_batch, bar, required)
-            sink.flush()
             summary.written = written
+    finally:
+        reader.close()
+        if bar is not None:
+            bar.close()
+    return summary
+
+
+def _check_output(in_path, out_path, force):
+    """Refuse an output that would overwrite without force, or is / holds / lies in the input."""
+    _check_paths(Path(in_path), Path(out_path))
+    if Path(out_path).exists() and not force:
+        raise BagError(f'{out_path}: exists; not overwritten without --force')
+
+
+@contextmanager
+def output_bag(out_path, storage, names):
+    """
+    Write a new bag of the given outputs: yield a BagWriter; the bag appears at the end.
+
+    The bag is written under a temporary name beside out_path and moved into place (an
+    existing out_path replaced) when the block ends without an error; on any error or
+    interrupt nothing is left. A write that fails is a BagError naming the output.
+    """
+    rosbag2 = reading.need('rosbags.rosbag2')
+    out_path = Path(out_path)
+    if storage not in STORAGES:
+        raise BagError(f'unknown storage {storage!r}; use one of {list(STORAGES)}')
+    partial = out_path.with_name(f'.{out_path.name}.partial-{os.getpid()}')
+    shutil.rmtree(partial, ignore_errors=True)
+    try:
+        store = reading.typestore()
+        plugin = (rosbag2.StoragePlugin.MCAP if storage == 'mcap'
+                  else rosbag2.StoragePlugin.SQLITE3)
+        with rosbag2.Writer(partial, version=9, storage_plugin=plugin) as writer:
+            conns = {name: writer.add_connection(OUTPUT_TOPICS[name], BY_NAME[name].msgtype,
+                                                 typestore=store) for name in names}
+            sink = BagWriter(writer, conns)
+            yield sink
+            sink.flush()
         if out_path.exists():
             shutil.rmtree(out_path) if out_path.is_dir() else out_path.unlink()
         _finish(partial, out_path)
@@ -179,11 +204,6 @@ def process(in_path, out_path, settings, *, topics=None, storage=None, force=Fal
             raise BagError(f'{out_path}: cannot write the output bag '
                            f'({reading.reason(exc)})') from None
         raise
-    finally:
-        reader.close()
-        if bar is not None:
-            bar.close()
-    return summary
 
 
 def _ranks(groups):
@@ -230,19 +250,20 @@ def attitude_stream(in_path, settings, topics=None):
     Returns
     -------
     dict with 't0' (ns), 'summary', 'inputs' {topic: (times_s, quaternions (N, 4))} of
-    recorded absolute attitudes, and 'times_s', 'attitude' (N, 4), 'rpy' (N, 3) of the
-    outputs.
+    recorded absolute attitudes, and 'times_s' (bag time since the start), 'stamps_ns'
+    (their stamps), 'attitude' (N, 4), 'rpy' (N, 3) of the attitude outputs.
 
     """
     required = set((topics or {}).values())
     topics = {**DEFAULT_INPUT_TOPICS, **(topics or {})}
     reader = reading.open_reader(in_path)
-    times, att, rpy = [], [], []
+    times, stamps, att, rpy = [], [], [], []
     recorded = {}
     t0 = reader.start_time
 
     def on_batch(batch, bag_ns, sources):
         rows = ~batch.is_vector
+        stamps.append(batch.stamps[rows])
         times.append((bag_ns[batch.index[rows]] - t0) * 1e-9)
         att.append(batch.attitude[rows])
         rpy.append(batch.rpy[rows])
@@ -269,6 +290,7 @@ def attitude_stream(in_path, settings, topics=None):
         'inputs': {k: (np.array(v[0]), np.array(v[1], dtype=float).reshape(-1, 4))
                    for k, v in recorded.items()},
         'times_s': np.concatenate(times) if times else np.empty(0),
+        'stamps_ns': np.concatenate(stamps) if stamps else np.empty(0, dtype=np.int64),
         'attitude': np.concatenate(att) if att else np.empty((0, 4)),
         'rpy': np.concatenate(rpy) if rpy else np.empty((0, 3)),
     }

@@ -224,7 +224,15 @@ def angular_velocity(stamps, qs, frame='body'):
     if np.any(dt <= 0):
         k = int(np.argmax(dt <= 0))
         raise InvalidInputError(f'stamps must increase: dt = {dt[k]!r} s at {k}', 'bad_dt')
-    a, b = qs[:-1], qs[1:]
+    return rates_between(qs[:-1], qs[1:], dt, frame)
+
+
+def rates_between(a, b, dt, frame='body'):
+    """
+    Return the constant angular velocity carrying unit quaternions a to b in dt, (N, 3).
+
+    The rows of angular_velocity, for given pairs: a, b (N, 4) unit, dt (N,) > 0 seconds.
+    """
     r = multiply(conjugate(a), b) if frame == 'body' else multiply(b, conjugate(a))
     r = np.where(r[:, :1] < 0.0, -r, r)
     w, x, y, z = components(r)
