@@ -11,6 +11,7 @@ stream that the same attitudes as QuaternionStamped give.
 from bag_factory import (orientation_msg, ORIENTATION_MSGTYPES, read_bag, SEC, STORE, vector,
                          write_bag)
 from helpers import tool
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 from quat_tools import conversions as conv, core
@@ -241,3 +242,42 @@ def test_the_no_input_error_names_an_odometry_topic_to_map(tmp_path):
     run = tool('process', bag, tmp_path / 'out')
     assert run.returncode == 2
     assert 'map a topic to an input, e.g. --orientation-topic /odom' in run.stderr
+
+
+@pytest.mark.parametrize('kind', KINDS)
+@given(data=st.data())
+@settings(max_examples=60, deadline=None)
+def test_mangled_bytes_of_every_type_are_rejected_never_raised(kind, data):
+    """Random byte edits, truncations, extensions: an Output or a Rejected, never more."""
+    qs = attitudes(20, seed=data.draw(st.integers(0, 10)))
+    raws = [serialized(kind, q, SEC + k, seed=k) for k, q in enumerate(qs)]
+    for k in data.draw(st.lists(st.integers(0, 19), max_size=8)):
+        raw = bytearray(raws[k])
+        edit = data.draw(st.sampled_from(['flip', 'cut', 'grow', 'length']))
+        if edit == 'flip':
+            at = data.draw(st.integers(0, len(raw) - 1))
+            raw[at] = data.draw(st.integers(0, 255))
+        elif edit == 'cut':
+            raw = raw[:data.draw(st.integers(0, len(raw) - 1))]
+        elif edit == 'grow':
+            raw += bytes(data.draw(st.integers(1, 64)))
+        else:                                     # a string or sequence length field
+            at = data.draw(st.sampled_from([4, 12, 16, 20, 24]))
+            raw[at:at + 4] = data.draw(st.integers(0, 2**32 - 1)).to_bytes(4, 'little')
+        raws[k] = bytes(raw)
+    config = Settings(orientation_type=kind)
+    single, batched = AttitudeEngine(config), AttitudeEngine(config)
+    accepted = []
+    for k, raw in enumerate(raws):
+        try:
+            out = single.feed('orientation', raw, lambda: 0)
+        except Rejected:
+            continue
+        accepted.append(k)
+        assert np.all(np.isfinite(out.attitude))
+        assert abs(np.linalg.norm(out.attitude) - 1.0) < 1e-12
+    batch = batched.feed_many('orientation', raws, [0] * len(raws))
+    assert batch.index.tolist() == accepted
+    assert batched.stats == single.stats
+    stats = single.stats['orientation']
+    assert stats.received == stats.accepted + stats.rejected + stats.ignored == 20
