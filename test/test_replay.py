@@ -242,3 +242,23 @@ def test_an_odometry_or_tf_recording_replays_into_the_node_as_process_gives_it(
     np.testing.assert_array_equal(
         [[m.quaternion.w, m.quaternion.x, m.quaternion.y, m.quaternion.z] for m in live],
         [[m.quaternion.w, m.quaternion.x, m.quaternion.y, m.quaternion.z] for m in offline])
+
+
+@pytest.mark.parametrize('storage', ['sqlite3', 'mcap'])
+def test_replay_of_a_damaged_bag_is_one_line(tmp_path, storage):
+    records, _ = tumble_records(n=400)
+    bag = write_bag(tmp_path / 'bag', records, storage=storage)
+    data = next(f for f in bag.iterdir() if f.suffix in ('.db3', '.mcap'))
+    raw = bytearray(data.read_bytes())
+    middle = len(raw) // 2                   # damage in the middle: found while reading
+    raw[middle:middle + 4096] = bytes(range(256)) * 16
+    data.write_bytes(bytes(raw))
+    run = subprocess.run([TOOL, 'replay', str(bag), '--rate', '0'], capture_output=True,
+                         text=True, env=ros_env(), timeout=120)
+    assert run.returncode == 2, run.stderr
+    assert 'Traceback' not in run.stderr and run.stderr.count('\n') == 1, run.stderr
+    # sqlite3 refuses the file at open; in MCAP rosbags stops silently at the damaged chunk,
+    # and the count check against metadata.yaml says so
+    assert any(reason in run.stderr for reason in (
+        'not a readable rosbag2 bag', 'corrupt or truncated',
+        'read fewer messages than metadata.yaml counts'))

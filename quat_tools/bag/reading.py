@@ -216,3 +216,12 @@ def read_block(reader, stream):
         if type(exc).__module__.startswith('rosbags'):
             raise BagError(f'{reader.path}: corrupt or truncated bag ({reason(exc)})') from None
         raise
+
+
+def checked(reader, stream):
+    """Yield the records of a stream, read ahead in blocks; a damaged bag is BagError."""
+    while True:
+        block = read_block(reader, stream)
+        if not block:
+            return
+        yield from block

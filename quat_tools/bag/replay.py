@@ -98,7 +98,8 @@ def replay(in_path, *, rate=1.0, clock=False, topics=None, wait_subscribers=0.0,
             start_bag = None
             tick = Clock()
             try:
-                for conn, bag_ns, raw in reading.messages(reader, conns):
+                for conn, bag_ns, raw in reading.checked(reader,
+                                                         reading.messages(reader, conns)):
                     if start_bag is None:
                         start_bag = bag_ns
                     if rate:
