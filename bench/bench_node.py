@@ -240,8 +240,12 @@ def measure(target, count, rate, idle=3.0):
 
 def kept_up(result):
     """Return whether a paced run lost nothing and kept up (median < 10 ms, p99 < 100 ms)."""
-    return (result['lost'] == 0 and result['latency_ms_median'] < 10.0
-            and result['latency_ms_p99'] < 100.0)
+    return (result['lost'] == 0 and result['latency_ms_median'] is not None
+            and result['latency_ms_median'] < 10.0 and result['latency_ms_p99'] < 100.0)
+
+
+def _ms(value, digits=2):
+    return 'n/a' if value is None else f'{value:.{digits}f}'
 
 
 def main(argv=None):
@@ -284,8 +288,8 @@ def main(argv=None):
             results.append({**r, 'case': f'paced {rate} Hz'})
             ok = kept_up(r)
             print(f"  {target:16} at {rate:5d} Hz (offered {r['send_rate_hz']:6.0f}): lost "
-                  f"{r['lost']:5d}, latency median {r['latency_ms_median']:.2f} ms, p99 "
-                  f"{r['latency_ms_p99']:.2f} ms, last {r['latency_ms_last']:.1f} ms"
+                  f"{r['lost']:5d}, latency median {_ms(r['latency_ms_median'])} ms, p99 "
+                  f"{_ms(r['latency_ms_p99'])} ms, last {_ms(r['latency_ms_last'], 1)} ms"
                   f"{'' if ok else '  <- fell behind'}")
             if not ok:
                 break

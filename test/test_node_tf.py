@@ -133,3 +133,61 @@ def test_the_parameters_are_checked_at_start_and_at_run_time(start_node, make_cl
     assert not result.successful and 'tf_max_rate must be' in result.reason
     assert set_parameter(c, node, 'tf_max_rate', 10.0).successful
     assert node.stop() == 0
+
+
+BLOCK_TF2 = """
+import importlib.abc
+import sys
+
+
+class _NoTf2(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name == 'tf2_msgs' or name.startswith('tf2_msgs.'):
+            raise ModuleNotFoundError(f'No module named {name!r}', name=name)
+        return None
+
+
+sys.meta_path.insert(0, _NoTf2())
+"""
+
+
+def test_without_tf2_msgs_only_the_tf_features_fail_in_one_line(tmp_path, make_client):
+    """As on a machine where tools/build_tf2_msgs.py found no compiler."""
+    import subprocess
+    from helpers import BIN, ros_env
+    from ros_harness import unique_namespace
+    (tmp_path / 'sitecustomize.py').write_text(BLOCK_TF2)
+    env = {**ros_env(), 'PYTHONPATH': str(tmp_path)}
+    for params in (['-p', 'publish_tf:=true'], ['-p', 'orientation_type:=TFMessage']):
+        run = subprocess.run([str(BIN / 'attitude_node'), '--ros-args', '-r',
+                              f'__ns:={unique_namespace("notf")}', *params],
+                             capture_output=True, text=True, env=env, timeout=60)
+        assert run.returncode == 2, run.stderr
+        err = run.stderr.strip().splitlines()
+        assert len(err) == 1 and 'Traceback' not in run.stderr, run.stderr
+        assert 'the package tf2_msgs is not installed' in err[0]
+        assert 'make install builds it' in err[0]
+    # everything else works: the node starts, and refuses publish_tf at run time
+    ns = unique_namespace('notf')
+    proc = subprocess.Popen([str(BIN / 'attitude_node'), '--ros-args', '-r', f'__ns:={ns}'],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=env)
+    try:
+        deadline = time.monotonic() + 30
+        line = ''
+        while 'ready:' not in line and time.monotonic() < deadline:
+            line = proc.stdout.readline()
+        assert 'ready:' in line
+        c = make_client(ns, inputs=[], outputs=[])
+        cli = c.node.create_client(SetParameters, f'{ns}/attitude_node/set_parameters')
+        c.spin_until(cli.service_is_ready, what='set_parameters')
+        future = cli.call_async(SetParameters.Request(parameters=[Parameter(
+            name='publish_tf', value=ParameterValue(type=ParameterType.PARAMETER_BOOL,
+                                                    bool_value=True))]))
+        c.spin_until(future.done, what='set_parameters response')
+        result = future.result().results[0]
+        assert not result.successful and 'tf2_msgs is not installed' in result.reason
+    finally:
+        proc.send_signal(2)
+        proc.wait(15)
+    assert proc.returncode == 0
