@@ -22,3 +22,51 @@ def tool(*args, timeout=300):
     """Run the real attitude_tool console script; return the CompletedProcess."""
     return subprocess.run([TOOL, *map(str, args)], capture_output=True, text=True,
                           timeout=timeout, env=ros_env())
+
+
+_BLOCK_TF2 = """
+import importlib.abc
+import sys
+
+
+class _NoTf2(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name == 'tf2_msgs' or name.startswith('tf2_msgs.'):
+            raise ModuleNotFoundError(f'No module named {name!r}', name=name)
+        return None
+
+
+sys.meta_path.insert(0, _NoTf2())
+"""
+
+
+def without_tf2_msgs(folder):
+    """
+    Return a PYTHONPATH entry under which tf2_msgs cannot be imported.
+
+    A sitecustomize.py in folder blocks it, as on a machine where tools/build_tf2_msgs.py
+    found no compiler.
+    """
+    (Path(folder) / 'sitecustomize.py').write_text(_BLOCK_TF2)
+    return str(folder)
+
+
+def interrupt(proc, started, sig, delay, timeout=60):
+    """
+    Wait (bounded) until started() holds, then delay s, send sig to proc; return its stderr.
+
+    proc is killed if it is still running at the end, whatever happened.
+    """
+    import time
+    try:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and not started():
+            time.sleep(0.01)
+        assert started(), 'the run never started writing'
+        time.sleep(delay)
+        proc.send_signal(sig)
+        return proc.communicate(timeout=timeout)[1]
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)

@@ -17,7 +17,7 @@ import sys
 import time
 
 from bag_factory import matrix, quaternion, SEC, tumble_records, write_bag
-from helpers import ros_env, TOOL, tool
+from helpers import interrupt, ros_env, TOOL, tool
 import numpy as np
 import pytest
 from quat_tools import core
@@ -125,19 +125,9 @@ def test_a_signal_during_process_removes_the_temporary_output(tmp_path, long_bag
     proc = subprocess.Popen([TOOL, 'process', str(long_bag), str(out), '--progress'],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=ros_env(), cwd=tmp_path)
-    try:
-        # wait until it is processing (its progress bar has started), then a random while
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and not leftovers(tmp_path):
-            time.sleep(0.01)
-        assert leftovers(tmp_path), 'the run never started writing'
-        time.sleep(random.Random(str(sig) + str(code)).uniform(0.0, 1.0))
-        proc.send_signal(sig)
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(10)
+    # once it is processing (its temporary output exists), after a random while
+    err = interrupt(proc, lambda: leftovers(tmp_path), sig,
+                    random.Random(str(sig) + str(code)).uniform(0.0, 1.0))
     assert proc.returncode == code, err
     last = err.strip().splitlines()[-1]
     name = 'SIGINT' if sig == signal.SIGINT else 'SIGTERM'

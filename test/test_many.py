@@ -6,7 +6,7 @@ import subprocess
 import time
 
 from bag_factory import read_bag, SEC, tumble_records, vector, write_bag
-from helpers import ros_env, TOOL, tool
+from helpers import interrupt, ros_env, TOOL, tool
 import numpy as np
 import pytest
 from quat_tools import core
@@ -132,18 +132,8 @@ def test_a_signal_stops_every_worker_and_leaves_no_partial_output(
     proc = subprocess.Popen([TOOL, 'process', str(long_bags), str(out), '--jobs', '2'],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=ros_env(), start_new_session=True)
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and not (out.exists() and any(out.iterdir())):
-            time.sleep(0.01)
-        assert out.exists(), 'the run never started writing'
-        time.sleep(0.3)
-        proc.send_signal(sig)                # to the main process only
-        _, err = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait(10)
+    # to the main process only: it must stop its workers itself
+    err = interrupt(proc, lambda: out.exists() and any(out.iterdir()), sig, 0.3)
     assert proc.returncode == code, err
     assert 'Traceback' not in err
     name = 'SIGINT' if sig == signal.SIGINT else 'SIGTERM'

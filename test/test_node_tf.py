@@ -135,29 +135,12 @@ def test_the_parameters_are_checked_at_start_and_at_run_time(start_node, make_cl
     assert node.stop() == 0
 
 
-BLOCK_TF2 = """
-import importlib.abc
-import sys
-
-
-class _NoTf2(importlib.abc.MetaPathFinder):
-    def find_spec(self, name, path=None, target=None):
-        if name == 'tf2_msgs' or name.startswith('tf2_msgs.'):
-            raise ModuleNotFoundError(f'No module named {name!r}', name=name)
-        return None
-
-
-sys.meta_path.insert(0, _NoTf2())
-"""
-
-
 def test_without_tf2_msgs_only_the_tf_features_fail_in_one_line(tmp_path, make_client):
     """As on a machine where tools/build_tf2_msgs.py found no compiler."""
     import subprocess
-    from helpers import BIN, ros_env
+    from helpers import BIN, ros_env, without_tf2_msgs
     from ros_harness import unique_namespace
-    (tmp_path / 'sitecustomize.py').write_text(BLOCK_TF2)
-    env = {**ros_env(), 'PYTHONPATH': str(tmp_path)}
+    env = {**ros_env(), 'PYTHONPATH': without_tf2_msgs(tmp_path)}
     for params in (['-p', 'publish_tf:=true'], ['-p', 'orientation_type:=TFMessage']):
         run = subprocess.run([str(BIN / 'attitude_node'), '--ros-args', '-r',
                               f'__ns:={unique_namespace("notf")}', *params],

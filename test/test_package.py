@@ -6,6 +6,8 @@ import subprocess
 import sys
 import xml.etree.ElementTree as ElementTree
 
+from helpers import without_tf2_msgs
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -68,33 +70,17 @@ def test_importing_the_core_loads_numpy_only():
     assert out.stdout.strip().splitlines()[-1] == '[]'
 
 
-BLOCK_TF2 = """
-import importlib.abc
-import sys
-
-
-class _NoTf2(importlib.abc.MetaPathFinder):
-    def find_spec(self, name, path=None, target=None):
-        if name == 'tf2_msgs' or name.startswith('tf2_msgs.'):
-            raise ModuleNotFoundError(f'No module named {name!r}', name=name)
-        return None
-
-
-sys.meta_path.insert(0, _NoTf2())
-"""
-
-
 def test_the_tf2_msgs_build_never_replaces_an_installed_one_and_needs_a_compiler(tmp_path):
     script = str(ROOT / 'tools' / 'build_tf2_msgs.py')
     run = subprocess.run([sys.executable, script], capture_output=True, text=True,
                          timeout=120)
     assert run.returncode == 0 and run.stdout.strip() == 'tf2_msgs: importable, not built'
     # where tf2_msgs is missing and there is no compiler: one line, and install goes on
-    (tmp_path / 'sitecustomize.py').write_text(BLOCK_TF2)
     empty = tmp_path / 'bin'
     empty.mkdir()
+    env = {'PYTHONPATH': without_tf2_msgs(tmp_path), 'PATH': str(empty)}
     run = subprocess.run([sys.executable, script], capture_output=True, text=True,
-                         timeout=120, env={'PYTHONPATH': str(tmp_path), 'PATH': str(empty)})
+                         timeout=120, env=env)
     assert run.returncode == 0, run.stderr
     assert run.stdout.strip() == ('tf2_msgs: not built, cmake, make, cc, c++ not found on '
                                   'PATH; the /tf features (orientation_type TFMessage, '
