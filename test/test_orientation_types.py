@@ -254,13 +254,13 @@ def test_mangled_bytes_of_every_type_are_rejected_never_raised(kind, data):
     for k in data.draw(st.lists(st.integers(0, 19), max_size=8)):
         raw = bytearray(raws[k])
         edit = data.draw(st.sampled_from(['flip', 'cut', 'grow', 'length']))
-        if edit == 'flip':
+        if edit == 'grow' or not raw:             # (an earlier cut may have emptied it)
+            raw += bytes(data.draw(st.integers(1, 64)))
+        elif edit == 'flip':
             at = data.draw(st.integers(0, len(raw) - 1))
             raw[at] = data.draw(st.integers(0, 255))
         elif edit == 'cut':
             raw = raw[:data.draw(st.integers(0, len(raw) - 1))]
-        elif edit == 'grow':
-            raw += bytes(data.draw(st.integers(1, 64)))
         else:                                     # a string or sequence length field
             at = data.draw(st.sampled_from([4, 12, 16, 20, 24]))
             raw[at:at + 4] = data.draw(st.integers(0, 2**32 - 1)).to_bytes(4, 'little')
