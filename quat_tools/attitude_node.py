@@ -29,7 +29,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSPolicyKind, QoSProfil
                        ReliabilityPolicy)
 from std_srvs.srv import Trigger
 
-from .engine import AttitudeEngine, Ignored, Rejected
+from .engine import AttitudeEngine, Ignored, Queued, Rejected
 from .inputs import INPUTS
 from .outputs import OutputPolicy, OUTPUTS
 from .parameters import ParameterError, PARAMETERS, Settings
@@ -46,6 +46,7 @@ CAPTURE_GRACE_S = 5.0
 RCLError = _rclpy.RCLError     # what rcl raises, e.g. for --ros-args it cannot parse
 WARN_PERIOD_S = 1.0
 DIAGNOSTICS_PERIOD_S = 1.0
+EXPIRE_PERIOD_S = 0.01
 
 _TYPES = {'string': ParameterType.PARAMETER_STRING, 'bool': ParameterType.PARAMETER_BOOL,
           'integer': ParameterType.PARAMETER_INTEGER,
@@ -149,6 +150,8 @@ class AttitudeNode(Node):
         self._capture_deadline = None
         self._capture_status = 'none run'
         self._diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self._on_diagnostics)
+        # waiting vectors expire on the node clock even when no message comes
+        self._expire_timer = self.create_timer(EXPIRE_PERIOD_S, self._on_expire)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self._jump_handle = self.get_clock().create_jump_callback(
@@ -225,6 +228,8 @@ class AttitudeNode(Node):
                 out = feed(topic, raw, now)
             except Ignored:
                 return                      # not for this node (counted as ignored)
+            except Queued:
+                return                      # a vector waiting for a later attitude
             except Rejected as rejection:
                 self._warn(rejection)
                 return
@@ -241,7 +246,25 @@ class AttitudeNode(Node):
                 self._vector_outputs += 1
             if self._engine.capture_result is not None:
                 self._finish_capture(*self._engine.take_capture_result())
+            if self._engine.released:
+                self._publish_released()
         return callback
+
+    def _publish_released(self):
+        """Publish the vectors a new attitude released (vector_timing stamp)."""
+        publishers = self._output_publishers
+        for out in self._engine.take_released():
+            for name, message in self._policy.messages(out):
+                publishers[name].publish(message)
+            self._vector_outputs += 1
+
+    def _on_expire(self):
+        if self._engine.pending:
+            before = self._engine.stats['vector'].rejected
+            self._engine.expire(self._now_ns())
+            if self._engine.stats['vector'].rejected > before:
+                self._warn(Rejected('vector', 'future', self._engine.stats[
+                    'vector'].last_rejection.split(': ', 1)[-1]))
 
     def _now_ns(self):
         return self.get_clock().now().nanoseconds
@@ -342,6 +365,7 @@ class AttitudeNode(Node):
             s = stats[topic]
             values += [(f'{topic} received', s.received), (f'{topic} accepted', s.accepted),
                        (f'{topic} rejected', s.rejected), (f'{topic} ignored', s.ignored),
+                       (f'{topic} queued', s.queued),
                        (f'{topic} time jumps', s.time_jumps)]
             values += [(f'{topic} rejected ({reason})', n)
                        for reason, n in sorted(s.by_reason.items())]

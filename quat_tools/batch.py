@@ -135,7 +135,9 @@ def feed_many(engine, names, raws, times_ns):
     else:
         codes = np.fromiter((_CODES[name] for name in names), dtype=np.int64, count=n)
     plan = _Plan(engine, codes, raws, times_ns)
-    if n < MIN_BATCH:
+    if n < MIN_BATCH or engine.history is not None:
+        # (vector_timing stamp: message by message, so that each vector meets the
+        # attitudes around its stamp in the history and is released at its place)
         plan.each(0, n)
     else:
         times = np.asarray(times_ns, dtype=np.int64)
@@ -157,13 +159,17 @@ class _Plan:
 
     def each(self, lo, hi):
         """Feed raws[lo:hi] one by one through engine.feed."""
-        feed = self.engine.feed
+        engine = self.engine
+        feed = engine.feed
         for k in range(lo, hi):
             t = self.times_ns[k]
             try:
                 self.out.one(k, feed(NAMES[self.codes[k]], self.raws[k], lambda: t))
             except Rejected:
-                continue
+                pass
+            if engine.released:                   # vectors this attitude released
+                for out in engine.take_released():
+                    self.out.one(k, out)
 
     def span(self, lo, hi):
         """Apply raws[lo:hi] as arrays, where plain; feed the other messages one by one."""

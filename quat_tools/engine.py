@@ -24,33 +24,40 @@ module keeps the state between messages and decides in which order things happen
 it can (``quat_tools.batch``, which works through this class's public interface).
 """
 
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
 
 from . import conversions as conv, core
+from .core._kernels import rotate_vector
 from .frames import Frames, GyroCapture, IDENTITY, tare_rotation
-from .inputs import Ignored, INPUTS, NAMES, Rejected
+from .inputs import Ignored, INPUTS, NAMES, Queued, Rejected
 from .parameters import Settings
 
-__all__ = ['AttitudeEngine', 'Ignored', 'InputStats', 'Output', 'Rejected', 'Settings']
+__all__ = ['AttitudeEngine', 'Ignored', 'InputStats', 'Output', 'Queued', 'Rejected',
+           'Settings']
+
+# vectors waiting for a later attitude (vector_timing stamp) at the most; more: rejected
+MAX_QUEUED = 1000
 
 
 @dataclass
 class InputStats:
     """
-    Counts of one input topic: received = accepted + rejected + ignored.
+    Counts of one input topic: received = accepted + rejected + ignored + queued.
 
     ``ignored``: messages not for this node (inputs.Ignored: a TFMessage without the
-    base_frame -> body_frame transform), neither accepted nor rejected.
+    base_frame -> body_frame transform), neither accepted nor rejected. ``queued``: vectors
+    waiting now for a later attitude (vector_timing stamp).
     """
 
     received: int = 0
     accepted: int = 0
     rejected: int = 0
     ignored: int = 0
+    queued: int = 0
     time_jumps: int = 0
     by_reason: Counter = field(default_factory=Counter)
     last_rejection: str = ''
@@ -96,6 +103,9 @@ class AttitudeEngine:
         self.tare_quaternion = IDENTITY
         self.capture = None             # a running gyro bias capture (GyroCapture)
         self.capture_result = None      # its result, for whoever started it to take
+        self.history = None             # attitudes by stamp (vector_timing stamp)
+        self.pending = deque()          # vectors waiting: (stamp, value, arrival ns)
+        self.released = []              # vector Outputs a later attitude released
         self.configure(settings or Settings())
 
     # -- configuration ---------------------------------------------------------------
@@ -112,8 +122,14 @@ class AttitudeEngine:
         else:
             self.tracker.configure(settings.increment_frame, settings.initial_attitude,
                                    **options)
+        old = getattr(self, 'settings', None)
         self.settings = settings
         self._set_tare(self.tare_quaternion)
+        if old is None or (settings.vector_timing, settings.attitude_history) != (
+                old.vector_timing, old.attitude_history):
+            self._drop_pending('reset', 'vector_timing or attitude_history changed')
+            self.history = (core.AttitudeHistory(settings.attitude_history)
+                            if settings.vector_timing == 'stamp' else None)
 
     # -- state -----------------------------------------------------------------------
 
@@ -131,6 +147,9 @@ class AttitudeEngine:
         """
         self.tracker.reset(keep_turns=True)
         self._clear_time()
+        self._drop_pending('reset', 'the engine reset (a time jump or ~/reset)')
+        if self.history is not None:
+            self.history.clear()
         if self.tare_quaternion != IDENTITY:
             self._set_tare(IDENTITY)
         return self.tracker.attitude
@@ -226,15 +245,20 @@ class AttitudeEngine:
             raise KeyError(f'unknown input {name!r}; one of {list(NAMES)}')
         stats = self.stats[name]
         stats.received += 1
+        if self.pending:
+            self.expire(now())
         try:
             stamp, value, t = source.decode(raw, self.settings, self.tracker, now)
             effect = source.effect(self.settings)
             jumped = self._check_order(name, stamp)
-            out = self._apply(name, effect, stamp, value, t, jumped, raw)
+            out = self._apply(name, effect, stamp, value, t, jumped, raw, now)
         except conv.CdrError as exc:           # undecodable, or too large for the input
             rejection = Rejected(name, exc.reason, str(exc))
         except Ignored:
             stats.ignored += 1
+            raise
+        except Queued:
+            stats.queued += 1
             raise
         except Rejected as exc:
             rejection = exc
@@ -265,12 +289,14 @@ class AttitudeEngine:
 
     # -- internals -------------------------------------------------------------------
 
-    def _apply(self, name, effect, stamp, value, t, jumped, raw=None):
+    def _apply(self, name, effect, stamp, value, t, jumped, raw=None, now=None):
         tracker = self.tracker
         received = value
         if not self.frames.identity:
             value = self.frames.convert_one(effect, value)
         if effect == 'vector':
+            if self.history is not None and stamp:
+                return self._vector_at(name, stamp, value, jumped, now)
             return Output(name, stamp, tracker.attitude, tracker.rotate(value), jumped)
         if effect == 'attitude':
             tracker.set_attitude(value, assume_unit=True)
@@ -282,8 +308,70 @@ class AttitudeEngine:
                 self.capture_result = self.capture.add(t, received)
                 if self.capture_result is not None:
                     self.capture = None
+        if self.history is not None and stamp:
+            self.history.add(stamp, tracker.attitude)
+            if self.pending:
+                self._release(stamp)
         return Output(name, stamp, tracker.attitude, None, jumped, tuple(tracker.rpy.tolist()),
                       tracker.matrix_entries, raw if name == 'imu' else None)
+
+    # -- vectors at their own stamps (vector_timing stamp) ------------------------------
+
+    def _vector_at(self, name, stamp, value, jumped, now):
+        """Rotate a vector by the attitude at its stamp; queue it if none is that new yet."""
+        span = self.history.span
+        if span is None or stamp > span[1]:
+            if len(self.pending) >= MAX_QUEUED:
+                raise Rejected(name, 'queue_full', f'{MAX_QUEUED} vectors already wait for '
+                               'a later attitude')
+            self.pending.append((stamp, value, now() if now else 0))
+            raise Queued(name, 'queued', 'newer than the newest attitude: waits for a later '
+                         f'one (vector_timeout {self.settings.vector_timeout:g} s)')
+        try:
+            q = tuple(self.history.at(stamp).tolist())
+        except core.ExtrapolationError as exc:             # older than the history
+            raise Rejected(name, exc.reason, str(exc)) from None
+        return Output(name, stamp, np.array(q), np.array(rotate_vector(q, value)), jumped)
+
+    def _release(self, stamp):
+        """Publish the waiting vectors the attitude at stamp has passed (in arrival order)."""
+        stats = self.stats['vector']
+        kept = deque()
+        for item in self.pending:
+            s, value, _ = item
+            if s > stamp:
+                kept.append(item)
+                continue
+            stats.queued -= 1
+            q = tuple(self.history.at(s).tolist())
+            self.released.append(Output('vector', s, np.array(q),
+                                        np.array(rotate_vector(q, value))))
+            stats.accepted += 1
+            self._last_stamp['vector'] = max(s, self._last_stamp.get('vector', s))
+        self.pending = kept
+
+    def expire(self, now_ns):
+        """Reject the vectors that waited longer than vector_timeout as ``future``."""
+        limit = int(self.settings.vector_timeout * 1e9)
+        while self.pending and now_ns - self.pending[0][2] > limit:
+            s, _, arrived = self.pending.popleft()
+            self._unqueue('future', f'stamp {s}: no attitude at or after it within '
+                          f'vector_timeout ({self.settings.vector_timeout:g} s)')
+
+    def take_released(self):
+        """Return the vector Outputs released since the last call, and forget them."""
+        released, self.released = self.released, []
+        return released
+
+    def _drop_pending(self, reason, detail):
+        while self.pending:
+            self.pending.popleft()
+            self._unqueue(reason, detail)
+
+    def _unqueue(self, reason, detail):
+        stats = self.stats['vector']
+        stats.queued -= 1
+        self._count(stats, Rejected('vector', reason, detail))
 
     def _integrate(self, name, omega, t):
         """Integrate a rate from the IMU time reference to t (ns), or start the reference."""

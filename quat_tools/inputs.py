@@ -49,6 +49,15 @@ class Ignored(Rejected):
     """
 
 
+class Queued(Rejected):
+    """
+    A vector newer than every attitude (vector_timing stamp): it waits for a later one.
+
+    Counted as ``InputStats.queued`` until the attitude that passes its stamp releases it
+    (then accepted) or vector_timeout expires it (then rejected as ``future``).
+    """
+
+
 class Block(NamedTuple):
     """
     The messages of one input in a block, decoded as arrays.

@@ -190,6 +190,18 @@ PARAMETERS = (
               'their previous values modulo a full turn; pi: only after a reset', ENGINE,
               bounds=Range(0.0, math.pi, low_open=True),
               comment='rad (90 deg); a larger step of the attitude restarts the RPY branch'),
+    Parameter('vector_timing', 'latest', 'string',
+              'latest: rotate each vector by the latest attitude; stamp: by the attitude at '
+              "the vector's own stamp (SLERP between the attitudes around it; a vector "
+              'newer than the newest attitude waits up to vector_timeout)', ENGINE,
+              choices=('latest', 'stamp'), comment='or stamp (the attitude at its stamp)'),
+    Parameter('attitude_history', 10.0, 'double',
+              's of attitudes kept for vector_timing stamp (tf2 keeps 10 s)', ENGINE,
+              bounds=Range(0.0, 3600.0, low_open=True), comment='s, for vector_timing stamp'),
+    Parameter('vector_timeout', 0.1, 'double',
+              's a vector newer than the newest attitude waits for a later one (the node '
+              "clock; bag time offline); then it is rejected as 'future'", ENGINE,
+              bounds=Range(0.0, 60.0), comment='s a vector waits for a later attitude'),
     Parameter('input_convention', 'enu_flu', 'string',
               'enu_flu: inputs are REP 103 (ENU base, FLU body); ned_frd: NED base and '
               'forward-right-down body (PX4, aerospace IMUs), converted to ENU / FLU first',
