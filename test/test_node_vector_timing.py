@@ -44,8 +44,8 @@ def test_vectors_at_their_stamps_live(start_node, make_client):
     c.spin_until(lambda: values().get('vector rejected (future)') == '1', timeout=10,
                  what='the last vector to expire')
     v = values()
-    assert (v['vector received'], v['vector accepted'], v['vector queued']) == ('20', '19',
-                                                                                 '0')
+    counts = (v['vector received'], v['vector accepted'], v['vector queued'])
+    assert counts == ('20', '19', '0')
     assert len(c.received['vector_rotated']) == 19
     assert node.stop() == 0
     assert "rejected a message on 'vector': future" in node.log
