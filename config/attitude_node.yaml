@@ -29,6 +29,7 @@
     publish_tf: false
     reverse_tf: false
     tf_max_rate: 0.0               # Hz; 0: every attitude output
+    publish_angular_velocity: false
     publish_imu: false
     orientation_stddev: 0.01       # rad; attitude_imu's orientation covariance diag(stddev^2)
     qos_reliability: reliable      # or best_effort (read-only)

@@ -184,7 +184,7 @@ class AttitudeNode(Node):
             return
         self._settings = self._settings.replace(**changes)
         self._engine.configure(self._settings)
-        self._policy = OutputPolicy(self._settings, self._policy.gate)
+        self._policy = OutputPolicy(self._settings, self._policy.gate, self._policy.rates)
         self.get_logger().info(f'parameters changed: {changes}')
 
     def _qos(self):
@@ -287,7 +287,7 @@ class AttitudeNode(Node):
 
     def _on_reset(self, request, response):
         q = self._engine.reset()
-        self._policy.gate.reset()
+        self._policy.reset()
         response.success = True
         response.message = f'reset to initial_attitude {q.tolist()}'
         self.get_logger().info(f'~/reset: {response.message}')
@@ -333,7 +333,7 @@ class AttitudeNode(Node):
     def _on_clock_jump(self, jump):
         if jump.delta.nanoseconds < 0:
             self._engine.clock_jumped_back()
-            self._policy.gate.reset()
+            self._policy.reset()
             self.get_logger().info(
                 f'the clock jumped back by {-jump.delta.nanoseconds * 1e-9:.3f} s '
                 '(sim time restarted): reset to initial_attitude')

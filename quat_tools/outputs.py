@@ -16,6 +16,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import conversions as conv, core
+from .core._interp import rates_between
 from .frames import Frames
 
 
@@ -106,6 +107,14 @@ OUTPUTS = (
                'one transform base_frame -> body_frame (reverse_tf: body_frame -> '
                'base_frame, inverted), rotation the attitude, translation zero',
                _tf, _tf_rows),
+    OutputKind('angular_velocity', 'angular_velocity', 'geometry_msgs/msg/Vector3Stamped',
+               'attitude', 'publish_angular_velocity',
+               'the constant body-frame rate (rad/s) from the attitude output before, '
+               'frame_id body_frame; with every attitude output after the first',
+               lambda o, p: conv.encode_vector3_stamped(o.stamp_ns, p.body_frame,
+                                                        p.rates.current),
+               lambda b, rows, p, s: conv.encode_vector3_stamped_rows(
+                   b.stamps[rows], p.body_frame, p.rates.block)),
     OutputKind('vector_rotated', 'vector_rotated', 'geometry_msgs/msg/Vector3Stamped',
                'vector', '', 'the rotated vector, the input stamp, frame_id base_frame',
                lambda o, p: conv.encode_vector3_stamped(o.stamp_ns, p.frame, o.vector),
@@ -172,14 +181,66 @@ class TfGate:
         return mask
 
 
+class RateState:
+    """
+    The attitude output before, for the angular_velocity output (core.angular_velocity).
+
+    An attitude output gets a rate when there is one before it (none after a reset or a
+    time jump) with an older stamp; ``current`` (one message) and ``block`` (rows) hold
+    the rates just computed, for the encoders.
+    """
+
+    def __init__(self):
+        self.reset()
+
+    def reset(self):
+        """Forget the output before (after a reset or a time jump)."""
+        self.stamp = None
+        self.attitude = None
+        self.current = None
+        self.block = None
+
+    def step(self, stamp_ns, q):
+        """Return whether the output (stamp, q) gets a rate (then in ``current``)."""
+        before, self.stamp, previous, self.attitude = self.stamp, stamp_ns, self.attitude, q
+        if before is None or stamp_ns <= before:
+            return False
+        self.current = tuple(rates_between(previous[None], q[None],
+                                           np.array([(stamp_ns - before) * 1e-9]))[0].tolist())
+        return True
+
+    def rows(self, stamps, attitudes, jumped):
+        """Return the mask of rows that get a rate (the rates then in ``block``)."""
+        n = len(stamps)
+        mask = np.zeros(n, dtype=bool)
+        if n == 0:
+            return mask
+        prev_s = np.empty(n, dtype=np.int64)
+        prev_q = np.empty((n, 4))
+        has = np.ones(n, dtype=bool)
+        prev_s[1:], prev_q[1:] = stamps[:-1], attitudes[:-1]
+        if self.stamp is None:
+            has[0] = False
+            prev_s[0], prev_q[0] = 0, attitudes[0]
+        else:
+            prev_s[0], prev_q[0] = self.stamp, self.attitude
+        has &= ~jumped                         # a time jump: no output before it
+        mask = has & (stamps > prev_s)
+        self.block = rates_between(prev_q[mask], attitudes[mask],
+                                   (stamps[mask] - prev_s[mask]) * 1e-9)
+        self.stamp, self.attitude = int(stamps[-1]), attitudes[-1]
+        return mask
+
+
 class OutputPolicy:
     """
     The outputs that are on, their frames and encodings, under a Settings.
 
-    ``gate``: the TfGate to continue (the node keeps its gate when parameters change).
+    ``gate``, ``rates``: the TfGate and RateState to continue (the node keeps them when
+    parameters change).
     """
 
-    def __init__(self, settings, gate=None):
+    def __init__(self, settings, gate=None, rates=None):
         self.frame = settings.base_frame
         self.body_frame = settings.body_frame
         self.reverse_tf = settings.reverse_tf
@@ -197,6 +258,7 @@ class OutputPolicy:
         self.covariance_values = tuple(self.orientation_covariance.tolist())
         self.frames = Frames(settings)
         self.gate = gate or TfGate()
+        self.rates = rates or RateState()
         on = [o for o in OUTPUTS if not o.switch or getattr(settings, o.switch)]
         self.of_attitude = tuple(o for o in on if o.of == 'attitude')
         self.of_vector = tuple(o for o in on if o.of == 'vector')
@@ -215,14 +277,22 @@ class OutputPolicy:
         if out.vector is not None:
             return [(o.name, o.encode(out, self)) for o in self.of_vector]
         if out.time_jump:
-            self.gate.reset()
+            self.reset()
         pairs = []
         for o in self.of_attitude:
             if o.name == 'tf' and not self.gate.admit(out.stamp_ns, now_ns,
                                                       self.tf_period_ns):
                 continue
+            if o.name == 'angular_velocity' and not self.rates.step(out.stamp_ns,
+                                                                    out.attitude):
+                continue
             pairs.append((o.name, o.encode(out, self)))
         return pairs
+
+    def reset(self):
+        """Forget the output state (/tf's last broadcast, the output before): a reset."""
+        self.gate.reset()
+        self.rates.reset()
 
     def rows(self, batch, times_ns, sources):
         """
@@ -237,15 +307,22 @@ class OutputPolicy:
             rows = np.flatnonzero(mask)
             if not (len(rows) and kinds):
                 continue
-            plain = tuple(o for o in kinds if o.name != 'tf')
+            gated = ('tf', 'angular_velocity')
+            plain = tuple(o for o in kinds if o.name not in gated)
             if plain:
                 groups.append(OutputGroup(tuple(o.name for o in plain), rows, tuple(
                     o.encode_rows(batch, rows, self, sources) for o in plain)))
-            if len(plain) < len(kinds):
-                tf_rows = rows[self._admitted(batch, rows, times_ns)]
-                if len(tf_rows):
-                    groups.append(OutputGroup(('tf',), tf_rows, (
-                        BY_NAME['tf'].encode_rows(batch, tf_rows, self, sources),)))
+            for o in kinds:
+                if o.name not in gated:
+                    continue
+                if o.name == 'tf':
+                    taken = rows[self._admitted(batch, rows, times_ns)]
+                else:
+                    taken = rows[self.rates.rows(batch.stamps[rows], batch.attitude[rows],
+                                                 batch.jumped[rows])]
+                if len(taken):
+                    groups.append(OutputGroup((o.name,), taken, (
+                        o.encode_rows(batch, taken, self, sources),)))
         return groups
 
     def _admitted(self, batch, rows, times_ns):

@@ -239,6 +239,10 @@ PARAMETERS = (
               'highest /tf broadcast rate in Hz (0: every attitude output; the node clock, '
               'the bag time offline); the newest attitude wins', OUTPUTS,
               bounds=Range(0.0, 1e6), comment='Hz; 0: every attitude output'),
+    Parameter('publish_angular_velocity', False, 'bool',
+              'publish angular_velocity (Vector3Stamped, body frame, rad/s): the constant '
+              'rate from the attitude output before, with every attitude output after the '
+              'first (and after a reset)', OUTPUTS),
     Parameter('publish_imu', False, 'bool',
               'publish attitude_imu (sensor_msgs/Imu): frame_id body_frame, the orientation '
               'and its covariance; the motion of an imu input, else not provided (-1)',

@@ -261,3 +261,38 @@ def test_parameters_refused():
                                 ('orientation_stddev', -0.1, 'orientation_stddev must be')):
         with pytest.raises(ParameterError, match=reason):
             Settings(**{name: value})
+
+
+def turning_records(jump=False):
+    axis = np.array([0.2, -0.5, 1.0]) / np.linalg.norm([0.2, -0.5, 1.0])
+    rng = np.random.default_rng(9)
+    records = []
+    for k in range(60):
+        t = 10 * SEC + k * 10 * MS
+        stamp = t - (5 * SEC if jump and k >= 30 else 0)
+        q = core.from_axis_angle(axis, 1.3 * (t - 10 * SEC) * 1e-9) * rng.choice([-1, 1])
+        records.append(('/orientation', t, quaternion(q, stamp)))
+        if k == 20:
+            records.append(('/orientation', t + 1, quaternion(q, stamp)))   # same stamp
+    return records, 1.3 * axis
+
+
+@pytest.mark.parametrize('storage', ['sqlite3', 'mcap'])
+def test_angular_velocity_output_is_the_constant_body_rate(tmp_path, storage):
+    records, omega = turning_records(jump=True)
+    bag = write_bag(tmp_path / 'in', records, storage)
+    run = tool('process', bag, tmp_path / 'out', '-p', 'publish_angular_velocity:=true')
+    assert run.returncode == 0, run.stderr
+    out = read_bag(tmp_path / 'out')
+    rates, attitude = out['/angular_velocity'], out['/attitude']
+    # every attitude output but the first, the repeated stamp and the one after the jump
+    assert len(attitude) == 61 and len(rates) == 58
+    for _, m in rates:
+        assert m.header.frame_id == 'base_link'
+        np.testing.assert_allclose([m.vector.x, m.vector.y, m.vector.z], omega, atol=1e-9)
+    # per message (the node's path) the same bytes
+    feed = [(topic[1:], t, bytes(STORE.serialize_cdr(m, type(m).__msgtype__)))
+            for topic, t, m in records]
+    live = node_path(feed, Settings(publish_angular_velocity=True))
+    assert live['/angular_velocity'] == [bytes(STORE.serialize_cdr(m, m.__msgtype__))
+                                         for _, m in rates]

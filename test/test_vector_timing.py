@@ -161,3 +161,14 @@ def test_process_applies_the_same_rules_in_bag_time(tmp_path):
         np.testing.assert_allclose([m.vector.x, m.vector.y, m.vector.z],
                                    truth(s, (0.0, 1.0, 0.0)), atol=1e-9)
         assert bag_ns == s + 6 * MS                # at the bag time of the next attitude
+
+
+def test_an_attitude_at_exactly_the_waiting_vectors_stamp_releases_it():
+    engine = AttitudeEngine(STAMP)
+    run(engine, [('orientation', attitude(T0), T0)])
+    with pytest.raises(Queued):
+        engine.feed('vector', vec(T0 + 5 * MS), lambda: T0)
+    outs = run(engine, [('orientation', attitude(T0 + 5 * MS), T0 + 5 * MS)])
+    (_, att), (_, released) = outs
+    assert released.stamp_ns == T0 + 5 * MS
+    np.testing.assert_array_equal(released.attitude, att.attitude)   # that attitude exactly

@@ -139,7 +139,8 @@ MUTATIONS = [
     ('node_warns_without_throttle', 'quat_tools/attitude_node.py', 'WARN_PERIOD_S = 1.0',
      'WARN_PERIOD_S = 0.0', ['test/test_node.py::test_warnings_are_throttled_with_a_count']),
     ('node_ignores_publish_rpy', 'quat_tools/attitude_node.py',
-     '        self._policy = OutputPolicy(self._settings, self._policy.gate)\n'
+     '        self._policy = OutputPolicy(self._settings, self._policy.gate, '
+     'self._policy.rates)\n'
      '        self.get_logger',
      '        self.get_logger',
      ['test/test_node_params.py::test_invalid_values_are_refused_and_valid_ones_take_effect']),
@@ -172,6 +173,12 @@ MUTATIONS = [
      'order = np.lexsort((ranks, times))', 'order = np.lexsort((-ranks, times))', BAGS),
     ('plot_without_gaps', 'quat_tools/bag/plot.py', 'gaps = np.flatnonzero(dt > limit) + 1',
      'gaps = np.flatnonzero(dt > np.inf) + 1', RECORDINGS),
+    ('vector_waits_at_an_equal_stamp', 'quat_tools/engine.py',
+     '            if s > stamp:\n', '            if s >= stamp:\n',
+     ['test/test_vector_timing.py']),
+    ('vector_expires_at_the_timeout', 'quat_tools/engine.py',
+     'now_ns - self.pending[0][2] > limit', 'now_ns - self.pending[0][2] >= limit',
+     ['test/test_vector_timing.py']),
 ]
 
 
