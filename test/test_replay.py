@@ -80,13 +80,15 @@ def test_replay_errors(tmp_path):
     assert run.returncode == 2 and 'argument --rate: must be >= 0, got -1' in run.stderr
 
 
-def test_live_and_offline_give_the_same_stream(tmp_path, start_node, make_client):
+@pytest.mark.parametrize('timing', ['latest', 'stamp'])
+def test_live_and_offline_give_the_same_stream(tmp_path, start_node, make_client, timing):
     ns = unique_namespace('equiv')
     records, _ = tumble_records(prefix=ns)
     bag = write_bag(tmp_path / 'bag', records)
     # offline
     frame = f'body{ns.replace("/", "_")}'           # this test's own frame on /tf
-    outputs = {'publish_tf': 'true', 'publish_imu': 'true', 'body_frame': frame}
+    outputs = {'publish_tf': 'true', 'publish_imu': 'true', 'body_frame': frame,
+               'vector_timing': timing}
     run = subprocess.run([TOOL, 'process', str(bag), str(tmp_path / 'offline'),
                           '--orientation-topic', f'{ns}/orientation',
                           '--increment-topic', f'{ns}/increment',
