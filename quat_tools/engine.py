@@ -342,8 +342,12 @@ class AttitudeEngine:
             if s > stamp:
                 kept.append(item)
                 continue
+            try:
+                q = tuple(self.history.at(s).tolist())
+            except core.ExtrapolationError as exc:    # a history shorter than the wait
+                self._unqueue(exc.reason, str(exc))
+                continue
             stats.queued -= 1
-            q = tuple(self.history.at(s).tolist())
             self.released.append(Output('vector', s, np.array(q),
                                         np.array(rotate_vector(q, value))))
             stats.accepted += 1

@@ -172,3 +172,16 @@ def test_an_attitude_at_exactly_the_waiting_vectors_stamp_releases_it():
     (_, att), (_, released) = outs
     assert released.stamp_ns == T0 + 5 * MS
     np.testing.assert_array_equal(released.attitude, att.attitude)   # that attitude exactly
+
+
+def test_a_history_shorter_than_the_wait_rejects_the_vector_not_the_attitude():
+    engine = AttitudeEngine(STAMP.replace(attitude_history=0.001, vector_timeout=1.0))
+    run(engine, [('orientation', attitude(T0), T0)])
+    with pytest.raises(Queued):
+        engine.feed('vector', vec(T0 + 1 * MS), lambda: T0)
+    # the next attitude is 5 ms later: the history (1 ms) no longer holds the vector's stamp
+    out = engine.feed('orientation', attitude(T0 + 5 * MS), lambda: T0 + 5 * MS)
+    assert out.stamp_ns == T0 + 5 * MS                  # the attitude is accepted
+    stats = engine.stats['vector']
+    assert stats.queued == 0 and stats.by_reason == {'too_old': 1}
+    assert engine.take_released() == []
