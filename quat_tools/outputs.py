@@ -34,10 +34,16 @@ class OutputKind(NamedTuple):
 
 
 class Sources(NamedTuple):
-    """The input messages of a batch's run: ``names[k]``, ``raws[k]`` of message k."""
+    """
+    The input messages of a batch's run: ``names[k]``, ``raws[k]`` of message k.
+
+    ``settings``: what the engine decoded them with (offline, orientation_type is the
+    bag's).
+    """
 
     names: list
     raws: list
+    settings: object
 
 
 def _tf(o, policy):

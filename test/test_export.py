@@ -102,3 +102,17 @@ def test_resample_restarts_at_a_time_jump_and_refuses_bad_rates(tmp_path):
     for bad in ('0', '-5', 'inf', 'x'):
         r = tool('resample', bag, tmp_path / 'o2', '--rate', bad)
         assert r.returncode == 2 and 'Traceback' not in r.stderr
+
+
+def test_a_bag_of_increments_only_exports_resamples_and_plots(tmp_path):
+    """No absolute attitude recorded (nothing on orientation or imu): still the stream."""
+    records = [('/increment', SEC + k * 10**7, quaternion(core.from_axis_angle(
+        [0, 0, 1], 0.01), SEC + k * 10**7)) for k in range(30)]
+    bag = write_bag(tmp_path / 'bag', records)
+    for args in (['export', bag, '-o', tmp_path / 'a.csv'],
+                 ['resample', bag, tmp_path / 'r', '--rate', 50],
+                 ['plot', bag, '-o', tmp_path / 'p.png']):
+        run = tool(*args)
+        assert run.returncode == 0 and 'Traceback' not in run.stderr, (args, run.stderr)
+    assert len(rows(tmp_path / 'a.csv')) == 31
+    assert len(read_bag(tmp_path / 'r')['/attitude']) == 15

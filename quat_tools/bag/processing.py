@@ -73,7 +73,8 @@ def run(reader, topics, settings, on_batch, progress=None, required=()):
     if not chosen:
         # (rosbags reads every connection for an empty list: never pass one)
         raise BagError(reading.no_input_message(reader, topics))
-    engine = AttitudeEngine(reading.bag_settings(reader, chosen, topics, settings))
+    settings = reading.bag_settings(reader, chosen, topics, settings)
+    engine = AttitudeEngine(settings)
     summary = Summary()
     by_topic = {topic: name for name, topic in topics.items()}
     names = {conn.id: by_topic[conn.topic] for conn in chosen}
@@ -91,7 +92,7 @@ def run(reader, topics, settings, on_batch, progress=None, required=()):
         times = np.fromiter(times, dtype=np.int64, count=len(block))
         run_names = [names[c.id] for c in conns]
         batch = engine.feed_many(run_names, raws, times.tolist())
-        on_batch(batch, times, Sources(run_names, raws))
+        on_batch(batch, times, Sources(run_names, raws, settings))
         if progress is not None:
             progress.update(len(block))
     reading.check_counts(reader, {c.id: read[c.id] for c in chosen})
@@ -260,6 +261,9 @@ def attitude_stream(in_path, settings, topics=None):
     times, stamps, att, rpy = [], [], [], []
     recorded = {}
     t0 = reader.start_time
+    # the absolute attitudes as recorded, decoded from the run's own messages
+    absolute = {'orientation': INPUTS['orientation'].recorded,
+                'imu': lambda raw, _: (None, conv.decode_imu(raw)[2])}
 
     def on_batch(batch, bag_ns, sources):
         rows = ~batch.is_vector
@@ -267,22 +271,19 @@ def attitude_stream(in_path, settings, topics=None):
         times.append((bag_ns[batch.index[rows]] - t0) * 1e-9)
         att.append(batch.attitude[rows])
         rpy.append(batch.rpy[rows])
+        for k, name in enumerate(sources.names):
+            if name not in absolute:
+                continue
+            try:
+                q = absolute[name](sources.raws[k], sources.settings)[1]
+            except (conv.CdrError, Ignored):
+                continue                     # counted by the run
+            series = recorded.setdefault(topics[name], ([], []))
+            series[0].append((int(bag_ns[k]) - t0) * 1e-9)
+            series[1].append(q)
 
     try:
         summary = run(reader, topics, settings, on_batch, required=required)
-        chosen = reading.input_connections(reader, topics)
-        settings = reading.bag_settings(reader, chosen, topics, settings)
-        absolute = {topics['orientation']: INPUTS['orientation'].recorded,
-                    topics['imu']: lambda raw, _: (None, conv.decode_imu(raw)[2])}
-        for conn, bag_ns, raw in reader.messages(
-                connections=[c for c in chosen if c.topic in absolute]):
-            try:
-                q = absolute[conn.topic](raw, settings)[1]
-            except (conv.CdrError, Ignored):
-                continue                     # counted by the run above
-            recorded.setdefault(conn.topic, ([], []))
-            recorded[conn.topic][0].append((bag_ns - t0) * 1e-9)
-            recorded[conn.topic][1].append(q)
     finally:
         reader.close()
     return {
