@@ -8,6 +8,7 @@ alike; those on serialized messages (CDR bytes, below) serve the node's raw subs
 and publishers and the bag tools. Nothing here imports ROS.
 """
 
+import functools
 import struct
 
 import numpy as np
@@ -270,19 +271,12 @@ def decode_float64_multiarray(raw, max_dims=None, size=None):
     return dims, offset, data
 
 
-_STAMPED = {}
-
-
+@functools.lru_cache(maxsize=256)
 def _stamped_struct(frame_id, doubles):
-    """Return the struct of a header with this frame_id followed by `doubles` float64."""
-    key = (frame_id, doubles)
-    packer = _STAMPED.get(key)
-    if packer is None:
-        text = frame_id.encode('utf-8') + b'\x00'
-        pad = _align(12 + len(text), 8) - (12 + len(text))
-        packer = struct.Struct(f'<4siII{len(text)}s{pad}x{doubles}d')
-        _STAMPED[key] = packer = (packer, text)
-    return packer
+    """Return (struct, frame text) of a header with this frame_id, then `doubles` float64."""
+    text = frame_id.encode('utf-8') + b'\x00'
+    pad = _align(12 + len(text), 8) - (12 + len(text))
+    return struct.Struct(f'<4siII{len(text)}s{pad}x{doubles}d'), text
 
 
 def encode_quaternion_stamped(stamp_ns, frame_id, q):
@@ -300,23 +294,16 @@ def encode_vector3_stamped(stamp_ns, frame_id, v):
     return packer.pack(_ENCAPSULATION_LE, sec, nanosec, len(text), text, v[0], v[1], v[2])
 
 
-_TF = {}
-
-
+@functools.lru_cache(maxsize=256)
 def _tf_struct(frame_id, child_frame_id):
     """Return (struct, frame text, child text) of a TFMessage holding one transform."""
-    key = (frame_id, child_frame_id)
-    packer = _TF.get(key)
-    if packer is None:
-        frame = frame_id.encode('utf-8') + b'\x00'
-        child = child_frame_id.encode('utf-8') + b'\x00'
-        pos = 16 + len(frame)                        # body position after frame_id
-        pad1 = _align(pos, 4) - pos
-        pos += pad1 + 4 + len(child)
-        pad2 = _align(pos, 8) - pos
-        packer = struct.Struct(f'<4sIiII{len(frame)}s{pad1}xI{len(child)}s{pad2}x7d')
-        _TF[key] = packer = (packer, frame, child)
-    return packer
+    frame = frame_id.encode('utf-8') + b'\x00'
+    child = child_frame_id.encode('utf-8') + b'\x00'
+    pos = 16 + len(frame)                        # body position after frame_id
+    pad1 = _align(pos, 4) - pos
+    pos += pad1 + 4 + len(child)
+    pad2 = _align(pos, 8) - pos
+    return struct.Struct(f'<4sIiII{len(frame)}s{pad1}xI{len(child)}s{pad2}x7d'), frame, child
 
 
 def encode_tf_message(stamp_ns, frame_id, child_frame_id, q):
@@ -461,12 +448,14 @@ def _same_layout(raws, ref, key):
     return same[match], rows[match]
 
 
-def _stamped_rows(raws, count):
+def _stamped_rows(raws, count, child=False):
     """
-    Decode rows of a 'header + count float64' message; return (fits, stamps, values, frame).
+    Decode rows of a 'header [+ child_frame_id] + count float64' message.
 
-    fits is a bool mask (N,); stamps int64 (N,) and values float64 (N, count) hold the
-    decoded fields where fits is True (zeros elsewhere); frame is the frame_id they share.
+    Returns (fits, stamps, values, frame): fits is a bool mask (N,); stamps int64 (N,) and
+    values float64 (N, count) hold the decoded fields where fits is True (zeros
+    elsewhere); frame is the frame_id they share (and, with child, the child_frame_id
+    too: both strings are part of the layout).
     """
     n = len(raws)
     fits = np.zeros(n, dtype=bool)
@@ -476,6 +465,8 @@ def _stamped_rows(raws, count):
     def layout(raw):
         e = _endian(raw)
         _, frame, pos = _header(raw, e)
+        if child:
+            _, pos = _string(raw, e, _align(pos, 4))
         _doubles(raw, e, pos, count)
         return e, frame, pos
 
@@ -484,7 +475,7 @@ def _stamped_rows(raws, count):
         return fits, stamps, values, ''
     ref, (e, frame, pos) = first
     at = 4 + _align(pos, 8)
-    # encapsulation, frame_id length and text
+    # encapsulation, the string lengths and texts
     chosen, rows = _same_layout(raws, ref, np.r_[0:4, 12:4 + pos])
     fits[chosen] = True
     sec = np.ascontiguousarray(rows[:, 4:8]).view(e + 'i4')[:, 0].astype(np.int64)
@@ -559,35 +550,8 @@ def decode_orientation_rows(raws, msgtype):
     types with one, its child_frame_id).
     """
     count, at, child = POSE_LAYOUTS[msgtype]
-    if not child:
-        fits, stamps, values, _ = _stamped_rows(raws, count)
-        return fits, stamps, values[:, [at + 3, at, at + 1, at + 2]]
-    n = len(raws)
-    fits = np.zeros(n, dtype=bool)
-    stamps = np.zeros(n, dtype=np.int64)
-    q = np.zeros((n, 4))
-
-    def layout(raw):
-        e = _endian(raw)
-        _, _, pos = _header(raw, e)
-        _, pos = _string(raw, e, _align(pos, 4))
-        _doubles(raw, e, pos, count)
-        return e, pos
-
-    first = _first_layout(raws, layout)
-    if first is None:
-        return fits, stamps, q
-    ref, (e, pos) = first
-    start = 4 + _align(pos, 8) + 8 * at
-    # encapsulation, then both strings with their lengths
-    chosen, rows = _same_layout(raws, ref, np.r_[0:4, 12:4 + pos])
-    fits[chosen] = True
-    sec = np.ascontiguousarray(rows[:, 4:8]).view(e + 'i4')[:, 0].astype(np.int64)
-    nanosec = np.ascontiguousarray(rows[:, 8:12]).view(e + 'u4')[:, 0].astype(np.int64)
-    stamps[chosen] = sec * NS_PER_S + nanosec
-    xyzw = np.ascontiguousarray(rows[:, start:start + 32]).view(e + 'f8')
-    q[chosen] = xyzw[:, [3, 0, 1, 2]]
-    return fits, stamps, q
+    fits, stamps, values, _ = _stamped_rows(raws, count, child)
+    return fits, stamps, values[:, [at + 3, at, at + 1, at + 2]]
 
 
 def decode_imu_rows(raws):
