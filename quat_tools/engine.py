@@ -328,10 +328,15 @@ class AttitudeEngine:
             raise Queued(name, 'queued', 'newer than the newest attitude: waits for a later '
                          f'one (vector_timeout {self.settings.vector_timeout:g} s)')
         try:
-            q = tuple(self.history.at(stamp).tolist())
+            return self._rotated_at(stamp, value, jumped)
         except core.ExtrapolationError as exc:             # older than the history
             raise Rejected(name, exc.reason, str(exc)) from None
-        return Output(name, stamp, np.array(q), np.array(rotate_vector(q, value)), jumped)
+
+    def _rotated_at(self, stamp, value, jumped=False):
+        """Return the vector Output of value rotated by the attitude at stamp (history)."""
+        q = self.history.at(stamp)
+        return Output('vector', stamp, q, np.array(rotate_vector(tuple(q.tolist()), value)),
+                      jumped)
 
     def _release(self, stamp):
         """Publish the waiting vectors the attitude at stamp has passed (in arrival order)."""
@@ -343,13 +348,12 @@ class AttitudeEngine:
                 kept.append(item)
                 continue
             try:
-                q = tuple(self.history.at(s).tolist())
+                out = self._rotated_at(s, value)
             except core.ExtrapolationError as exc:    # a history shorter than the wait
                 self._unqueue(exc.reason, str(exc))
                 continue
             stats.queued -= 1
-            self.released.append(Output('vector', s, np.array(q),
-                                        np.array(rotate_vector(q, value))))
+            self.released.append(out)
             stats.accepted += 1
             self._last_stamp['vector'] = max(s, self._last_stamp.get('vector', s))
         self.pending = kept
@@ -358,7 +362,7 @@ class AttitudeEngine:
         """Reject the vectors that waited longer than vector_timeout as ``future``."""
         limit = int(self.settings.vector_timeout * 1e9)
         while self.pending and now_ns - self.pending[0][2] > limit:
-            s, _, arrived = self.pending.popleft()
+            s, _, _ = self.pending.popleft()
             self._unqueue('future', f'stamp {s}: no attitude at or after it within '
                           f'vector_timeout ({self.settings.vector_timeout:g} s)')
 

@@ -218,9 +218,8 @@ class RateState:
     def rows(self, stamps, attitudes, jumped):
         """Return the mask of rows that get a rate (the rates then in ``block``)."""
         n = len(stamps)
-        mask = np.zeros(n, dtype=bool)
         if n == 0:
-            return mask
+            return np.zeros(0, dtype=bool)
         prev_s = np.empty(n, dtype=np.int64)
         prev_q = np.empty((n, 4))
         has = np.ones(n, dtype=bool)
