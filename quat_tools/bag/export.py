@@ -7,13 +7,12 @@ row per attitude output, ``processing.attitude_stream``).
 
 import csv
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 
 from . import processing
-from .reading import BagError, reason
+from .reading import BagError, storage_of
 from .writer import Rows
 from .. import conversions as conv, core
 from ..core._interp import rates_between
@@ -55,20 +54,12 @@ def export_csv(in_path, out_csv, settings, *, topics=None, degrees=False, force=
     rpy, rates = data['rpy'], body_rates(stamps, q)
     if degrees:
         rpy, rates = np.degrees(rpy), np.degrees(rates)
-    partial = out.with_name(f'.{out.name}.partial-{os.getpid()}')
-    try:
-        with open(partial, 'w', newline='') as f:
-            writer = csv.writer(f)
-            writer.writerow(CSV_HEADER)
-            for s, a, r, w in zip(stamps.tolist(), q.tolist(), rpy.tolist(), rates.tolist()):
-                writer.writerow([s, *map(repr, a), *map(repr, r),
-                                 *('' if math.isnan(v) else repr(v) for v in w)])
-        partial.replace(out)
-    except OSError as exc:
-        raise BagError(f'{out}: cannot write the CSV ({reason(exc)})') from None
-    finally:
-        if partial.exists():
-            partial.unlink()
+    with processing.output_file(out, 'CSV') as partial, open(partial, 'w', newline='') as f:
+        writer = csv.writer(f)
+        writer.writerow(CSV_HEADER)
+        for s, a, r, w in zip(stamps.tolist(), q.tolist(), rpy.tolist(), rates.tolist()):
+            writer.writerow([s, *map(repr, a), *map(repr, r),
+                             *('' if math.isnan(v) else repr(v) for v in w)])
     return len(stamps)
 
 
@@ -116,7 +107,6 @@ def resample(in_path, out_path, settings, rate_hz, *, topics=None, storage=None,
         attitudes, rpy = tracker.set_attitudes(attitudes)
     else:
         rpy = np.empty((0, 3))
-    from .reading import storage_of
     frame = settings.base_frame
     with processing.output_bag(out_path, storage or storage_of(in_path),
                                ['attitude', 'rpy']) as sink:

@@ -1,12 +1,9 @@
 """A figure of a bag: recorded quaternions (sign flips and all) against the continuous stream."""
 
-import os
-from pathlib import Path
-
 import numpy as np
 
-from .processing import attitude_stream
-from .reading import BagError, need, reason
+from .processing import attitude_stream, output_file
+from .reading import need
 
 COMPONENTS = ('w', 'x', 'y', 'z')
 COLOURS = ('tab:blue', 'tab:orange', 'tab:green', 'tab:red')
@@ -55,17 +52,11 @@ def plot(in_path, out_png, settings, *, topics=None, title=None):
     data = attitude_stream(in_path, settings, topics)
     fig = figure(data, title or f'attitude of {in_path}')
     from matplotlib import pyplot as plt
-    out = Path(out_png)
-    partial = out.with_name(f'.{out.name}.partial-{os.getpid()}.png')
     try:
-        fig.savefig(partial, dpi=100)
-        partial.replace(out)
-    except OSError as exc:
-        raise BagError(f'{out}: cannot write the figure ({reason(exc)})') from None
+        with output_file(out_png, 'figure', suffix='.png') as partial:
+            fig.savefig(partial, dpi=100)
     finally:
         plt.close(fig)
-        if partial.exists():
-            partial.unlink()
     return data
 
 

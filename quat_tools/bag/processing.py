@@ -207,6 +207,27 @@ def output_bag(out_path, storage, names):
         raise
 
 
+@contextmanager
+def output_file(out_path, what, suffix=''):
+    """
+    Yield a temporary path beside out_path to write a file to; it replaces out_path at the end.
+
+    On an error or an interrupt nothing is left; a write that fails (OSError) is a
+    BagError naming the output and the cause. suffix: kept at the end of the temporary
+    name (a writer that reads the format from it).
+    """
+    out = Path(out_path)
+    partial = out.with_name(f'.{out.name}.partial-{os.getpid()}{suffix}')
+    try:
+        yield partial
+        partial.replace(out)
+    except OSError as exc:
+        raise BagError(f'{out}: cannot write the {what} ({reading.reason(exc)})') from None
+    finally:
+        if partial.exists():
+            partial.unlink()
+
+
 def _ranks(groups):
     """
     Return each group's ranks: its rows' places among all, by batch row, then group.
