@@ -221,7 +221,7 @@ class AttitudeNode(Node):
     def _input_callback(self, topic):
         feed = self._engine.feed
         now = self._now_ns
-        publishers = self._output_publishers
+        publish = self._publish
 
         def callback(raw):
             try:
@@ -238,33 +238,29 @@ class AttitudeNode(Node):
                     f"'{topic}' jumped back in time by more than time_jump_threshold "
                     f'({self._settings.time_jump_threshold:g} s): the source '
                     'restarted; reset to initial_attitude')
-            for name, message in self._policy.messages(out, now()):
-                publishers[name].publish(message)
-            if out.vector is None:
-                self._outputs += 1
-            else:
-                self._vector_outputs += 1
+            t = now()
+            publish(out, t)
             if self._engine.capture_result is not None:
                 self._finish_capture(*self._engine.take_capture_result())
-            if self._engine.released:
-                self._publish_released()
+            if self._engine.released:          # vectors this attitude released
+                for vector in self._engine.take_released():
+                    publish(vector, t)
         return callback
 
-    def _publish_released(self):
-        """Publish the vectors a new attitude released (vector_timing stamp)."""
+    def _publish(self, out, now_ns):
+        """Publish the messages of one engine Output and count it."""
         publishers = self._output_publishers
-        for out in self._engine.take_released():
-            for name, message in self._policy.messages(out):
-                publishers[name].publish(message)
+        for name, message in self._policy.messages(out, now_ns):
+            publishers[name].publish(message)
+        if out.vector is None:
+            self._outputs += 1
+        else:
             self._vector_outputs += 1
 
     def _on_expire(self):
         if self._engine.pending:
-            before = self._engine.stats['vector'].rejected
-            self._engine.expire(self._now_ns())
-            if self._engine.stats['vector'].rejected > before:
-                self._warn(Rejected('vector', 'future', self._engine.stats[
-                    'vector'].last_rejection.split(': ', 1)[-1]))
+            for rejection in self._engine.expire(self._now_ns()):
+                self._warn(rejection)
 
     def _now_ns(self):
         return self.get_clock().now().nanoseconds

@@ -359,12 +359,15 @@ class AttitudeEngine:
         self.pending = kept
 
     def expire(self, now_ns):
-        """Reject the vectors that waited longer than vector_timeout as ``future``."""
+        """Reject the vectors that waited longer than vector_timeout (``future``); return them."""
         limit = int(self.settings.vector_timeout * 1e9)
+        expired = []
         while self.pending and now_ns - self.pending[0][2] > limit:
             s, _, _ = self.pending.popleft()
-            self._unqueue('future', f'stamp {s}: no attitude at or after it within '
-                          f'vector_timeout ({self.settings.vector_timeout:g} s)')
+            expired.append(self._unqueue('future', f'stamp {s}: no attitude at or after it '
+                                         f'within vector_timeout '
+                                         f'({self.settings.vector_timeout:g} s)'))
+        return expired
 
     def take_released(self):
         """Return the vector Outputs released since the last call, and forget them."""
@@ -377,9 +380,12 @@ class AttitudeEngine:
             self._unqueue(reason, detail)
 
     def _unqueue(self, reason, detail):
+        """Count a waiting vector as rejected; return its Rejected."""
         stats = self.stats['vector']
         stats.queued -= 1
-        self._count(stats, Rejected('vector', reason, detail))
+        rejection = Rejected('vector', reason, detail)
+        self._count(stats, rejection)
+        return rejection
 
     def _integrate(self, name, omega, t):
         """Integrate a rate from the IMU time reference to t (ns), or start the reference."""

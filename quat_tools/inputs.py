@@ -165,11 +165,6 @@ def orientation_type_of(msgtype):
     return name if ORIENTATION_TYPES.get(name) == msgtype else None
 
 
-def tf_match(base_frame, body_frame):
-    """Return whether a transform's (frame_id, child_frame_id) is the attitude's."""
-    return lambda transform: transform[1] == base_frame and transform[2] == body_frame
-
-
 class Orientation(Input):
     """
     An absolute attitude; replaces the state.
@@ -206,7 +201,8 @@ class Orientation(Input):
             stamp, _, _, q = conv.decode_orientation(raw, msgtype)
             return stamp, q
         transforms = conv.decode_tf_message(raw)
-        mine = list(filter(tf_match(settings.base_frame, settings.body_frame), transforms))
+        frames = (settings.base_frame, settings.body_frame)
+        mine = [t for t in transforms if t[1:3] == frames]
         if not mine:
             raise Ignored(self.name, 'other_transforms',
                           f'no {settings.base_frame} -> {settings.body_frame} transform '
