@@ -8,9 +8,11 @@ deserializing every message, and ``processing.process`` end to end (read, the no
 write /attitude, /rpy, /attitude_matrix to a new bag). Reported in messages per second and
 as the ratio process / baseline (goal: at least 0.8). The same then for a mixed recording
 of N messages (IMU rates at 1 kHz, vectors at 200 Hz, orientations at 10 Hz, interleaved
-as a recorder stores them), with vectors at their own bag times and at IMU bag times, and
-with /tf and attitude_imu switched on; and two bags through ``--jobs 1`` and ``--jobs 2``.
-Run with ``make bench``.
+as a recorder stores them, each vector stamped 1 ns after an IMU message, so that under
+vector_timing stamp (the default) it waits for the next one), with vectors at their own
+bag times and at IMU bag times, with vector_timing latest, and with /tf and attitude_imu
+switched on; two bags through ``--jobs 1`` and ``--jobs 2``; and the peak memory of
+process on mixed bags of N / 4 and N messages. Run with ``make bench``.
 """
 
 import argparse
@@ -18,6 +20,8 @@ import os
 from pathlib import Path
 import re
 import shutil
+import subprocess
+import sys
 import tempfile
 import time
 
@@ -121,8 +125,11 @@ def main(argv=None):
     work = Path(tempfile.mkdtemp(prefix='quat_tools_bench_'))
     try:
         plain, tf_imu = Settings(), Settings(publish_tf=True, publish_imu=True)
+        latest = Settings(vector_timing='latest')
         cases = [(storage, 'orientation', write_input, plain) for storage in storages]
         cases += [(storage, 'mixed', write_mixed, plain) for storage in storages]
+        cases += [(storage, 'mixed, vector_timing latest', write_mixed, latest)
+                  for storage in storages]
         cases += [(storage, 'mixed, shared times',
                    lambda p, n, s: write_mixed(p, n, s, shared=True), plain)
                   for storage in storages]
@@ -154,6 +161,7 @@ def main(argv=None):
                   f'{count / t_proc:10.0f} msg/s ({t_proc:.2f} s)')
             print(f'{name}: ratio process / read-only: {t_read / t_proc:.2f} (goal >= 0.8)')
         bench_jobs(work, work / f'in_{storages[0]}_orientation', args.repeat)
+        bench_memory(work, args.n, storages[0])
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
@@ -180,6 +188,31 @@ def bench_jobs(work, bag, repeat):
         print(f'two bags ({total} messages): process --jobs {jobs}: {seconds:.2f} s')
     print(f'two bags: ratio --jobs 2 / --jobs 1: {best[1] / best[2]:.2f} (goal >= 1.4 on 2 '
           f'cores; {os.cpu_count()} here)')
+
+
+MEASURE = """
+import resource, sys
+from quat_tools.bag import processing
+from quat_tools.parameters import Settings
+processing.process(sys.argv[1], sys.argv[2], Settings())
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
+
+
+def bench_memory(work, n, storage):
+    """Peak memory of process (vector_timing stamp) on mixed bags of n / 4 and n messages."""
+    peaks = {}
+    for size in (n // 4, n):
+        bag = work / f'memory_{size}'
+        write_mixed(bag, size, storage)
+        run = subprocess.run([sys.executable, '-c', MEASURE, str(bag), str(work / 'mem_out')],
+                             capture_output=True, text=True, check=True)
+        peaks[size] = int(run.stdout.split()[-1]) / 1024
+        shutil.rmtree(work / 'mem_out')
+        shutil.rmtree(bag)
+        print(f'{storage}, mixed, {size} messages: process peak memory {peaks[size]:.0f} MiB')
+    print(f'{storage}, mixed: peak memory {n} / {n // 4} messages: '
+          f'{peaks[n] / peaks[n // 4]:.2f} (goal: no growth with the bag, about 1)')
 
 
 if __name__ == '__main__':

@@ -15,7 +15,7 @@
     imu_max_dt: 1.0                # s; a longer gyro gap is rejected and restarts dt
     time_jump_threshold: 1.0       # s; a larger jump back in a topic's stamps resets
     rpy_restart_angle: 1.5707963267948966 # rad (90 deg); a larger step of the attitude restarts the RPY branch
-    vector_timing: latest          # or stamp (the attitude at its stamp)
+    vector_timing: stamp           # or latest (the latest attitude, no waiting)
     attitude_history: 10.0         # s, for vector_timing stamp
     vector_timeout: 0.1            # s a vector waits for a later attitude
     input_convention: enu_flu      # or ned_frd (PX4, most AHRS)

@@ -19,7 +19,8 @@ from typing import NamedTuple
 import numpy as np
 
 from . import core
-from .inputs import dt_fits, INPUTS, NAMES, Rejected
+from .engine import MAX_QUEUED
+from .inputs import dt_fits, INPUTS, NAMES, PLAIN_VECTOR, Rejected
 
 # Spans shorter than this are fed message by message: below it the arrays cost more.
 MIN_BATCH = 16
@@ -135,12 +136,10 @@ def feed_many(engine, names, raws, times_ns):
     else:
         codes = np.fromiter((_CODES[name] for name in names), dtype=np.int64, count=n)
     plan = _Plan(engine, codes, raws, times_ns)
-    if n < MIN_BATCH or engine.history is not None:
-        # (vector_timing stamp: message by message, so that each vector meets the
-        # attitudes around its stamp in the history and is released at its place)
+    if n < MIN_BATCH:
         plan.each(0, n)
     else:
-        times = np.asarray(times_ns, dtype=np.int64)
+        times = plan.times
         for code in sorted(set(codes.tolist())):
             at = np.flatnonzero(codes == code)
             plan.inputs.append(_Rows(engine, NAMES[code], at, [raws[k] for k in at],
@@ -154,6 +153,7 @@ class _Plan:
 
     def __init__(self, engine, codes, raws, times_ns):
         self.engine, self.codes, self.raws, self.times_ns = engine, codes, raws, times_ns
+        self.times = np.asarray(times_ns, dtype=np.int64)
         self.inputs = []               # the _Rows of every input present, whole run
         self.out = _Outputs()
 
@@ -191,45 +191,64 @@ class _Plan:
                 if end < limit or limit == hi:
                     break
                 width *= 4
-            if end - cur >= MIN_BATCH:
-                self.out.add(self.apply(start, end))
-            else:                                 # too short to be worth the arrays
+            applied = self.apply(cur, start, end) if end - cur >= MIN_BATCH else None
+            if applied is None:                   # too short, or not plain in time order
                 self.each(cur, end)
+            else:
+                self.out.add(applied)
             if end >= hi:
                 break
             self.each(end, end + 1)
             cur = end + 1
 
-    def apply(self, start, end):
-        """Apply the plain messages of the inputs from start (indices) to run position end."""
-        tracker = self.engine.tracker
+    def apply(self, cur, start, end):
+        """
+        Apply the plain messages of the inputs from start (indices) to run position end.
+
+        cur: the run position of the first. Returns a Batch, or None (nothing done) where
+        stamp-timed vectors meet what the arrays do not model (see _AtStamps.plan).
+        """
+        engine = self.engine
         ranges = [(r, i, int(np.searchsorted(r.at, end))) for r, i in zip(self.inputs, start)]
         moving = [(r, i, k) for r, i, k in ranges if r.effect != 'vector' and k > i]
-        before = tracker.attitude
+        vectors = [(r, i, k) for r, i, k in ranges if r.effect == 'vector' and k > i]
         at = np.empty(0, dtype=np.int64)
+        stamps = np.empty(0, dtype=np.int64)
+        if moving:
+            at = np.concatenate([r.at[i:k] for r, i, k in moving])
+            order = np.argsort(at, kind='stable')
+            at = at[order]
+            stamps = np.concatenate([r.block.stamps[i:k] for r, i, k in moving])[order]
+        timed = None
+        if engine.history is not None:
+            timed = _AtStamps.plan(engine, self.times[cur:end], cur, at, stamps, vectors)
+            if timed is None:
+                return None
+        before = engine.tracker.attitude
         attitudes = np.empty((0, 4))
         pieces = []
         if moving:
             steps = [r.steps(i, k) for r, i, k in moving]
-            at = np.concatenate([r.at[i:k] for r, i, k in moving])
-            order = np.argsort(at, kind='stable')
-            at = at[order]
             rows, absolute, trusted = (np.concatenate(column)[order] for column in zip(*steps))
-            attitudes, rpy = tracker.extend(rows, absolute, trusted)
-            stamps = np.concatenate([r.block.stamps[i:k] for r, i, k in moving])[order]
+            attitudes, rpy = engine.tracker.extend(rows, absolute, trusted)
             for r, i, k in moving:
                 r.accept(i, k)
             pieces.append(_batch(at, stamps, attitudes, rpy))
-        for r, i, k in ranges:
-            if r.effect != 'vector' or k == i:
+        if timed is not None:
+            pieces += timed.apply(attitudes[stamps != 0])
+        for r, i, k in vectors:
+            # vectors without a stamp to take: the latest attitude before each (or the one
+            # before all)
+            loose = (slice(i, k) if timed is None
+                     else i + np.flatnonzero(r.block.stamps[i:k] == 0))
+            if not len(r.at[loose]):
                 continue
-            # each vector is rotated by the latest attitude before it (or the one before all)
-            latest = np.searchsorted(at, r.at[i:k]) - 1
+            latest = np.searchsorted(at, r.at[loose]) - 1
             q = np.where((latest >= 0)[:, None], attitudes[np.maximum(latest, 0)],
-                         before) if len(at) else np.broadcast_to(before, (k - i, 4))
-            rotated = core.rotate(q, r.block.values[i:k], assume_unit=True)
-            r.accept(i, k)
-            pieces.append(_batch(r.at[i:k], r.block.stamps[i:k], q, vector=rotated))
+                         before) if len(at) else np.broadcast_to(before, (len(latest), 4))
+            rotated = core.rotate(q, r.block.values[loose], assume_unit=True)
+            engine.accepted_run(r.name, r.block.stamps[loose])
+            pieces.append(_batch(r.at[loose], r.block.stamps[loose], q, vector=rotated))
         return _join(pieces, order=True)
 
 
@@ -319,3 +338,171 @@ class _Rows:
         """Count messages i..k-1 as accepted and applied, as feed() does."""
         reference = int(self.block.times[k - 1]) if self.effect == 'rate' else None
         self.engine.accepted_run(self.name, self.block.stamps[i:k], reference)
+
+
+class _AtStamps:
+    """
+    A span's vectors under vector_timing stamp, as feed() treats each (engine._vector_at).
+
+    Where every message of the span is plain and its attitude samples (the moving outputs
+    with a stamp) come in stamp order, none older than the history's newest, the history
+    at run position p is the history before the span plus the span's samples before p.
+    Then each vector's fate is an index computation: rotated at once (its stamp within
+    the history then), ``too_old``, or queued; a queued vector (and each one already
+    waiting) is released by the first sample after it at or past its stamp, unless
+    vector_timeout expires it first (feed() expires before it takes the message there).
+    """
+
+    @classmethod
+    def plan(cls, engine, times, cur, at, stamps, vectors):
+        """
+        Return the plan of the span from run position cur, or None where it is not plain.
+
+        times: the clock of each message of the span; at, stamps: the moving outputs'
+        run positions and stamps; vectors: (_Rows, i, k) of the vector inputs in the span.
+        """
+        self = cls()
+        self.engine = engine
+        history, pending = engine.history, engine.pending
+        span = history.span
+        nonzero = stamps != 0
+        sample_at, sample_stamps = at[nonzero], stamps[nonzero]
+        if len(sample_stamps) and (np.any(np.diff(sample_stamps) < 0)
+                                   or (span and sample_stamps[0] < span[1])):
+            return None                       # samples out of stamp order: per message
+        if np.any(np.diff(times) < 0):
+            return None                       # a clock going back: expiry per message
+        old = np.array([item[0] for item in pending], dtype=np.int64)
+        arrived = np.array([item[2] for item in pending], dtype=np.int64)
+        if len(arrived) and (np.any(np.diff(arrived) < 0) or arrived[-1] > times[0]):
+            return None
+        pos, vstamps, values = _stamped_vectors(vectors)
+        if len(old) and len(vstamps) and vstamps.min() < old.max():
+            return None                       # the stale rule would meet a released one
+        waiting_values = np.array([item[1] for item in pending],
+                                  dtype=np.float64).reshape(-1, 3)
+        if not (np.abs(waiting_values) < PLAIN_VECTOR).all():
+            return None                       # one waiting that rotates only one by one
+        self.received = len(pos)
+        self.sample_at, self.sample_stamps = sample_at, sample_stamps
+        # the history at each vector: the samples before it
+        n_before = len(history)
+        count = n_before + np.searchsorted(sample_at, pos)
+        inside = count - 1 - n_before
+        newest = np.where(inside >= 0, sample_stamps[np.maximum(inside, 0)]
+                          if len(sample_stamps) else 0, span[1] if span else 0)
+        direct = (count > 0) & (vstamps <= newest)
+        self.direct = pos[direct], vstamps[direct], values[direct], count[direct]
+        # the waiting ones: those already waiting (arrived before the span), then the new
+        wait = ~direct
+        q_pos = np.concatenate([np.full(len(old), cur - 1), pos[wait]])
+        q_stamps = np.concatenate([old, vstamps[wait]])
+        q_values = np.concatenate([waiting_values, values[wait]])
+        q_arrived = np.concatenate([arrived, times[pos[wait] - cur]])
+        never = np.iinfo(np.int64).max
+        j = np.maximum(np.searchsorted(sample_stamps, q_stamps, side='left'),
+                       np.searchsorted(sample_at, q_pos, side='right'))
+        release = (np.where(j < len(sample_at), sample_at[np.minimum(j, len(sample_at) - 1)],
+                            never) if len(sample_at) else np.full(len(j), never))
+        limit = int(engine.settings.vector_timeout * 1e9)
+        expiry = cur + np.maximum(np.searchsorted(times, q_arrived + limit, side='right'),
+                                  q_pos + 1 - cur)
+        released = release < expiry
+        expired = ~released & (expiry < cur + len(times))
+        leaves = np.where(released, release, np.where(expired, expiry, never))
+        # the queue bound: how many wait as each new one arrives (none may be refused)
+        new = np.arange(len(old), len(q_pos))
+        waiting = new - np.searchsorted(np.sort(leaves), q_pos[new], side='right')
+        if np.any(waiting >= MAX_QUEUED):
+            return None
+        self.queue = q_stamps, q_values, q_arrived
+        self.released = released, release[released], n_before + j[released] + 1
+        self.expired = expired, expiry
+        return self
+
+    def apply(self, attitudes):
+        """
+        Add the span's samples (their attitudes, (M, 4)) to the history; return Batches.
+
+        The rows of the vectors published at once and of those released; everything is
+        counted as feed() counts it (engine.timed_vectors_run).
+        """
+        engine = self.engine
+        history = engine.history
+        q_stamps, q_values, q_arrived = self.queue
+        d_pos, d_stamps, d_values, d_count = self.direct
+        released, r_pos, r_count = self.released
+        r_stamps, r_values = q_stamps[released], q_values[released]
+        queried = np.concatenate([d_stamps, r_stamps])
+        if len(queried):
+            first, stamps, qs = history.samples(queried.min())
+            added = history.extend(self.sample_stamps, attitudes)
+            q, oldest = _at(history, np.concatenate([stamps, self.sample_stamps]),
+                            np.concatenate([qs, added]), first, queried,
+                            np.concatenate([d_count, r_count]))
+        else:
+            history.extend(self.sample_stamps, attitudes)
+            q, oldest = np.empty((0, 4)), np.empty(0, dtype=np.int64)
+        ok = oldest <= queried
+        places = np.concatenate([d_pos, r_pos])
+        rejections = [(int(places[k]), 1, int(k),
+                       _too_old(history, int(queried[k]), int(oldest[k])))
+                      for k in np.flatnonzero(~ok)]
+        expired, expiry = self.expired
+        rejections += [(int(expiry[k]), 0, int(k), engine.expired(int(q_stamps[k])))
+                       for k in np.flatnonzero(expired)]
+        rejections.sort(key=lambda item: item[:3])   # as feed() meets them
+        # one piece: the released rows follow their attitude's row (an earlier piece) and
+        # one another in queue order when the batch is put in run order
+        values = np.concatenate([d_values, r_values])[ok]
+        pieces = [_batch(places[ok], queried[ok], q[ok],
+                         vector=core.rotate(q[ok], values, assume_unit=True))] if ok.any() else []
+        still = ~released & ~expired
+        engine.timed_vectors_run(
+            self.received, queried[ok], [item[3] for item in rejections],
+            list(zip(q_stamps[still].tolist(), map(tuple, q_values[still].tolist()),
+                     q_arrived[still].tolist())))
+        return pieces
+
+
+def _stamped_vectors(vectors):
+    """Return (run positions, stamps, values) of the vectors with a stamp, in run order."""
+    if not vectors:
+        return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64), np.empty((0, 3))
+    take = [i + np.flatnonzero(r.block.stamps[i:k] != 0) for r, i, k in vectors]
+    pos = np.concatenate([r.at[t] for (r, _, _), t in zip(vectors, take)])
+    order = np.argsort(pos, kind='stable')
+    return (pos[order],
+            np.concatenate([r.block.stamps[t] for (r, _, _), t in zip(vectors, take)])[order],
+            np.concatenate([r.block.values[t] for (r, _, _), t in zip(vectors, take)])[order])
+
+
+def _too_old(history, stamp, oldest):
+    exc = history.too_old(stamp, oldest)
+    return Rejected('vector', exc.reason, str(exc))
+
+
+def _at(history, stamps, qs, first, queried, count):
+    """
+    Return (the attitudes at the queried stamps, the oldest sample kept then), by SLERP.
+
+    stamps, qs: the samples from history index first on, then the span's; count: how many
+    samples (from history index 0) there were when each was asked (the newer ones unseen),
+    as AttitudeHistory.at() would have answered then. Rows whose stamp is older than the
+    oldest kept are left as they come (the caller rejects them).
+    """
+    c = count - first                          # in the arrays' indices
+    newest = stamps[c - 1]
+    keep = np.maximum(np.searchsorted(stamps, newest - history.duration_ns, side='left'),
+                      count - history.max_samples - first)
+    oldest = stamps[np.maximum(keep, 0)]
+    k = np.maximum(np.minimum(np.searchsorted(stamps, queried, side='right'), c) - 1, 0)
+    exact = stamps[k] == queried
+    nxt = np.minimum(k + 1, len(stamps) - 1)
+    between = ~exact & (oldest <= queried)
+    out = qs[k].copy()
+    if between.any():
+        k, nxt, s = k[between], nxt[between], queried[between]
+        t = (s - stamps[k]) / (stamps[nxt] - stamps[k])
+        out[between] = core.slerp(qs[k], qs[nxt], t)
+    return out, oldest

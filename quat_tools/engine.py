@@ -31,7 +31,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import conversions as conv, core
-from .core._kernels import rotate_vector
+from .core._tracker import rotate_floats
 from .frames import Frames, GyroCapture, IDENTITY, tare_rotation
 from .inputs import Ignored, INPUTS, NAMES, Queued, Rejected
 from .parameters import Settings
@@ -220,6 +220,26 @@ class AttitudeEngine:
         if imu_reference is not None:
             self._imu_reference = imu_reference
 
+    def timed_vectors_run(self, received, accepted_stamps, rejections, pending):
+        """
+        Count vectors a batch took at their stamps (vector_timing stamp) as feed() would.
+
+        received: how many arrived; accepted_stamps: the stamps of those published
+        (at once or released by a later attitude); rejections: the Rejected of the others
+        and of waiting vectors, in the order feed() met them; pending: the vectors waiting
+        now, (stamp, value, arrival ns) in arrival order (they replace the queue).
+        """
+        stats = self.stats['vector']
+        stats.received += received
+        stats.accepted += len(accepted_stamps)
+        stats.queued += len(pending) - len(self.pending)
+        self.pending = deque(pending)
+        for rejection in rejections:
+            self._count(stats, rejection)
+        if len(accepted_stamps):
+            newest = int(np.max(accepted_stamps))
+            self._last_stamp['vector'] = max(newest, self._last_stamp.get('vector', newest))
+
     # -- serialized input ------------------------------------------------------------
 
     def feed(self, name, raw, now):
@@ -329,13 +349,13 @@ class AttitudeEngine:
                          f'one (vector_timeout {self.settings.vector_timeout:g} s)')
         try:
             return self._rotated_at(stamp, value, jumped)
-        except core.ExtrapolationError as exc:             # older than the history
+        except core.QuatToolsError as exc:       # older than the history; an overflow
             raise Rejected(name, exc.reason, str(exc)) from None
 
     def _rotated_at(self, stamp, value, jumped=False):
         """Return the vector Output of value rotated by the attitude at stamp (history)."""
         q = self.history.at(stamp)
-        return Output('vector', stamp, q, np.array(rotate_vector(tuple(q.tolist()), value)),
+        return Output('vector', stamp, q, np.array(rotate_floats(tuple(q.tolist()), value)),
                       jumped)
 
     def _release(self, stamp):
@@ -349,8 +369,8 @@ class AttitudeEngine:
                 continue
             try:
                 out = self._rotated_at(s, value)
-            except core.ExtrapolationError as exc:    # a history shorter than the wait
-                self._unqueue(exc.reason, str(exc))
+            except core.QuatToolsError as exc:   # a history shorter than the wait
+                self._unqueue(Rejected('vector', exc.reason, str(exc)))
                 continue
             stats.queued -= 1
             self.released.append(out)
@@ -363,11 +383,23 @@ class AttitudeEngine:
         limit = int(self.settings.vector_timeout * 1e9)
         expired = []
         while self.pending and now_ns - self.pending[0][2] > limit:
-            s, _, _ = self.pending.popleft()
-            expired.append(self._unqueue('future', f'stamp {s}: no attitude at or after it '
-                                         f'within vector_timeout '
-                                         f'({self.settings.vector_timeout:g} s)'))
+            expired.append(self._unqueue(self.expired(self.pending.popleft()[0])))
         return expired
+
+    def finish(self):
+        """
+        End of the input (a bag's end): reject the vectors still waiting as ``future``.
+
+        No attitude at or after their stamps will come; the live node's vector_timeout
+        rejects them the same way.
+        """
+        self._drop_pending('future', 'the input ended before an attitude at or after its '
+                           'stamp')
+
+    def expired(self, stamp):
+        """Return the Rejected of a waiting vector (stamp ns) that vector_timeout expired."""
+        return Rejected('vector', 'future', f'stamp {stamp}: no attitude at or after it '
+                        f'within vector_timeout ({self.settings.vector_timeout:g} s)')
 
     def take_released(self):
         """Return the vector Outputs released since the last call, and forget them."""
@@ -377,13 +409,12 @@ class AttitudeEngine:
     def _drop_pending(self, reason, detail):
         while self.pending:
             self.pending.popleft()
-            self._unqueue(reason, detail)
+            self._unqueue(Rejected('vector', reason, detail))
 
-    def _unqueue(self, reason, detail):
-        """Count a waiting vector as rejected; return its Rejected."""
+    def _unqueue(self, rejection):
+        """Count a waiting vector as rejected (rejection, a Rejected); return it."""
         stats = self.stats['vector']
         stats.queued -= 1
-        rejection = Rejected('vector', reason, detail)
         self._count(stats, rejection)
         return rejection
 

@@ -190,11 +190,12 @@ PARAMETERS = (
               'their previous values modulo a full turn; pi: only after a reset', ENGINE,
               bounds=Range(0.0, math.pi, low_open=True),
               comment='rad (90 deg); a larger step of the attitude restarts the RPY branch'),
-    Parameter('vector_timing', 'latest', 'string',
-              'latest: rotate each vector by the latest attitude; stamp: by the attitude at '
-              "the vector's own stamp (SLERP between the attitudes around it; a vector "
-              'newer than the newest attitude waits up to vector_timeout)', ENGINE,
-              choices=('latest', 'stamp'), comment='or stamp (the attitude at its stamp)'),
+    Parameter('vector_timing', 'stamp', 'string',
+              "stamp: rotate each vector by the attitude at the vector's own stamp (SLERP "
+              'between the attitudes around it; a vector newer than the newest attitude '
+              'waits up to vector_timeout); latest: by the latest attitude when it arrives',
+              ENGINE, choices=('stamp', 'latest'),
+              comment='or latest (the latest attitude, no waiting)'),
     Parameter('attitude_history', 10.0, 'double',
               's of attitudes kept for vector_timing stamp (tf2 keeps 10 s)', ENGINE,
               bounds=Range(0.0, 3600.0, low_open=True), comment='s, for vector_timing stamp'),

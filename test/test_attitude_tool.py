@@ -272,7 +272,12 @@ def test_a_bag_without_any_input_topic_is_one_line_naming_what_it_has(tmp_path):
         assert '--vector-topic /cam/gravity' in line
     assert not (tmp_path / 'out').exists() and not (tmp_path / 'x.png').exists()
     assert [p.name for p in tmp_path.iterdir()] == ['in']
+    # no attitude at the vector's stamp (vector_timing stamp): rejected when the bag ends
     run = tool('process', bag, tmp_path / 'out', '--vector-topic', '/cam/gravity')
+    assert run.returncode == 0 and 'wrote 0 messages' in run.stdout
+    assert '  /cam/gravity: future 1' in run.stdout.splitlines()
+    run = tool('process', bag, tmp_path / 'out2', '--vector-topic', '/cam/gravity',
+               '-p', 'vector_timing:=latest')
     assert run.returncode == 0 and 'wrote 1 messages: /vector_rotated 1' in run.stdout
 
 

@@ -152,21 +152,24 @@ def reference_process(in_path, out_path, storage, parameters):
         name = {c.id: c.topic.lstrip('/') for c in chosen}
         for conn, bag_ns, raw in reader.messages(connections=chosen):
             try:
-                out = engine.feed(name[conn.id], raw, lambda: bag_ns)
+                outs = [engine.feed(name[conn.id], raw, lambda: bag_ns)]
             except Rejected:
-                continue
-            if out.vector is not None:
-                writer.write(conns['vector_rotated'], bag_ns,
-                             conv.encode_vector3_stamped(out.stamp_ns, frame, out.vector))
-                continue
-            writer.write(conns['attitude'], bag_ns,
-                         conv.encode_quaternion_stamped(out.stamp_ns, frame, out.attitude))
-            if settings.publish_rpy:
-                writer.write(conns['rpy'], bag_ns,
-                             conv.encode_vector3_stamped(out.stamp_ns, frame, out.rpy))
-            if settings.publish_matrix:
-                writer.write(conns['attitude_matrix'], bag_ns,
-                             conv.encode_matrix_3x3(out.matrix))
+                outs = []
+            # vector_timing stamp: the vectors waiting for this attitude, after it
+            for out in outs + engine.take_released():
+                if out.vector is not None:
+                    writer.write(conns['vector_rotated'], bag_ns,
+                                 conv.encode_vector3_stamped(out.stamp_ns, frame, out.vector))
+                    continue
+                writer.write(conns['attitude'], bag_ns,
+                             conv.encode_quaternion_stamped(out.stamp_ns, frame, out.attitude))
+                if settings.publish_rpy:
+                    writer.write(conns['rpy'], bag_ns,
+                                 conv.encode_vector3_stamped(out.stamp_ns, frame, out.rpy))
+                if settings.publish_matrix:
+                    writer.write(conns['attitude_matrix'], bag_ns,
+                                 conv.encode_matrix_3x3(out.matrix))
+    engine.finish()                           # the vectors still waiting: rejected
     writer.close()
     return engine
 
@@ -193,7 +196,8 @@ def imu_records(rng, t0, n):
 
 @pytest.mark.parametrize('parameters', [
     {}, {'imu_mode': 'orientation', 'increment_frame': 'base', 'base_frame': 'odom'},
-    {'publish_rpy': False}, {'publish_matrix': False, 'publish_rpy': False}])
+    {'publish_rpy': False}, {'publish_matrix': False, 'publish_rpy': False},
+    {'vector_timing': 'latest'}])
 @pytest.mark.parametrize('storage', STORAGES)
 def test_process_gives_what_the_node_rules_give_message_by_message(tmp_path, storage,
                                                                    parameters):

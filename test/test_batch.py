@@ -5,8 +5,8 @@ from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 from quat_tools import conversions as conv, core
-from quat_tools.batch import Batch
-from quat_tools.engine import AttitudeEngine, Rejected
+from quat_tools.batch import Batch, MIN_BATCH
+from quat_tools.engine import AttitudeEngine, MAX_QUEUED, Rejected
 from quat_tools.inputs import NAMES
 from quat_tools.parameters import Settings
 
@@ -191,9 +191,11 @@ def one_by_one(engine, names, raws, times):
     for name, raw, t in zip(names, raws, times):
         try:
             o = engine.feed(name, raw, lambda: t)
+            out.append((o.stamp_ns, o.attitude, o.rpy, o.vector))
         except Rejected:
-            continue
-        out.append((o.stamp_ns, o.attitude, o.rpy, o.vector))
+            pass
+        out += [(o.stamp_ns, o.attitude, o.rpy, o.vector)         # vector_timing stamp
+                for o in engine.take_released()]
     return out
 
 
@@ -205,16 +207,21 @@ def in_pieces(engine, names, raws, times, cut):
     return Batch(*(np.concatenate(column) for column in zip(*got)))
 
 
-def assert_feed_many_is_feed(settings, names, raws, times, cut):
+def assert_feed_many_is_feed(settings, names, raws, times, cut, max_samples=None):
     """
     Assert feed_many gives what feed gives message by message; return both engines.
+
+    max_samples: the most samples the attitude history keeps (vector_timing stamp).
 
     The same outputs in order (stamps, kinds, attitudes and signs to rounding, vectors),
     the same counts and reasons, time jumps, last stamps and IMU time reference.
     """
     single, batched = AttitudeEngine(settings), AttitudeEngine(settings)
+    if max_samples:
+        single.history.max_samples = batched.history.max_samples = max_samples
     expected = one_by_one(single, names, raws, times)
     got = in_pieces(batched, names, raws, times, cut)
+    assert len(got.stamps) == len(expected)
     assert list(got.is_vector) == [e[3] is not None for e in expected]
     np.testing.assert_array_equal(got.stamps, [e[0] for e in expected])
     # signs included: at a step of exactly 180 degrees both paths keep the candidate
@@ -229,6 +236,10 @@ def assert_feed_many_is_feed(settings, names, raws, times, cut):
     assert ({n: batched.last_stamp(n) for n in NAMES}
             == {n: single.last_stamp(n) for n in NAMES})
     assert batched.imu_reference == single.imu_reference
+    assert list(batched.pending) == list(single.pending)
+    if single.history is not None:
+        assert batched.history.span == single.history.span
+        assert len(batched.history) == len(single.history)
     return single, batched
 
 
@@ -259,7 +270,8 @@ def test_feed_many_of_other_inputs_is_feed():
     raws = [conv.encode_vector3_stamped(SEC + k, 'base_link' if k % 7 else 'cam', x)
             for k, x in enumerate(v)]
     times = list(range(100))
-    single, batched = AttitudeEngine(Settings()), AttitudeEngine(Settings())
+    latest = Settings(vector_timing='latest')        # the vectors are newer than the attitude
+    single, batched = AttitudeEngine(latest), AttitudeEngine(latest)
     start = conv.encode_quaternion_stamped(1, '', [0.5, 0.5, 0.5, 0.5])
     single.feed('orientation', start, lambda: 0)
     batched.feed('orientation', start, lambda: 0)
@@ -501,3 +513,119 @@ burst = st.tuples(st.sampled_from(['orientation', 'increment', 'imu', 'rotation_
 def test_feed_many_is_feed_for_generated_streams(seed, bursts, cut):
     names, raws, times = generated_stream(seed, bursts)
     assert_feed_many_is_feed(Settings(), names, raws, times, cut)
+
+
+# -- vector_timing stamp: the history, the queue, expiry, as arrays ------------------------
+
+def timed_stream(rng, n, ahead_burst=0):
+    """
+    Return (names, raws, times): attitudes and vectors stamped around them, under trouble.
+
+    Vectors stamped before, at, between and after the attitudes (waiting, some until they
+    expire), far too old, zero; attitudes from orientation, increment and imu (whose
+    samples come out of stamp order when two sources interleave), with stale stamps,
+    time jumps and a clock that sometimes stands still. ahead_burst: that many vectors
+    ahead of every attitude in a row (the queue bound).
+    """
+    names, raws, times = [], [], []
+    t = 50 * SEC
+    source, lag, last = 'orientation', 0, 0
+    for k in range(n):
+        t += int(rng.choice([0, 1, 2, 3])) * 10**6
+        if rng.random() < 0.01:
+            source = str(rng.choice(['orientation', 'increment', 'imu']))
+        trouble = rng.random()
+        if k == n // 2 and ahead_burst:
+            for j in range(ahead_burst):
+                names.append('vector')
+                raws.append(conv.encode_vector3_stamped(t + 10 * SEC + j, 'base_link',
+                                                        rng.normal(size=3).tolist()))
+                times.append(t)
+        if rng.random() < 0.005:
+            lag = int(rng.choice([-3, -1, 0, 0, 1, 2, 7, 40, -600])) * 10**6
+        if rng.random() < 0.35:
+            stamp = max(t + lag + int(rng.choice([0, 10**6, rng.integers(0, 10**6)])), last)
+            last = stamp
+            stamp = 0 if trouble < 0.03 else stamp
+            raw = conv.encode_vector3_stamped(stamp, 'base_link', rng.normal(size=3).tolist())
+            names.append('vector')
+        else:
+            name = source if rng.random() < 0.98 else 'orientation'
+            stamp = t - (10**6 if name == 'orientation' else 0)   # each source in order
+            if trouble < 0.005:
+                stamp -= 5 * SEC                                  # a time jump
+            elif trouble < 0.015:
+                stamp -= 10**8                                    # stale
+            elif trouble < 0.025:
+                stamp = 0
+            q = random_unit(rng, 1)[0]
+            if name == 'imu':
+                raw = STORE.serialize_cdr(imu_msg(stamp, rng.normal(size=3).tolist(),
+                                                  q.tolist(), 0.0), 'sensor_msgs/msg/Imu')
+            elif name == 'increment':
+                dq = core.from_axis_angle(rng.normal(size=3), 0.01)
+                raw = conv.encode_quaternion_stamped(stamp, 'x', dq.tolist())
+            else:
+                raw = conv.encode_quaternion_stamped(stamp, 'x', q.tolist())
+            names.append(name)
+        raws.append(raw)
+        times.append(t)
+    return names, raws, times
+
+
+TIMED = Settings(vector_timing='stamp', attitude_history=0.5, vector_timeout=0.01)
+
+
+@pytest.fixture
+def timed_spans(monkeypatch):
+    """Count the spans the arrays took under vector_timing stamp (the path tested)."""
+    from quat_tools import batch
+    calls = []
+    apply = batch._AtStamps.apply
+
+    def counted(self, attitudes):
+        calls.append(self.received)
+        return apply(self, attitudes)
+    monkeypatch.setattr(batch._AtStamps, 'apply', counted)
+    return calls
+
+
+@pytest.mark.parametrize('settings', [
+    TIMED,
+    TIMED.replace(attitude_history=0.004),               # shorter than the waits
+    TIMED.replace(vector_timeout=0.1, imu_mode='orientation'),
+    TIMED.replace(input_convention='ned_frd', increment_frame='base'),
+    (TIMED, 7),                                           # a history of 7 samples at most
+])
+@pytest.mark.parametrize('seed', range(3))
+@pytest.mark.parametrize('cut', [7, 300, 5000])
+def test_feed_many_with_stamp_timing_is_feed_one_by_one(settings, seed, cut, timed_spans):
+    settings, max_samples = settings if isinstance(settings, tuple) else (settings, None)
+    names, raws, times = timed_stream(np.random.default_rng(seed), 5000)
+    single, _ = assert_feed_many_is_feed(settings, names, raws, times, cut, max_samples)
+    stats = single.stats['vector']
+    assert {'too_old', 'reset'} <= set(stats.by_reason)
+    assert ('future' in stats.by_reason) == (settings.vector_timeout < 0.04)
+    assert stats.accepted > 500
+    if cut > MIN_BATCH:
+        assert sum(timed_spans) > stats.received / 2      # most went through the arrays
+
+
+def test_the_queue_bound_under_stamp_timing_is_feed(timed_spans):
+    names, raws, times = timed_stream(np.random.default_rng(5), 3000,
+                                      ahead_burst=MAX_QUEUED + 50)
+    settings = TIMED.replace(vector_timeout=0.2)
+    single, _ = assert_feed_many_is_feed(settings, names, raws, times, 2000)
+    assert single.stats['vector'].by_reason['queue_full'] >= 50
+    assert sum(timed_spans) > 500
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 1500), cut=st.integers(1, 600),
+       history=st.sampled_from([0.002, 0.03, 10.0]),
+       timeout=st.sampled_from([0.0, 0.003, 0.05]))
+def test_feed_many_with_stamp_timing_is_feed_for_generated_streams(
+        seed, n, cut, history, timeout):
+    names, raws, times = timed_stream(np.random.default_rng(seed), n)
+    assert_feed_many_is_feed(TIMED.replace(attitude_history=history, vector_timeout=timeout),
+                             names, raws, times, cut)

@@ -60,8 +60,12 @@ def both_paths(settings, name, raws, times=None):
     Feed raws one by one and with feed_many; assert both agree; return the outcomes.
 
     The outcomes: per message, None (accepted) or the rejection reason; and the two
-    engines and the batch.
+    engines and the batch. A run of vectors holds no attitude: it is taken with
+    vector_timing latest (with stamp every vector would wait; test_vector_timing.py and
+    test_batch.py take that).
     """
+    if name == 'vector':
+        settings = settings.replace(vector_timing='latest')
     times = times or [stamp(k) for k in range(len(raws))]
     single, batched = AttitudeEngine(settings), AttitudeEngine(settings)
     outcomes, outputs = [], []

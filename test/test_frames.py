@@ -77,7 +77,7 @@ def test_the_conventions_against_scipy():
 
 
 def test_body_vectors_are_converted_frd_to_flu():
-    engine = AttitudeEngine(Settings(**NED))
+    engine = AttitudeEngine(Settings(**NED, vector_timing='latest'))     # no attitude yet
     out = engine.feed('vector', conv.encode_vector3_stamped(SEC, '', [1.0, 2.0, 3.0]),
                       lambda: SEC)
     np.testing.assert_allclose(out.vector, [1.0, -2.0, -3.0], atol=1e-15)

@@ -201,11 +201,12 @@ def node_path(raws_by_topic, settings):
     out = {}
     for name, bag_ns, raw in raws_by_topic:
         try:
-            o = engine.feed(name, raw, lambda: bag_ns)
+            outs = [engine.feed(name, raw, lambda: bag_ns)]
         except Rejected:
-            continue
-        for topic, data in policy.messages(o, bag_ns):
-            out.setdefault('/' + ('tf' if topic == 'tf' else topic), []).append(data)
+            outs = []
+        for o in outs + engine.take_released():      # and the vectors it released
+            for topic, data in policy.messages(o, bag_ns):
+                out.setdefault('/' + ('tf' if topic == 'tf' else topic), []).append(data)
     return out
 
 

@@ -58,10 +58,15 @@ def turning(vector_offset_ms=3, n=50):
     return messages
 
 
+def test_stamp_is_the_default():
+    assert Settings().vector_timing == 'stamp'
+
+
 def test_stamp_timing_is_exact_and_latest_is_off_by_the_turned_angle():
     messages = turning()
     stamp = [o for _, o in run(AttitudeEngine(STAMP), messages) if o.vector is not None]
-    latest = [o for _, o in run(AttitudeEngine(Settings()), messages) if o.vector is not None]
+    latest = [o for _, o in run(AttitudeEngine(Settings(vector_timing='latest')), messages)
+              if o.vector is not None]
     assert len(latest) == 50 and len(stamp) == 49       # the last one waits for ever
     for o in stamp:
         np.testing.assert_allclose(o.vector, truth(o.stamp_ns), rtol=0, atol=1e-9)
@@ -152,7 +157,7 @@ def test_process_applies_the_same_rules_in_bag_time(tmp_path):
         records.append(('/orientation', t, quaternion(q, t)))
         records.append(('/vector', t + MS, vector([0.0, 1.0, 0.0], t + 4 * MS)))
     bag = write_bag(tmp_path / 'bag', records)
-    run_ = tool('process', bag, tmp_path / 'out', '-p', 'vector_timing:=stamp')
+    run_ = tool('process', bag, tmp_path / 'out')                 # stamp: the default
     assert run_.returncode == 0, run_.stderr
     out = read_bag(tmp_path / 'out')['/vector_rotated']
     assert len(out) == 39

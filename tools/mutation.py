@@ -34,6 +34,10 @@ RECORDINGS = ['test/test_orientation_types.py', 'test/test_bag_variants.py',
               'test/test_rpy_restart.py', 'test/test_tf_imu.py', 'test/test_many.py',
               'test/test_plot.py']
 
+TIMED = ['test/test_batch.py::test_feed_many_with_stamp_timing_is_feed_one_by_one',
+         'test/test_batch.py::test_the_queue_bound_under_stamp_timing_is_feed',
+         'test/test_batch.py::test_feed_many_with_stamp_timing_is_feed_for_generated_streams']
+
 # name, file, original, mutated, tests
 MUTATIONS = [
     ('tie_zero', 'quat_tools/core/_streams.py', 'TIE = 1e-12', 'TIE = 0.0', CORE),
@@ -179,6 +183,25 @@ MUTATIONS = [
     ('vector_expires_at_the_timeout', 'quat_tools/engine.py',
      'now_ns - self.pending[0][2] > limit', 'now_ns - self.pending[0][2] >= limit',
      ['test/test_vector_timing.py']),
+    # the same rules as arrays (quat_tools.batch._AtStamps)
+    ('batch_vector_waits_at_an_equal_stamp', 'quat_tools/batch.py',
+     "j = np.maximum(np.searchsorted(sample_stamps, q_stamps, side='left'),",
+     "j = np.maximum(np.searchsorted(sample_stamps, q_stamps, side='right'),", TIMED),
+    ('batch_vector_expires_at_the_timeout', 'quat_tools/batch.py',
+     "np.searchsorted(times, q_arrived + limit, side='right')",
+     "np.searchsorted(times, q_arrived + limit, side='left')", TIMED),
+    ('batch_release_wins_a_tie_with_expiry', 'quat_tools/batch.py',
+     'released = release < expiry', 'released = release <= expiry', TIMED),
+    ('batch_too_old_at_the_oldest', 'quat_tools/batch.py', 'ok = oldest <= queried',
+     'ok = oldest < queried', TIMED),
+    ('batch_history_sees_the_future', 'quat_tools/batch.py',
+     "k = np.maximum(np.minimum(np.searchsorted(stamps, queried, side='right'), c) - 1, 0)",
+     "k = np.maximum(np.searchsorted(stamps, queried, side='right') - 1, 0)", TIMED),
+    ('batch_queue_without_bound', 'quat_tools/batch.py', 'if np.any(waiting >= MAX_QUEUED):',
+     'if False:', TIMED),
+    ('batch_history_unbounded_by_count', 'quat_tools/batch.py',
+     '                      count - history.max_samples - first)',
+     '                      -first)', TIMED),
 ]
 
 

@@ -98,6 +98,7 @@ def run(reader, topics, settings, on_batch, progress=None, required=()):
     reading.check_counts(reader, {c.id: read[c.id] for c in chosen})
     if not read:
         raise BagError(reading.no_input_message(reader, topics))
+    engine.finish()
     for name, stats in engine.stats.items():
         if stats.by_reason:
             summary.rejected[topics[name]] = dict(stats.by_reason)

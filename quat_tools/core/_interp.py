@@ -327,6 +327,48 @@ class AttitudeHistory:
             del stamps[:drop]
             del self._qs[:drop]
 
+    def extend(self, stamps_ns, qs):
+        """
+        Add samples in bulk: stamps (ns, non-decreasing, none older than the newest kept).
+
+        The same as add() for each in turn; qs (N, 4) unit to rounding (normalized here).
+        Returns the samples' quaternions as kept, (N, 4).
+        """
+        stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
+        if not len(stamps_ns):
+            return np.empty((0, 4))
+        stamps = self._stamps
+        if np.any(np.diff(stamps_ns) < 0) or (stamps and int(stamps_ns[0]) < stamps[-1]):
+            raise InvalidInputError('extend: stamps must be non-decreasing and not older '
+                                    'than the newest sample', 'not_sorted')
+        qs = _unit(qs, 'qs').reshape(-1, 4)
+        stamps.extend(stamps_ns.tolist())
+        self._qs.extend(map(tuple, qs.tolist()))
+        drop = max(bisect.bisect_left(stamps, stamps[-1] - self.duration_ns),
+                   len(stamps) - self.max_samples)
+        if drop > 0:
+            del stamps[:drop]
+            del self._qs[:drop]
+        return qs
+
+    def samples(self, since_ns):
+        """
+        Return (first, stamps, qs): the samples from the last one at or before since_ns on.
+
+        (All of them if none is that old.) ``first`` is the index of the first one returned
+        among the samples kept; stamps (M,) int64, qs (M, 4).
+        """
+        first = max(bisect.bisect_right(self._stamps, int(since_ns)) - 1, 0)
+        return (first, np.array(self._stamps[first:], dtype=np.int64),
+                np.array(self._qs[first:], dtype=np.float64).reshape(-1, 4))
+
+    def too_old(self, stamp_ns, oldest_ns):
+        """Return the ExtrapolationError of a stamp before the oldest sample kept then."""
+        return ExtrapolationError(
+            f'stamp {stamp_ns} is {(oldest_ns - stamp_ns) * 1e-9:.6g} s before the oldest '
+            f'attitude kept ({oldest_ns}; the history keeps {self.duration_ns * 1e-9:g} s)',
+            'too_old')
+
     def at(self, stamp_ns):
         """
         Return the attitude at a stamp (ns), ndarray (4,), by SLERP between its samples.
@@ -340,10 +382,7 @@ class AttitudeHistory:
         if not stamps:
             raise ExtrapolationError('no attitude yet', 'future')
         if stamp_ns < stamps[0]:
-            raise ExtrapolationError(
-                f'stamp {stamp_ns} is {(stamps[0] - stamp_ns) * 1e-9:.6g} s before the '
-                f'oldest attitude kept ({stamps[0]}; the history keeps '
-                f'{self.duration_ns * 1e-9:g} s)', 'too_old')
+            raise self.too_old(stamp_ns, stamps[0])
         if stamp_ns > stamps[-1]:
             raise ExtrapolationError(
                 f'stamp {stamp_ns} is {(stamp_ns - stamps[-1]) * 1e-9:.6g} s after the '

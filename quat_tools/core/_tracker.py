@@ -61,6 +61,23 @@ def _vector(v, what):
     return x, y, z
 
 
+def rotate_floats(q, vec):
+    """
+    Return q (0, vec) q* (MATH 2.6.3) for a unit q and a finite vec, tuples of floats.
+
+    Where an intermediate overflows, the direction is rotated and scaled back; raises
+    InvalidInputError (``overflow``) when the rotated vector itself is not a float64.
+    """
+    out = rotate_vector(q, vec)
+    if out[0] * 0.0 + out[1] * 0.0 + out[2] * 0.0 != 0.0:
+        scale = max(map(abs, vec))
+        out = tuple(c * scale for c in rotate_vector(q, [c / scale for c in vec]))
+        if not all(map(math.isfinite, out)):
+            raise InvalidInputError(f'the rotated vector overflows float64: {list(vec)}',
+                                    'overflow')
+    return out
+
+
 def _out_of_tolerance(n, what, tol):
     return InvalidQuaternionError(
         f'{what} has norm {n:.6g}, off unit by more than the tolerance {tol:g}',
@@ -517,16 +534,7 @@ class AttitudeTracker:
 
     def rotate(self, v):
         """Rotate a body-frame vector v, shape (3,), into the base frame: A_P = R B_P."""
-        vec = _vector(v, 'vector')
-        out = rotate_vector(self._q, vec)
-        if out[0] * 0.0 + out[1] * 0.0 + out[2] * 0.0 != 0.0:
-            # an intermediate overflowed: rotate the direction, then scale back
-            scale = max(map(abs, vec))
-            out = [c * scale for c in rotate_vector(self._q, [c / scale for c in vec])]
-            if not all(map(math.isfinite, out)):
-                raise InvalidInputError(f'the rotated vector overflows float64: {list(vec)}',
-                                        'overflow')
-        return np.array(out)
+        return np.array(rotate_floats(self._q, _vector(v, 'vector')))
 
     def unit_quaternion(self, q, what='quaternion'):
         """
