@@ -104,6 +104,13 @@ def run(seconds, namespace):
             target = start + tick * 1e-3
             while time.monotonic() < target:
                 executor.spin_once(timeout_sec=0)
+            if tick % 5 == 1:
+                # stamped between the last tick's attitudes and this tick's: it waits for
+                # this tick's increment (vector_timing stamp), or is rotated at its stamp
+                # if that came first (topics are not ordered among one another)
+                s = stamp()
+                pub['vector'].publish(conv.encode_vector3_stamped(s, '', (1.0, 0.0, 0.0)))
+                counts['vector'] += 1
             s = stamp()
             pub['increment'].publish(conv.encode_quaternion_stamped(s, '', dq))
             sent[s] = ('increment', dq)
@@ -115,10 +122,6 @@ def run(seconds, namespace):
             sent[s] = ('imu', omega)
             counts['increment'] += 1
             counts['imu'] += 1
-            if tick % 5 == 0:
-                s = stamp()
-                pub['vector'].publish(conv.encode_vector3_stamped(s, '', (1.0, 0.0, 0.0)))
-                counts['vector'] += 1
             if tick % 1000 == 500:
                 q = core.normalize(rng.normal(size=4)) * rng.choice([-1.0, 1.0])
                 s = stamp()

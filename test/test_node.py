@@ -169,13 +169,14 @@ def test_vectors_are_rotated_into_the_base_frame(start_node, make_client):
     q = core.from_axis_angle([0.0, 0.0, 1.0], np.pi / 2)
     c.pub['orientation'].publish(quaternion_msg(q, ns=SEC))
     c.wait_for('attitude', 1)
-    c.pub['vector'].publish(vector_msg([1.0, 2.0, 3.0], ns=2 * SEC, frame='camera'))  # foreign
-    c.pub['vector'].publish(vector_msg([1.0, 2.0, 3.0], ns=3 * SEC, frame='imu_link'))
-    c.pub['vector'].publish(vector_msg([0.0, 0.0, 1.0], ns=4 * SEC, frame=''))
+    # at the attitude's stamp: rotated by it (vector_timing stamp)
+    c.pub['vector'].publish(vector_msg([1.0, 2.0, 3.0], ns=SEC, frame='camera'))  # foreign
+    c.pub['vector'].publish(vector_msg([1.0, 2.0, 3.0], ns=SEC, frame='imu_link'))
+    c.pub['vector'].publish(vector_msg([0.0, 0.0, 1.0], ns=SEC, frame=''))
     out = c.wait_for('vector_rotated', 2)
     np.testing.assert_allclose(vec_of(out[0]), [-2.0, 1.0, 3.0], atol=1e-15)
     np.testing.assert_allclose(vec_of(out[1]), [0.0, 0.0, 1.0], atol=1e-15)
-    assert [stamp_ns(m) for m in out] == [3 * SEC, 4 * SEC]
+    assert [stamp_ns(m) for m in out] == [SEC, SEC]
     assert {m.header.frame_id for m in out} == {'map'}
     assert len(out) == 2
     node.wait_for_log('foreign_frame')
@@ -222,7 +223,9 @@ def test_every_bad_input_class_is_rejected_counted_and_survived(node_and_client)
     c.pub['orientation'].publish(quaternion_msg(good, ns=2 * SEC))
     c.pub['increment'].publish(quaternion_msg([1, 0, 0, 0], ns=2 * SEC))
     c.pub['rotation_matrix'].publish(matrix_msg(core.to_matrix(good).ravel()))
-    c.pub['vector'].publish(vector_msg([1, 0, 0], ns=3 * SEC))
+    # a zero stamp takes the latest attitude (the matrix is stamped by the node clock:
+    # beside it, any small stamp would be older than the attitude history)
+    c.pub['vector'].publish(vector_msg([1, 0, 0], ns=0))
     att = c.wait_for('attitude', 4)
     vec = c.wait_for('vector_rotated', 1)
     for m in att:
