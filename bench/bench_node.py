@@ -4,7 +4,10 @@ Benchmark of attitude_node against a bare rclpy relay, over real DDS, in one run
 Three processes per measurement: the target (attitude_node, or the relay: subscribe
 ``orientation``, publish the same three messages with no mathematics, same executor and
 QoS), a driver publishing ``orientation`` and a receiver of ``attitude`` (also subscribed
-to ``rpy`` and ``attitude_matrix``, so every publish has a reader). Every message
+to ``rpy`` and ``attitude_matrix``, so every publish has a reader). In the ``+vectors``
+cases the driver also sends a vector after every fifth orientation, stamped after it
+(under vector_timing stamp, the default, it waits for the next orientation), the relay
+passes it on to ``vector_rotated`` and the receiver counts those too. Every message
 carries its publish time (wall clock, ns) in ``header.stamp``; both targets copy the stamp
 to the output, so the receiver measures publish-to-receipt latency. Reliable, keep-all on
 every end. All traffic stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
@@ -35,14 +38,15 @@ def _qos():
 
 # -- roles, each in its own process ------------------------------------------------------
 
-def run_relay(namespace, raw=False, tf_imu=False):
+def run_relay(namespace, raw=False, tf_imu=False, vectors=False):
     """
     Relay orientation to attitude, rpy and attitude_matrix with no mathematics.
 
     With raw, take and publish serialized messages (as attitude_node does): the input
     bytes go out on attitude, fixed pre-serialized bytes on rpy and attitude_matrix, and
     with tf_imu also on /tf and attitude_imu (the publishes of the node with publish_tf
-    and publish_imu).
+    and publish_imu). With vectors, also vector to vector_rotated (the node's vector
+    output).
     """
     from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
     import rclpy
@@ -94,6 +98,9 @@ def run_relay(namespace, raw=False, tf_imu=False):
                 pub_i.publish(imu_raw)
 
     node.create_subscription(QuaternionStamped, 'orientation', relay, qos, raw=raw)
+    if vectors:                             # the vectors' bytes as they come
+        pub_v = node.create_publisher(Vector3Stamped, 'vector_rotated', qos)
+        node.create_subscription(Vector3Stamped, 'vector', pub_v.publish, qos, raw=raw)
     print('ready:', flush=True)
     try:
         spin(node)
@@ -104,8 +111,12 @@ def run_relay(namespace, raw=False, tf_imu=False):
         rclpy.try_shutdown()
 
 
-def run_receiver(namespace, count, idle, tf_imu=False):
-    """Receive attitude until count messages or idle seconds without one; print JSON."""
+def run_receiver(namespace, count, idle, tf_imu=False, vectors=False):
+    """
+    Receive attitude until count messages or idle seconds without one; print JSON.
+
+    With vectors, also vector_rotated: count is then attitudes and vectors together.
+    """
     from geometry_msgs.msg import QuaternionStamped
     import rclpy
     from rclpy.experimental import EventsExecutor
@@ -131,35 +142,58 @@ def run_receiver(namespace, count, idle, tf_imu=False):
         from tf2_msgs.msg import TFMessage
         extra += [node.create_subscription(TFMessage, '/tf', lambda m: None, _qos()),
                   node.create_subscription(Imu, 'attitude_imu', lambda m: None, _qos())]
+    rotated = []
+    if vectors:
+        extra.append(node.create_subscription(Vector3Stamped, 'vector_rotated',
+                                              rotated.append, _qos()))
     executor = EventsExecutor()
     executor.add_node(node)
     while sub.get_publisher_count() == 0 or any(s.get_publisher_count() == 0 for s in extra):
         executor.spin_once(timeout_sec=0.05)
     print('ready:', flush=True)
     last, seen = time.monotonic(), 0
-    while len(latency) < count and time.monotonic() - last < idle:
+    while len(latency) + len(rotated) < count and time.monotonic() - last < idle:
         executor.spin_once(timeout_sec=0.05)
-        if len(latency) != seen:
-            last, seen = time.monotonic(), len(latency)
+        if len(latency) + len(rotated) != seen:
+            last, seen = time.monotonic(), len(latency) + len(rotated)
     span = (arrival[-1] - (arrival[0] - latency[0])) * 1e-9 if arrival else 0.0
-    print(json.dumps({'received': len(latency), 'latency_ns': latency, 'span_s': span}),
-          flush=True)
+    print(json.dumps({'received': len(latency) + len(rotated), 'latency_ns': latency,
+                      'span_s': span}), flush=True)
     executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
 
 
-def run_driver(namespace, count, rate):
-    """Publish count orientation messages at rate Hz (0: as fast as possible)."""
-    from geometry_msgs.msg import QuaternionStamped
+def vector_after(i, count):
+    """Return whether the driver sends a vector after orientation i (one in VECTOR_EVERY)."""
+    return i % VECTOR_EVERY == 0 and i < count - 1      # the last message: an orientation
+
+
+VECTOR_EVERY = 5                 # as in bench_bags' mixed recording: 1 kHz and 200 Hz
+
+
+def run_driver(namespace, count, rate, vectors=False):
+    """
+    Publish count orientation messages at rate Hz (0: as fast as possible).
+
+    With vectors, also a vector after every VECTOR_EVERY-th orientation, stamped after
+    it: under vector_timing stamp it waits for the next orientation, as a sensor's
+    vector newer than the newest attitude does.
+    """
+    from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
     import rclpy
     rclpy.init()
     node = rclpy.create_node('driver', namespace=namespace)
     pub = node.create_publisher(QuaternionStamped, 'orientation', _qos())
-    while pub.get_subscription_count() == 0:
+    pub_v = node.create_publisher(Vector3Stamped, 'vector', _qos()) if vectors else None
+    while pub.get_subscription_count() == 0 or (
+            vectors and pub_v.get_subscription_count() == 0):
         time.sleep(0.01)
     time.sleep(0.2)            # let the receiver's matching with the target settle too
     msg = QuaternionStamped()
+    vec = Vector3Stamped()
+    vec.vector.x = 1.0
+    sent = count
     q = np.random.default_rng(0).normal(size=(count, 4))
     q /= np.linalg.norm(q, axis=1)[:, None]
     start = time.perf_counter()
@@ -171,11 +205,16 @@ def run_driver(namespace, count, rate):
         msg.quaternion.w, msg.quaternion.x, msg.quaternion.y, msg.quaternion.z = q[i]
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(time.time_ns(), 10**9)
         pub.publish(msg)
+        if vectors and vector_after(i, count):
+            vec.header.stamp.sec, vec.header.stamp.nanosec = divmod(time.time_ns(), 10**9)
+            pub_v.publish(vec)
+            sent += 1
     elapsed = time.perf_counter() - start
     from rclpy.duration import Duration
-    # keep the writer alive until reliable delivery is complete
-    acked = pub.wait_for_all_acked(Duration(seconds=60))
-    print(json.dumps({'sent': count, 'seconds': elapsed, 'acked': acked}), flush=True)
+    # keep the writers alive until reliable delivery is complete
+    acked = pub.wait_for_all_acked(Duration(seconds=60)) and (
+        not vectors or pub_v.wait_for_all_acked(Duration(seconds=60)))
+    print(json.dumps({'sent': sent, 'seconds': elapsed, 'acked': acked}), flush=True)
     node.destroy_node()
     rclpy.try_shutdown()
 
@@ -206,7 +245,9 @@ def measure(target, count, rate, idle=3.0):
     namespace = f'/bench{os.getpid()}_{label}_{int(rate)}_{count}'
     me = [sys.executable, str(HERE)]
     tf_imu = target.endswith('+tf+imu')
-    extra = ['--tf-imu'] if tf_imu else []
+    vectors = target.endswith('+vectors')
+    extra = ['--tf-imu'] if tf_imu else ['--vectors'] if vectors else []
+    expected = count + sum(vector_after(i, count) for i in range(count)) if vectors else count
     if target.startswith('node'):
         params = {'publish_rpy': 'true', 'publish_matrix': 'true'}
         if tf_imu:
@@ -219,9 +260,9 @@ def measure(target, count, rate, idle=3.0):
     try:
         _wait_ready(target_proc)
         receiver = _start(me + ['--role', 'receiver', '--ns', namespace, '--count',
-                                str(count), '--idle', str(idle), *extra])
+                                str(expected), '--idle', str(idle), *extra])
         driver = _start(me + ['--role', 'driver', '--ns', namespace, '--count', str(count),
-                              '--rate', str(rate)])
+                              '--rate', str(rate), *extra])
         _wait_ready(receiver)
         sent = json.loads(driver.communicate(timeout=600)[0].strip().splitlines()[-1])
         got = json.loads(receiver.communicate(timeout=600)[0].strip().splitlines()[-1])
@@ -259,19 +300,22 @@ def main(argv=None):
     parser.add_argument('--quick', action='store_true', help='fewer and shorter runs')
     parser.add_argument('--json', help='also write the results to this file')
     parser.add_argument('--tf-imu', action='store_true', help=argparse.SUPPRESS)
+    parser.add_argument('--vectors', action='store_true', help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.role in ('relay', 'raw_relay'):
-        return run_relay(args.ns, raw=args.role == 'raw_relay', tf_imu=args.tf_imu)
+        return run_relay(args.ns, raw=args.role == 'raw_relay', tf_imu=args.tf_imu,
+                         vectors=args.vectors)
     if args.role == 'receiver':
-        return run_receiver(args.ns, args.count, args.idle, args.tf_imu)
+        return run_receiver(args.ns, args.count, args.idle, args.tf_imu, args.vectors)
     if args.role == 'driver':
-        return run_driver(args.ns, args.count, args.rate)
+        return run_driver(args.ns, args.count, args.rate, args.vectors)
 
     seconds = 1.0 if args.quick else 2.0
     rates = [1000, 3000, 5000] if args.quick else [1000, 2000, 3000, 4000, 5000, 6000, 7000,
                                                    8000, 10000]
     results = []
-    targets = ('relay', 'raw relay', 'node', 'raw relay+tf+imu', 'node+tf+imu')
+    targets = ('relay', 'raw relay', 'node', 'raw relay+tf+imu', 'node+tf+imu',
+               'raw relay+vectors', 'node+vectors')
     print('attitude_node vs bare relays (same publishes, no mathematics), reliable keep_all;')
     print('relay: rclpy message objects; raw relay: serialized messages, as the node uses')
     for target in targets:
@@ -297,7 +341,8 @@ def main(argv=None):
     burst = {x['target']: x['throughput_hz'] for x in results if x['case'] == 'burst 10000'}
     ratio = {}
     for base, mine in (('relay', 'node'), ('raw relay', 'node'),
-                       ('raw relay+tf+imu', 'node+tf+imu')):
+                       ('raw relay+tf+imu', 'node+tf+imu'),
+                       ('raw relay+vectors', 'node+vectors')):
         ratio[f'{mine} / {base}'] = r = best[mine] / best[base] if best[base] else float('nan')
         print(f'{mine} against the {base}: highest rate kept up with zero loss {best[base]} '
               f'Hz vs {best[mine]} Hz, ratio {r:.2f} (goal >= 0.8); burst delivery '

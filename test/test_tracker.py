@@ -1,5 +1,7 @@
 """AttitudeTracker: the stateful stream the node and the offline tools both use."""
 
+import math
+
 import numpy as np
 import pytest
 from quat_tools import core
@@ -176,3 +178,77 @@ def test_huge_vectors_rotate_without_spurious_overflow():
         core.AttitudeTracker(initial=core.from_axis_angle([0, 0, 1], 0.7)).rotate(w)
     with pytest.raises(core.InvalidInputError, match='overflows'):
         core.rotate(core.from_axis_angle([0, 0, 1], 0.7), w)
+
+
+# -- the one-sample path: tuples of floats in and out, arrays where the caller gives them --
+
+@pytest.mark.parametrize('frame', ['body', 'base'])
+def test_tuples_give_tuples_of_floats_and_other_inputs_arrays_of_the_same_values(frame):
+    rng = np.random.default_rng(3)
+    floats, arrays = core.AttitudeTracker(frame), core.AttitudeTracker(frame)
+    for k in range(5000):                          # past one vectorized RPY flush
+        kind = k % 5
+        if kind == 0:
+            x = rng.normal(size=4)
+            got, want = floats.set_attitude(tuple(x.tolist())), arrays.set_attitude(x)
+        elif kind in (1, 2):
+            x = core.from_axis_angle(rng.normal(size=3), 0.3) * 1.001
+            got = floats.apply_increment(tuple(x.tolist()))
+            want = arrays.apply_increment(list(x))
+        elif kind == 3:
+            x = rng.normal(size=3)
+            got = floats.integrate_angular_velocity(tuple(x.tolist()), 0.01)
+            want = arrays.integrate_angular_velocity(x, np.float64(0.01))
+        else:
+            x = rng.normal(size=3) * 1e3
+            got, want = floats.rotate(tuple(x.tolist())), arrays.rotate(x)
+        assert type(got) is tuple and all(type(c) is float for c in got)
+        assert type(want) is np.ndarray and want.shape == (len(got),)
+        assert got == tuple(want.tolist())                      # bit for bit
+    assert floats.rpy.tolist() == arrays.rpy.tolist()
+    assert floats.attitude.tolist() == arrays.attitude.tolist()
+
+
+def test_an_integer_dt_is_the_float_dt():
+    a, b = core.AttitudeTracker(), core.AttitudeTracker()
+    for _ in range(3):
+        assert a.integrate_angular_velocity((0.3, -1.1, 0.7), 2) == \
+            b.integrate_angular_velocity((0.3, -1.1, 0.7), 2.0)
+
+
+BAD_TUPLES = [
+    ('set_attitude', ('1.0', 0.0, 0.0, 1.0), 'not_numeric'),
+    ('set_attitude', (1j, 0.0, 0.0, 1.0), 'not_numeric'),
+    ('set_attitude', (None, 0.0, 0.0, 1.0), 'not_numeric'),
+    ('set_attitude', (math.nan, 0.0, 0.0, 1.0), 'non_finite'),
+    ('set_attitude', (0.0, 0.0, 0.0, 0.0), 'zero_norm'),
+    ('apply_increment', (b'x', 0.0, 0.0, 1.0), 'not_numeric'),
+    ('apply_increment', (1.0, 0.0, 0.0, math.inf), 'non_finite'),
+    ('apply_increment', (1.0, 0.0), 'wrong_shape'),
+    ('integrate_angular_velocity', ('a', 0.0, 0.0), 'not_numeric'),
+    ('integrate_angular_velocity', (0.0, 1j, 0.0), 'not_numeric'),
+    ('integrate_angular_velocity', (0.0, math.nan, 0.0), 'non_finite'),
+    ('rotate', (1.0, '2', 3.0), 'not_numeric'),
+    ('rotate', (1.0, math.inf, 3.0), 'non_finite'),
+    ('rotate', (1.0, 2.0), 'wrong_shape'),
+]
+
+
+@pytest.mark.parametrize('method, value, reason', BAD_TUPLES)
+def test_bad_tuples_raise_the_typed_error_and_change_nothing(method, value, reason):
+    t = core.AttitudeTracker(initial=core.from_axis_angle([0, 1, 0], 0.4))
+    before = t.attitude.tolist()
+    args = (value, 0.01) if method == 'integrate_angular_velocity' else (value,)
+    with pytest.raises(core.QuatToolsError) as info:
+        getattr(t, method)(*args)
+    assert info.value.reason == reason
+    assert t.attitude.tolist() == before
+
+
+@pytest.mark.parametrize('dt', [0.0, -1.0, math.inf, math.nan, 1e308, '0.1', None, 1j])
+def test_bad_dts_raise_with_a_tuple_rate_too(dt):
+    t = core.AttitudeTracker()
+    with pytest.raises(core.QuatToolsError) as info:
+        t.integrate_angular_velocity((0.0, 0.0, 2.0), dt)
+    assert info.value.reason in ('bad_dt', 'non_finite')
+    assert t.attitude.tolist() == [1.0, 0.0, 0.0, 0.0]

@@ -5,7 +5,7 @@ The per-sample paths work on Python floats with the shared kernels (no array ove
 so a live node and an offline tool that both feed a tracker get identical results.
 """
 
-from itertools import chain
+from array import array
 import math
 
 import numpy as np
@@ -17,7 +17,8 @@ from ._kernels import euler_parameters, hamilton, rotate_vector, rotation_matrix
 from ._streams import (_continuous, _prefix, compose, IDENTITY, rpy_chain, rpy_chain_step,
                        TIE)
 
-_FLUSH = 4096  # pending RPY samples resolved in one vectorized step at the most
+# pending RPY samples resolved in one vectorized step at the most (4 doubles each)
+_FLUSH = 4 * 4096
 
 
 def _floats(value, size, what, error):
@@ -46,6 +47,9 @@ def _floats(value, size, what, error):
 # where the squares would overflow or lose digits, both divide by the largest |component|
 # first (_unit_scaled, one row at a time in Python floats in both paths).
 _SQUARES = (1e-200, 1e200)
+# below this dt (s) and |omega|^2 < _SQUARES[1], |omega| dt / 2 cannot overflow
+_LONGEST_DT = 1e100
+_sqrt, _sin, _cos = math.sqrt, math.sin, math.cos
 
 
 def _vector(v, what):
@@ -221,6 +225,10 @@ class AttitudeTracker:
     output (``dot >= 0``, a tie at 180 degrees kept as computed; never the canonical
     w >= 0). Bad input raises and leaves the state untouched.
 
+    One sample at a time the work is done in Python floats: a tuple in (a quaternion,
+    a rate, a vector) gives a tuple of Python floats out, without numpy; any other input
+    (ndarray, list) gives an ndarray of the same values, bit for bit.
+
     Parameters
     ----------
     increment_frame : 'body'
@@ -256,7 +264,7 @@ class AttitudeTracker:
 
     def __init__(self, increment_frame='body', initial=None, *, norm_tolerance=None,
                  matrix_atol=1e-6, rpy_restart_angle=None):
-        self._pending = []
+        self._pending = array('d')
         self.configure(increment_frame, initial, norm_tolerance=norm_tolerance,
                        matrix_atol=matrix_atol, rpy_restart_angle=rpy_restart_angle)
         self.reset()
@@ -340,7 +348,7 @@ class AttitudeTracker:
             self._resolved = start        # the last output whose RPY is resolved
         self._restart = True              # the next RPY row (if a chain goes on) restarts
         self._q = start
-        self._pending = [start]
+        self._pending = array('d', start)
         return np.array(start)
 
     def set_attitude(self, q, assume_unit=False):
@@ -349,10 +357,13 @@ class AttitudeTracker:
 
         q is validated and normalized (norm_tolerance); with ``assume_unit`` it is taken
         as it is: a unit quaternion that unit_quaternion returned, so that a caller that
-        validated first does not pay twice.
+        validated first does not pay twice. Returns the new attitude: a tuple of 4 Python
+        floats for a tuple q (the one-sample path stays in floats), else ndarray (4,).
         """
-        q = tuple(q) if assume_unit else _unit(q, 'attitude', self._norm_tolerance)
-        return self._emit(q)
+        if type(q) is tuple and len(q) == 4:
+            return self._emit(q if assume_unit else self._unit_fast(q, 'attitude'))
+        q = _floats(q, 4, 'attitude', InvalidQuaternionError)
+        return np.array(self._emit(q if assume_unit else self._unit_fast(q, 'attitude')))
 
     def set_matrix(self, m):
         """
@@ -360,12 +371,19 @@ class AttitudeTracker:
 
         Raises InvalidRotationError for a bad matrix (see core.from_matrix).
         """
-        return self._emit(tuple(from_matrix(m, atol=self._matrix_atol).tolist()))
+        return np.array(self._emit(tuple(from_matrix(m, atol=self._matrix_atol).tolist())))
 
     def apply_increment(self, dq, assume_unit=False):
-        """Compose an incremental rotation dq, shape (4,), in the increment frame."""
-        dq = tuple(dq) if assume_unit else _unit(dq, 'increment', self._norm_tolerance)
-        return self._compose(dq)
+        """
+        Compose an incremental rotation dq, shape (4,), in the increment frame.
+
+        Validated and normalized as set_attitude's q; returns the new attitude as
+        set_attitude does (a tuple for a tuple dq, else ndarray).
+        """
+        if type(dq) is tuple and len(dq) == 4:
+            return self._compose(dq if assume_unit else self._unit_fast(dq, 'increment'))
+        dq = _floats(dq, 4, 'increment', InvalidQuaternionError)
+        return np.array(self._compose(dq if assume_unit else self._unit_fast(dq, 'increment')))
 
     def set_attitudes(self, qs):
         """
@@ -514,13 +532,34 @@ class AttitudeTracker:
 
         Exact for omega constant over dt: the increment is
         ``from_axis_angle(omega / |omega|, |omega| dt)``; dt must be finite and > 0.
+        Returns the new attitude as set_attitude does (a tuple for a tuple omega, else
+        ndarray).
         """
-        w = _vector(omega, 'angular velocity')
+        if type(omega) is tuple and len(omega) == 3:
+            return self._integrate(omega, dt)
+        return np.array(self._integrate(_vector(omega, 'angular velocity'), dt))
+
+    def _integrate(self, omega, dt):
+        """integrate_angular_velocity of 3 numbers; the new attitude, a tuple of floats."""
         if type(dt) is not float:
             try:
+                if isinstance(dt, (str, bytes)):
+                    raise TypeError(dt)
                 dt = float(dt)
             except (TypeError, ValueError):
                 raise InvalidInputError(f'dt is not a number: {dt!r}', 'bad_dt') from None
+        x, y, z = omega
+        try:
+            r2 = x * x + y * y + z * z
+        except TypeError:                      # not numbers: the checks below say why
+            r2 = None
+        # the common case inline: a rate and an angle far from under- and overflow
+        if type(r2) is float and _SQUARES[0] < r2 < _SQUARES[1] and 0.0 < dt < _LONGEST_DT:
+            rate = _sqrt(r2)
+            half = 0.5 * rate * dt
+            s = _sin(half) / rate
+            return self._compose((_cos(half), x * s, y * s, z * s))
+        w = _vector(omega, 'angular velocity')
         if not (0.0 < dt < math.inf):
             raise InvalidInputError(f'dt must be finite and > 0, got {dt!r}', 'bad_dt')
         rate = math.hypot(*w)
@@ -533,7 +572,16 @@ class AttitudeTracker:
         return self._compose(euler_parameters(w, rate, angle, math.sin, math.cos))
 
     def rotate(self, v):
-        """Rotate a body-frame vector v, shape (3,), into the base frame: A_P = R B_P."""
+        """
+        Rotate a body-frame vector v, shape (3,), into the base frame: A_P = R B_P.
+
+        Returns a tuple of 3 Python floats for a tuple v, else ndarray (3,).
+        """
+        if type(v) is tuple and len(v) == 3:
+            if type(v[0]) is float and type(v[1]) is float and type(v[2]) is float \
+                    and v[0] * 0.0 + v[1] * 0.0 + v[2] * 0.0 == 0.0:     # finite
+                return rotate_floats(self._q, v)
+            return rotate_floats(self._q, _vector(v, 'vector'))
         return np.array(rotate_floats(self._q, _vector(v, 'vector')))
 
     def unit_quaternion(self, q, what='quaternion'):
@@ -554,22 +602,38 @@ class AttitudeTracker:
 
     # -- internals -----------------------------------------------------------------------
 
+    def _unit_fast(self, q, what):
+        """_unit(q, what, norm_tolerance) for 4 numbers, its common case inline."""
+        w, x, y, z = q
+        try:
+            n2 = w * w + x * x + y * y + z * z
+        except TypeError:                      # not numbers: _unit says why
+            n2 = None
+        if type(n2) is float and _SQUARES[0] < n2 < _SQUARES[1]:    # floats, no over/underflow
+            n = _sqrt(n2)
+            tol = self._norm_tolerance
+            if tol is not None and abs(n - 1.0) > tol:
+                raise _out_of_tolerance(n, what, tol)
+            return (w / n, x / n, y / n, z / n)
+        return _unit(q, what, self._norm_tolerance)
+
     def _compose(self, dq):
         w, x, y, z = hamilton(self._q, dq) if self._body else hamilton(dq, self._q)
         n = math.sqrt(w * w + x * x + y * y + z * z)     # unit times unit: no overflow
         return self._emit((w / n, x / n, y / n, z / n))
 
     def _emit(self, q):
+        """Make q (4 floats, unit) the new output, sign-continuous; return it (a tuple)."""
         p = self._q
         if q[0] * p[0] + q[1] * p[1] + q[2] * p[2] + q[3] * p[3] < -TIE:
             q = (-q[0], -q[1], -q[2], -q[3])
         self._q = q
         pending = self._pending
-        pending.append(q)
+        pending.extend(q)
         if len(pending) >= _FLUSH:
             self._flush()
-            pending.clear()
-        return np.array(q)
+            del pending[:]
+        return q
 
     def _emit_rows(self, c):
         """Make the sign-continuous components c the latest outputs; (attitudes, rpy)."""
@@ -584,8 +648,8 @@ class AttitudeTracker:
     def _settle(self):
         """Resolve the RPY of the outputs not yet resolved (pending)."""
         pending = self._pending
-        if len(pending) == 1:
-            q = pending[0]
+        if len(pending) == 4:
+            q = tuple(pending)
             p = self._resolved
             restart = self._restart or (
                 q[0] * p[0] + q[1] * p[1] + q[2] * p[2] + q[3] * p[3] < self._restart_dot)
@@ -594,11 +658,11 @@ class AttitudeTracker:
             self._resolved, self._restart = q, False
         elif pending:
             self._flush()
-        pending.clear()
+        del pending[:]
 
     def _flush(self):
-        pending = self._pending
-        flat = np.fromiter(chain.from_iterable(pending), np.float64, 4 * len(pending))
+        # a copy, not a view: the buffer is cleared and refilled right after
+        flat = np.array(self._pending, dtype=np.float64)
         self._rpy_stream(components(flat.reshape(-1, 4)))
 
     def _rpy_stream(self, c):
