@@ -329,7 +329,7 @@ class AttitudeEngine:
                 if self.capture_result is not None:
                     self.capture = None
         if self.history is not None and stamp:
-            self.history.add(stamp, tracker.attitude)
+            self.history.add(stamp, tracker.attitude_tuple)
             if self.pending:
                 self._release(stamp)
         return Output(name, stamp, tracker.attitude, None, jumped, tuple(tracker.rpy.tolist()),

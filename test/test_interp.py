@@ -166,6 +166,36 @@ def test_history_memory_is_bounded():
     for k in range(5000):
         h.add(k, [1.0, 0.0, 0.0, 0.0])
     assert len(h) == 1000 and h.span == (4000, 4999)
+    timed = core.AttitudeHistory(1.0)
+    for k in range(20000):                           # 20 s at 1 kHz, 1 s kept
+        timed.add(k * 10**6, (1.0, 0.0, 0.0, 0.0))
+        # the storage too, not only the count: the oldest leave in O(1) and the lists
+        # are cut when their dead head outgrows what is kept
+        assert len(timed._stamps) <= 2 * len(timed) + 1
+    assert len(timed) == 1001 and timed.span == (18999 * 10**6, 19999 * 10**6)
     for bad in (0.0, -1.0, math.inf, math.nan, '1'):
         with pytest.raises(core.InvalidInputError):
             core.AttitudeHistory(bad)
+    for bad in (0, -5, 2.5):
+        with pytest.raises(core.InvalidInputError):
+            core.AttitudeHistory(1.0, max_samples=bad)
+
+
+@pytest.mark.parametrize('max_samples', [7, 10**6])
+def test_history_extend_is_add_one_by_one(max_samples):
+    rng = np.random.default_rng(8)
+    qs = random_q(rng, 3000)
+    qs[::7] *= 1.0 + 1e-9                            # some not unit: normalized alike
+    stamps = np.cumsum(rng.choice([0, 1, 2, 3], size=3000)) * 10**6
+    single, bulk = core.AttitudeHistory(0.05, max_samples), core.AttitudeHistory(0.05,
+                                                                                  max_samples)
+    for lo in range(0, 3000, 500):
+        for k in range(lo, lo + 500):
+            single.add(int(stamps[k]), tuple(qs[k].tolist()) if k % 2 else qs[k])
+        bulk.extend(stamps[lo:lo + 500], qs[lo:lo + 500])
+        assert single.span == bulk.span and len(single) == len(bulk)
+        oldest, newest = single.span
+        for t in rng.integers(oldest, newest + 1, size=50).tolist() + [oldest, newest]:
+            assert single.at(t).tolist() == bulk.at(t).tolist()      # bit for bit
+    with pytest.raises(core.InvalidInputError):
+        bulk.extend([int(stamps[-1]) - 1], qs[:1])                  # older than the newest

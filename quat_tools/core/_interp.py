@@ -23,6 +23,8 @@ from ._kernels import hamilton
 # below this half-angle sin(t phi) / sin(phi) is taken as t (their difference is below
 # phi^2 / 6 relatively, under 1e-17 here)
 _SMALL = 1e-8
+# a quaternion with | |q|^2 - 1 | at most this is unit to rounding: taken as it is
+_UNIT_N2 = 4.5e-16
 
 
 class ExtrapolationError(QuatToolsError):
@@ -43,8 +45,9 @@ def _unit(q, name):
     """
     q = as_quaternion(q, name)
     unit = normalize(q)
-    n2 = np.sum(q * q, axis=-1, keepdims=True)
-    return np.where(np.abs(n2 - 1.0) <= 4.5e-16, q, unit)
+    w, x, y, z = components(q)
+    n2 = w * w + x * x + y * y + z * z       # in this order: AttitudeHistory.add's test
+    return np.where((np.abs(n2 - 1.0) <= _UNIT_N2)[..., None], q, unit)
 
 
 def _fraction_scale(phi, t):
@@ -288,44 +291,52 @@ class AttitudeHistory:
                 and duration > 0):
             raise InvalidInputError(f'duration must be a finite number > 0, got '
                                     f'{duration!r}', 'bad_duration')
+        if not (isinstance(max_samples, int) and max_samples >= 1):
+            raise InvalidInputError(f'max_samples must be an integer >= 1, got '
+                                    f'{max_samples!r}', 'bad_size')
         self.duration_ns = int(round(duration * 1e9))
-        self.max_samples = int(max_samples)
+        self.max_samples = max_samples
         self.clear()
 
+    # The samples kept are _stamps[_first:] and _qs[_first:] (stamp order): the oldest
+    # leave by moving _first, and the lists are cut only when that dead head is longer
+    # than the rest (so a sample costs O(1) amortized, not a shift of the whole history).
+
     def __len__(self):
-        return len(self._stamps)
+        return len(self._stamps) - self._first
 
     def clear(self):
         """Forget every sample."""
         self._stamps = []
         self._qs = []
+        self._first = 0
 
     @property
     def span(self):
         """Return (oldest, newest) stamp in ns, or None when empty."""
-        return (self._stamps[0], self._stamps[-1]) if self._stamps else None
+        return (self._stamps[self._first], self._stamps[-1]) if len(self) else None
 
     def add(self, stamp_ns, q):
         """Add a sample: an integer stamp (ns) and a quaternion (normalized)."""
         stamp_ns = int(stamp_ns)
-        q = _unit(q, 'q')
-        if q.shape != (4,):
-            raise InvalidInputError(f'q: expected shape (4,), got {q.shape}', 'wrong_shape')
-        q = tuple(q.tolist())
+        if type(q) is tuple and len(q) == 4 and type(q[0]) is float \
+                and abs(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] - 1.0) <= _UNIT_N2:
+            pass                               # 4 floats, unit to rounding: kept as they are
+        else:
+            q = _unit(q, 'q')
+            if q.shape != (4,):
+                raise InvalidInputError(f'q: expected shape (4,), got {q.shape}',
+                                        'wrong_shape')
+            q = tuple(q.tolist())
         stamps = self._stamps
-        if not stamps or stamp_ns >= stamps[-1]:
+        if not len(self) or stamp_ns >= stamps[-1]:
             stamps.append(stamp_ns)
             self._qs.append(q)
         else:
-            k = bisect.bisect_right(stamps, stamp_ns)
+            k = bisect.bisect_right(stamps, stamp_ns, self._first)
             stamps.insert(k, stamp_ns)
             self._qs.insert(k, q)
-        oldest = stamps[-1] - self.duration_ns
-        drop = bisect.bisect_left(stamps, oldest)
-        drop = max(drop, len(stamps) - self.max_samples)
-        if drop > 0:
-            del stamps[:drop]
-            del self._qs[:drop]
+        self._evict()
 
     def extend(self, stamps_ns, qs):
         """
@@ -338,18 +349,29 @@ class AttitudeHistory:
         if not len(stamps_ns):
             return np.empty((0, 4))
         stamps = self._stamps
-        if np.any(np.diff(stamps_ns) < 0) or (stamps and int(stamps_ns[0]) < stamps[-1]):
+        if np.any(np.diff(stamps_ns) < 0) or (len(self) and int(stamps_ns[0]) < stamps[-1]):
             raise InvalidInputError('extend: stamps must be non-decreasing and not older '
                                     'than the newest sample', 'not_sorted')
         qs = _unit(qs, 'qs').reshape(-1, 4)
-        stamps.extend(stamps_ns.tolist())
-        self._qs.extend(map(tuple, qs.tolist()))
-        drop = max(bisect.bisect_left(stamps, stamps[-1] - self.duration_ns),
-                   len(stamps) - self.max_samples)
-        if drop > 0:
-            del stamps[:drop]
-            del self._qs[:drop]
+        # those that the newest would evict at once are not stored at all
+        cut = max(int(np.searchsorted(stamps_ns, stamps_ns[-1] - self.duration_ns)),
+                  len(stamps_ns) - self.max_samples)
+        stamps.extend(stamps_ns[cut:].tolist())
+        self._qs.extend(map(tuple, qs[cut:].tolist()))
+        self._evict()
         return qs
+
+    def _evict(self):
+        """Drop what is older than duration before the newest, and beyond max_samples."""
+        stamps = self._stamps
+        first = max(self._first, len(stamps) - self.max_samples)
+        if stamps[first] < stamps[-1] - self.duration_ns:
+            first = bisect.bisect_left(stamps, stamps[-1] - self.duration_ns, first)
+        if first > len(stamps) - first:         # the dead head outgrew the samples kept
+            del stamps[:first]
+            del self._qs[:first]
+            first = 0
+        self._first = first
 
     def samples(self, since_ns):
         """
@@ -358,9 +380,10 @@ class AttitudeHistory:
         (All of them if none is that old.) ``first`` is the index of the first one returned
         among the samples kept; stamps (M,) int64, qs (M, 4).
         """
-        first = max(bisect.bisect_right(self._stamps, int(since_ns)) - 1, 0)
-        return (first, np.array(self._stamps[first:], dtype=np.int64),
-                np.array(self._qs[first:], dtype=np.float64).reshape(-1, 4))
+        lo = self._first
+        at = max(bisect.bisect_right(self._stamps, int(since_ns), lo) - 1, lo)
+        return (at - lo, np.array(self._stamps[at:], dtype=np.int64),
+                np.array(self._qs[at:], dtype=np.float64).reshape(-1, 4))
 
     def too_old(self, stamp_ns, oldest_ns):
         """Return the ExtrapolationError of a stamp before the oldest sample kept then."""
@@ -379,10 +402,10 @@ class AttitudeHistory:
         """
         stamp_ns = int(stamp_ns)
         stamps = self._stamps
-        if not stamps:
+        if not len(self):
             raise ExtrapolationError('no attitude yet', 'future')
-        if stamp_ns < stamps[0]:
-            raise self.too_old(stamp_ns, stamps[0])
+        if stamp_ns < stamps[self._first]:
+            raise self.too_old(stamp_ns, stamps[self._first])
         if stamp_ns > stamps[-1]:
             raise ExtrapolationError(
                 f'stamp {stamp_ns} is {(stamp_ns - stamps[-1]) * 1e-9:.6g} s after the '

@@ -310,6 +310,11 @@ class AttitudeTracker:
         return np.array(self._q)
 
     @property
+    def attitude_tuple(self):
+        """Return the current attitude as a tuple of 4 Python floats (no numpy)."""
+        return self._q
+
+    @property
     def matrix(self):
         """Return R of the current attitude, ndarray (3, 3), with A_P = R B_P (MATH 2.6.2)."""
         return np.array(rotation_matrix(self._q)).reshape(3, 3)
