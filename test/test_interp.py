@@ -187,8 +187,8 @@ def test_history_extend_is_add_one_by_one(max_samples):
     qs = random_q(rng, 3000)
     qs[::7] *= 1.0 + 1e-9                            # some not unit: normalized alike
     stamps = np.cumsum(rng.choice([0, 1, 2, 3], size=3000)) * 10**6
-    single, bulk = core.AttitudeHistory(0.05, max_samples), core.AttitudeHistory(0.05,
-                                                                                  max_samples)
+    single = core.AttitudeHistory(0.05, max_samples)
+    bulk = core.AttitudeHistory(0.05, max_samples)
     for lo in range(0, 3000, 500):
         for k in range(lo, lo + 500):
             single.add(int(stamps[k]), tuple(qs[k].tolist()) if k % 2 else qs[k])
