@@ -4,14 +4,17 @@ The batch path of the engine: a run of serialized messages applied as arrays.
 ``feed_many(engine, names, raws, times)`` gives exactly the outcome of ``engine.feed`` for
 each message in turn: the same acceptances, rejections, counts, time jumps and state; the
 same outputs in the same order and stamps, with attitudes from orientations and matrices
-and all rotated vectors equal bit for bit, composed increments and gyro rates to rounding
-(core.AttitudeTracker.extend), RPY to rounding. Messages are decoded and applied as arrays
+and vectors rotated by the latest attitude equal bit for bit, composed increments and gyro
+rates to rounding (core.AttitudeTracker.extend), vectors at their stamps (vector_timing
+stamp: the SLERP as arrays) and RPY to rounding. Messages are decoded and applied as arrays
 wherever they are plainly acceptable (``inputs.Input.decode_rows``: well-formed in their
 input's common layout, valid, in stamp order, no time jump, not the first IMU message after
-a reset); every other message goes through ``engine.feed`` at its place.
+a reset; under stamp timing see _AtStamps); every other message goes through
+``engine.feed`` at its place.
 
 The planner reads the engine's state and commits what it applied through the engine's
-public interface only (``last_stamp``, ``imu_reference``, ``accepted_run``, ``tracker``).
+public interface only (``last_stamp``, ``imu_reference``, ``accepted_run``, ``tracker``;
+for stamp timing ``history``, ``pending``, ``expired``, ``timed_vectors_run``).
 """
 
 from typing import NamedTuple
