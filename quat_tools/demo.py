@@ -68,6 +68,10 @@ class Demo:
         self.sent = {'increment': 0, 'orientation': 0, 'rotation_matrix': 0, 'vector': 0,
                      'malformed': 0}
         self.step = 0
+        # stamps from the wall clock, as a driver stamps by its system clock: the matrices
+        # (no header) take the node's clock, the same time base
+        self.t0 = time.time_ns()
+        self.vec_truth = {}        # stamp -> the body x axis in the base frame then
 
     def _on_tf(self, msg):
         self.tf.extend(t for t in msg.transforms if t.child_frame_id == BODY_FRAME)
@@ -81,7 +85,7 @@ class Demo:
         """One 5 ms step of the tumble, with the extra inputs at their moments."""
         self.step += 1
         k = self.step
-        stamp = int(k * 1e9 / RATE_HZ)
+        stamp = self.t0 + int(k * 1e9 / RATE_HZ)
         dq = core.from_axis_angle(AXIS, SPEED / RATE_HZ)
         self.truth.apply_increment(dq)
         self.pub_inc.publish(_quaternion(dq, stamp))
@@ -100,7 +104,8 @@ class Demo:
             v = Vector3Stamped()
             conv.ns_to_stamp(stamp, v.header.stamp)
             conv.vector_to_msg([1.0, 0.0, 0.0], v.vector)
-            self.pub_vec.publish(v)
+            self.pub_vec.publish(v)        # at the increment's stamp: rotated by that attitude
+            self.vec_truth[stamp] = core.rotate(self.truth.attitude, [1.0, 0.0, 0.0])
             self.sent['vector'] += 1
         if k % 250 == 0:                                   # a malformed message now and then
             self.pub_abs.publish(_quaternion([np.nan, 0.0, 0.0, 1.0], stamp))
@@ -164,7 +169,8 @@ def main():
         expected = demo.sent['increment'] + demo.sent['orientation'] + demo.sent[
             'rotation_matrix']
         deadline = time.monotonic() + 10.0
-        while len(demo.att) < expected and time.monotonic() < deadline:
+        while (len(demo.att) < expected or len(demo.vec) < demo.sent['vector']) and \
+                time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
         settle = time.monotonic() + 1.5                    # one more diagnostics report
         while time.monotonic() < settle:
@@ -198,6 +204,12 @@ def report(demo, expected):
     print(f'  final attitude {np.round(out[-1], 6).tolist()}, truth '
           f'{np.round(truth, 6).tolist()}, max error {err:.1e}')
     print(f'  continuous rpy (deg): {np.degrees(demo.truth.rpy).round(1).tolist()} (truth)')
+    errors = [np.abs(np.array(conv.vector_from_msg(m.vector)) - demo.vec_truth.get(
+        conv.stamp_to_ns(m.header.stamp), np.nan)).max() for m in demo.vec]
+    vec_err = float(np.max(errors)) if errors else np.nan      # NaN: a stamp not sent
+    vec_ok = len(demo.vec) == demo.sent['vector'] and vec_err < 1e-9
+    print(f"  vectors rotated: {len(demo.vec)} of {demo.sent['vector']}, each by the attitude "
+          f'at its own stamp (vector_timing stamp), max error {vec_err:.1e}')
     rejected = {k: v for k, v in s.items() if 'rejected (' in k}
     print(f'  rejected by the node: {rejected or "none reported yet"}')
     tf_ok = True
@@ -216,7 +228,8 @@ def report(demo, expected):
                   'display) or Foxglove (3D panel)')
         else:
             print('  /tf: no transform received')
-    return len(out) == expected and not np.any(dots < 0) and err < 1e-9 and tf_ok
+    return (len(out) == expected and not np.any(dots < 0) and err < 1e-9 and tf_ok
+            and vec_ok)
 
 
 if __name__ == '__main__':
