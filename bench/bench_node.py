@@ -6,8 +6,8 @@ Three processes per measurement: the target (attitude_node, or the relay: subscr
 QoS), a driver publishing ``orientation`` and a receiver of ``attitude`` (also subscribed
 to ``rpy`` and ``attitude_matrix``, so every publish has a reader). In the ``+vectors``
 cases the driver also sends a vector after every fifth orientation, stamped after it
-(under vector_timing stamp, the default, it waits for the next orientation), the relay
-passes it on to ``vector_rotated`` and the receiver counts those too. Every message
+(under vector_timing stamp, the default, it waits for the next orientation), the relays
+pass it on to ``vector_rotated`` and the receiver counts those too. Every message
 carries its publish time (wall clock, ns) in ``header.stamp``; both targets copy the stamp
 to the output, so the receiver measures publish-to-receipt latency. Reliable, keep-all on
 every end. All traffic stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).
@@ -255,7 +255,7 @@ def measure(target, count, rate, idle=3.0):
         target_proc = _start(processes.node_command(namespace, params),
                              log=subprocess.STDOUT)
     else:
-        role = 'relay' if target == 'relay' else 'raw_relay'
+        role = 'raw_relay' if target.startswith('raw relay') else 'relay'
         target_proc = _start(me + ['--role', role, '--ns', namespace, *extra])
     try:
         _wait_ready(target_proc)
@@ -315,7 +315,7 @@ def main(argv=None):
                                                    8000, 10000]
     results = []
     targets = ('relay', 'raw relay', 'node', 'raw relay+tf+imu', 'node+tf+imu',
-               'raw relay+vectors', 'node+vectors')
+               'relay+vectors', 'raw relay+vectors', 'node+vectors')
     print('attitude_node vs bare relays (same publishes, no mathematics), reliable keep_all;')
     print('relay: rclpy message objects; raw relay: serialized messages, as the node uses')
     for target in targets:
@@ -342,7 +342,7 @@ def main(argv=None):
     ratio = {}
     for base, mine in (('relay', 'node'), ('raw relay', 'node'),
                        ('raw relay+tf+imu', 'node+tf+imu'),
-                       ('raw relay+vectors', 'node+vectors')):
+                       ('relay+vectors', 'node+vectors'), ('raw relay+vectors', 'node+vectors')):
         ratio[f'{mine} / {base}'] = r = best[mine] / best[base] if best[base] else float('nan')
         print(f'{mine} against the {base}: highest rate kept up with zero loss {best[base]} '
               f'Hz vs {best[mine]} Hz, ratio {r:.2f} (goal >= 0.8); burst delivery '

@@ -112,16 +112,18 @@ def _unit_scaled(c, what, tol):
 
 def _unit(q, what, tol):
     """Validate and normalize an input quaternion; a tuple of 4 floats."""
-    if type(q) is tuple and len(q) == 4:
-        w, x, y, z = q                        # the common case, without conversion
-        if not (type(w) is float and type(x) is float and type(y) is float
-                and type(z) is float):
-            w, x, y, z = _floats(q, 4, what, InvalidQuaternionError)
-    else:
+    if type(q) is not tuple or len(q) != 4:
+        q = _floats(q, 4, what, InvalidQuaternionError)
+    w, x, y, z = q
+    try:
+        n2 = w * w + x * x + y * y + z * z    # the common case: 4 floats, no conversion
+    except TypeError:                          # not numbers: _floats says why
+        n2 = None
+    if type(n2) is not float:
         w, x, y, z = _floats(q, 4, what, InvalidQuaternionError)
-    n2 = w * w + x * x + y * y + z * z
+        n2 = w * w + x * x + y * y + z * z
     if _SQUARES[0] < n2 < _SQUARES[1]:
-        n = math.sqrt(n2)
+        n = _sqrt(n2)
         if tol is not None and abs(n - 1.0) > tol:
             raise _out_of_tolerance(n, what, tol)
         return (w / n, x / n, y / n, z / n)
@@ -365,10 +367,12 @@ class AttitudeTracker:
         validated first does not pay twice. Returns the new attitude: a tuple of 4 Python
         floats for a tuple q (the one-sample path stays in floats), else ndarray (4,).
         """
-        if type(q) is tuple and len(q) == 4:
-            return self._emit(q if assume_unit else self._unit_fast(q, 'attitude'))
-        q = _floats(q, 4, 'attitude', InvalidQuaternionError)
-        return np.array(self._emit(q if assume_unit else self._unit_fast(q, 'attitude')))
+        if not assume_unit:
+            out = self._emit(_unit(q, 'attitude', self._norm_tolerance))
+        else:
+            out = self._emit(q if type(q) is tuple else _floats(q, 4, 'attitude',
+                                                                InvalidQuaternionError))
+        return out if type(q) is tuple else np.array(out)
 
     def set_matrix(self, m):
         """
@@ -385,10 +389,12 @@ class AttitudeTracker:
         Validated and normalized as set_attitude's q; returns the new attitude as
         set_attitude does (a tuple for a tuple dq, else ndarray).
         """
-        if type(dq) is tuple and len(dq) == 4:
-            return self._compose(dq if assume_unit else self._unit_fast(dq, 'increment'))
-        dq = _floats(dq, 4, 'increment', InvalidQuaternionError)
-        return np.array(self._compose(dq if assume_unit else self._unit_fast(dq, 'increment')))
+        if not assume_unit:
+            out = self._compose(_unit(dq, 'increment', self._norm_tolerance))
+        else:
+            out = self._compose(dq if type(dq) is tuple else _floats(dq, 4, 'increment',
+                                                                     InvalidQuaternionError))
+        return out if type(dq) is tuple else np.array(out)
 
     def set_attitudes(self, qs):
         """
@@ -606,21 +612,6 @@ class AttitudeTracker:
         return _acceptable(_row_norms(qs, 'quaternion')[2], self._norm_tolerance)
 
     # -- internals -----------------------------------------------------------------------
-
-    def _unit_fast(self, q, what):
-        """_unit(q, what, norm_tolerance) for 4 numbers, its common case inline."""
-        w, x, y, z = q
-        try:
-            n2 = w * w + x * x + y * y + z * z
-        except TypeError:                      # not numbers: _unit says why
-            n2 = None
-        if type(n2) is float and _SQUARES[0] < n2 < _SQUARES[1]:    # floats, no over/underflow
-            n = _sqrt(n2)
-            tol = self._norm_tolerance
-            if tol is not None and abs(n - 1.0) > tol:
-                raise _out_of_tolerance(n, what, tol)
-            return (w / n, x / n, y / n, z / n)
-        return _unit(q, what, self._norm_tolerance)
 
     def _compose(self, dq):
         w, x, y, z = hamilton(self._q, dq) if self._body else hamilton(dq, self._q)
