@@ -110,8 +110,15 @@ def _unit_scaled(c, what, tol):
     return (u[0] / m, u[1] / m, u[2] / m, u[3] / m), n
 
 
-def _unit(q, what, tol):
-    """Validate and normalize an input quaternion; a tuple of 4 floats."""
+def _unit(q, what, tol, assume_unit=False):
+    """
+    Validate and normalize an input quaternion; a tuple of 4 floats.
+
+    assume_unit: q is taken as it is (only made a tuple of floats), for a caller that
+    validated it first (AttitudeTracker.unit_quaternion).
+    """
+    if assume_unit:
+        return q if type(q) is tuple else _floats(q, 4, what, InvalidQuaternionError)
     if type(q) is not tuple or len(q) != 4:
         q = _floats(q, 4, what, InvalidQuaternionError)
     w, x, y, z = q
@@ -367,11 +374,7 @@ class AttitudeTracker:
         validated first does not pay twice. Returns the new attitude: a tuple of 4 Python
         floats for a tuple q (the one-sample path stays in floats), else ndarray (4,).
         """
-        if not assume_unit:
-            out = self._emit(_unit(q, 'attitude', self._norm_tolerance))
-        else:
-            out = self._emit(q if type(q) is tuple else _floats(q, 4, 'attitude',
-                                                                InvalidQuaternionError))
+        out = self._emit(_unit(q, 'attitude', self._norm_tolerance, assume_unit))
         return out if type(q) is tuple else np.array(out)
 
     def set_matrix(self, m):
@@ -389,11 +392,7 @@ class AttitudeTracker:
         Validated and normalized as set_attitude's q; returns the new attitude as
         set_attitude does (a tuple for a tuple dq, else ndarray).
         """
-        if not assume_unit:
-            out = self._compose(_unit(dq, 'increment', self._norm_tolerance))
-        else:
-            out = self._compose(dq if type(dq) is tuple else _floats(dq, 4, 'increment',
-                                                                     InvalidQuaternionError))
+        out = self._compose(_unit(dq, 'increment', self._norm_tolerance, assume_unit))
         return out if type(dq) is tuple else np.array(out)
 
     def set_attitudes(self, qs):
@@ -588,12 +587,8 @@ class AttitudeTracker:
 
         Returns a tuple of 3 Python floats for a tuple v, else ndarray (3,).
         """
-        if type(v) is tuple and len(v) == 3:
-            if type(v[0]) is float and type(v[1]) is float and type(v[2]) is float \
-                    and v[0] * 0.0 + v[1] * 0.0 + v[2] * 0.0 == 0.0:     # finite
-                return rotate_floats(self._q, v)
-            return rotate_floats(self._q, _vector(v, 'vector'))
-        return np.array(rotate_floats(self._q, _vector(v, 'vector')))
+        out = rotate_floats(self._q, _vector(v, 'vector'))     # _vector: tuples as they are
+        return out if type(v) is tuple else np.array(out)
 
     def unit_quaternion(self, q, what='quaternion'):
         """
