@@ -200,8 +200,12 @@ def run_driver(namespace, count, rate, vectors=False):
     period = 1.0 / rate if rate else 0.0
     for i in range(count):
         if period:
-            while time.perf_counter() < start + i * period:
-                pass
+            # sleep, not spin, until the message is due: the driver's CPU is not taken
+            # from the target (2 cores for 3 processes); a late wake-up is caught up by
+            # the next messages, so the mean rate is the rate asked for
+            late = start + i * period - time.perf_counter()
+            if late > 0.0:
+                time.sleep(late)
         msg.quaternion.w, msg.quaternion.x, msg.quaternion.y, msg.quaternion.z = q[i]
         msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(time.time_ns(), 10**9)
         pub.publish(msg)
@@ -285,6 +289,46 @@ def kept_up(result):
             and result['latency_ms_median'] < 10.0 and result['latency_ms_p99'] < 100.0)
 
 
+def highest_rates(targets, rates, seconds, results, steps=2, report=print):
+    """
+    Return {target: the highest paced rate kept up}, the targets measured side by side.
+
+    At each rate of the ladder every target still keeping up is measured in turn (so a
+    change of the machine's load falls on all of them alike); then ``steps`` bisections
+    between each target's last rate kept up and its first one missed (to 1/4 of a step).
+    """
+    best = dict.fromkeys(targets, 0)
+    missed = {}
+
+    def run(target, rate):
+        r = measure(target, int(rate * seconds), rate)
+        results.append({**r, 'case': f'paced {rate} Hz'})
+        ok = kept_up(r)
+        report(f"  {target:17} at {rate:5d} Hz (offered {r['send_rate_hz']:6.0f}): lost "
+               f"{r['lost']:5d}, latency median {_ms(r['latency_ms_median'])} ms, p99 "
+               f"{_ms(r['latency_ms_p99'])} ms, last {_ms(r['latency_ms_last'], 1)} ms"
+               f"{'' if ok else '  <- fell behind'}")
+        if ok:
+            best[target] = rate
+        else:
+            missed[target] = rate
+        return ok
+
+    for rate in rates:
+        for target in targets:
+            if target not in missed:
+                run(target, rate)
+        if len(missed) == len(targets):
+            break
+    for _ in range(steps):
+        for target in targets:
+            if target in missed:
+                middle = (best[target] + missed[target]) // 2
+                if best[target] < middle < missed[target]:
+                    run(target, middle)
+    return best
+
+
 def _ms(value, digits=2):
     return 'n/a' if value is None else f'{value:.{digits}f}'
 
@@ -324,20 +368,11 @@ def main(argv=None):
         print(f"  burst of 10000 as fast as possible -> {target:16}: received {r['received']}, "
               f"lost {r['lost']}, offered {r['send_rate_hz']:.0f} msg/s, delivered "
               f"{r['throughput_hz']:.0f} msg/s (first publish to last receipt)")
+    # each baseline side by side with its node target, the pairs one after the other
     best = {}
-    for target in targets:
-        best[target] = 0
-        for rate in rates:
-            r = measure(target, int(rate * seconds), rate)
-            results.append({**r, 'case': f'paced {rate} Hz'})
-            ok = kept_up(r)
-            print(f"  {target:16} at {rate:5d} Hz (offered {r['send_rate_hz']:6.0f}): lost "
-                  f"{r['lost']:5d}, latency median {_ms(r['latency_ms_median'])} ms, p99 "
-                  f"{_ms(r['latency_ms_p99'])} ms, last {_ms(r['latency_ms_last'], 1)} ms"
-                  f"{'' if ok else '  <- fell behind'}")
-            if not ok:
-                break
-            best[target] = rate
+    for group in (('relay', 'raw relay', 'node'), ('raw relay+tf+imu', 'node+tf+imu'),
+                  ('relay+vectors', 'raw relay+vectors', 'node+vectors')):
+        best.update(highest_rates(group, rates, seconds, results))
     burst = {x['target']: x['throughput_hz'] for x in results if x['case'] == 'burst 10000'}
     ratio = {}
     for base, mine in (('relay', 'node'), ('raw relay', 'node'),

@@ -332,7 +332,7 @@ class AttitudeEngine:
             self.history.add(stamp, tracker.attitude_tuple)
             if self.pending:
                 self._release(stamp)
-        return Output(name, stamp, tracker.attitude, None, jumped, tuple(tracker.rpy.tolist()),
+        return Output(name, stamp, tracker.attitude, None, jumped, tracker.rpy_tuple,
                       tracker.matrix_entries, raw if name == 'imu' else None)
 
     # -- vectors at their own stamps (vector_timing stamp) ------------------------------

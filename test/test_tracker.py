@@ -207,6 +207,10 @@ def test_tuples_give_tuples_of_floats_and_other_inputs_arrays_of_the_same_values
         assert got == tuple(want.tolist())                      # bit for bit
     assert floats.rpy.tolist() == arrays.rpy.tolist()
     assert floats.attitude.tolist() == arrays.attitude.tolist()
+    for read in (floats.rpy_tuple, floats.attitude_tuple):
+        assert type(read) is tuple and all(type(c) is float for c in read)
+    assert floats.rpy_tuple == tuple(arrays.rpy.tolist())
+    assert floats.attitude_tuple == tuple(arrays.attitude.tolist())
 
 
 def test_an_integer_dt_is_the_float_dt():

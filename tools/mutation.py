@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 CORE = ['test/test_streams.py', 'test/test_tracker.py', 'test/test_ties.py',
         'test/test_properties.py', 'test/test_convert.py', 'test/test_algebra.py',
-        'test/test_extremes.py', 'test/test_doctests.py']
+        'test/test_extremes.py', 'test/test_doctests.py', 'test/test_rpy_chain.py']
 ENGINE = ['test/test_engine_rules.py', 'test/test_batch.py', 'test/test_parameters.py']
 BAGS = ['test/test_bag_writer.py', 'test/test_attitude_tool.py']
 FRAMES = ['test/test_frames.py']
@@ -45,9 +45,19 @@ MUTATIONS = [
     ('products_restart_at_a_tie', 'quat_tools/core/_streams.py',
      'restarts = (np.abs(dots) <= TIE) & given', 'restarts = np.abs(dots) <= TIE', CORE),
     ('tracker_flips_at_a_tie', 'quat_tools/core/_tracker.py',
-     'q[3] * p[3] < -TIE:', 'q[3] * p[3] < 0.0:', CORE),
+     'z * p[3] < -TIE:', 'z * p[3] < 0.0:', CORE),
     ('rpy_ties_prefer_the_second_form', 'quat_tools/core/_streams.py',
      'return second < first - FORM_TIE', 'return second <= first + FORM_TIE', CORE),
+    ('rpy_shortcut_too_wide', 'quat_tools/core/_streams.py',
+     'if not (near < 1.0).all():', 'if not (near < 12.0).all():', CORE),
+    ('rpy_step_shortcut_too_wide', 'quat_tools/core/_streams.py',
+     '    if fr * fr + fp * fp + fy * fy < 1.0:', '    if fr * fr + fp * fp + fy * fy < 12.0:',
+     CORE),
+    ('rpy_step_shortcut_keeps_pitch_turns', 'quat_tools/core/_streams.py',
+     '        tp = 0.0 if restart else tp + kp', '        tp = tp + kp', CORE),
+    ('rpy_shortcut_drops_the_first_turns', 'quat_tools/core/_streams.py',
+     '        turns[:] = np.stack(rounded, axis=-1)',
+     '        turns[:] = np.stack(rounded, axis=-1)\n        turns[0] = 0.0', CORE),
     ('rpy_tie_without_margin', 'quat_tools/core/_streams.py',
      'return second < first - FORM_TIE', 'return second < first', CORE),
     ('half_turn_rounding_by_noise', 'quat_tools/core/_streams.py',
@@ -60,7 +70,7 @@ MUTATIONS = [
      'odd = ~((n2 > _PLAIN_SQUARES[0]) & (n2 < _PLAIN_SQUARES[1]))', 'odd = ~np.isfinite(n2)',
      CORE),
     ('tracker_norms_without_scaling', 'quat_tools/core/_tracker.py',
-     '    u = [v / s for v in c]', '    u, s = list(c), 1.0', CORE),
+     '    u = (c[0] / s, c[1] / s, c[2] / s, c[3] / s)', '    u, s = tuple(c), 1.0', CORE),
     ('complex_truncated', 'quat_tools/core/_algebra.py', "if kind in 'iuf':",
      "if kind in 'iufc':", CORE),
     ('no_nearest_rotation', 'quat_tools/core/_convert.py', '_REFINE_ABOVE = 1e-14',
@@ -72,7 +82,7 @@ MUTATIONS = [
     ('inverse_overflow_unchecked', 'quat_tools/core/_algebra.py',
      "    _check_finite(out, 'the inverse', q)\n", '\n', CORE),
     ('norm_tolerance_strict_per_sample', 'quat_tools/core/_tracker.py',
-     'abs(n - 1.0) > tol:', 'abs(n - 1.0) >= tol:', ENGINE + CORE),
+     'abs(_sqrt(n2) - 1.0) > tol:', 'abs(_sqrt(n2) - 1.0) >= tol:', ENGINE + CORE),
     ('norm_tolerance_strict_in_rows', 'quat_tools/core/_tracker.py',
      'np.abs(n - 1.0) <= tol', 'np.abs(n - 1.0) < tol', ENGINE + CORE),
     ('stale_at_the_threshold_is_a_jump', 'quat_tools/engine.py',

@@ -414,6 +414,59 @@ def rpy_chain(first, state, restart=None):
     n = len(first[0])
     if n == 0:
         return np.empty((0, 3)), state
+    near = _principal_chain(first, state, restart)
+    if near is not None:
+        return near
+    return _rpy_chain(first, state, restart)
+
+
+def _principal_chain(first, state, restart):
+    """
+    Return rpy_chain's result where every row takes the principal form, else None.
+
+    The common case, cheaply: where each row is within 1 rad (squared distance, modulo
+    whole turns) of the row before (of the state's form for the first row), the other
+    form is at least 2 (pi - 1)^2 > 9 rad^2 away from it (its roll and yaw differ by pi
+    and less than 1 more), so rpy_chain prefers the principal form at every row; and no
+    step is near half a turn (its fold is below 1 rad), so its whole turns are the
+    rounded ones. The result is then rpy_chain's bit for bit: the same operations on the
+    same values. rpy_chain_step takes the same shortcut for one row.
+    """
+    if state is None:
+        steps = [c[1:] - c[:-1] for c in first]
+    else:
+        steps = [c - np.concatenate(([before], c[:-1])) for c, before in zip(first, state[0])]
+    rounded = [np.rint(d / TWO_PI) for d in steps]
+    folded = [d - TWO_PI * r for d, r in zip(steps, rounded)]
+    near = folded[0] * folded[0] + folded[1] * folded[1] + folded[2] * folded[2]
+    if not (near < 1.0).all():
+        return None
+    turns = np.empty((len(first[0]), 3))
+    if state is None:
+        turns[0] = 0.0
+        turns[1:] = np.stack(rounded, axis=-1)
+    else:
+        turns[:] = np.stack(rounded, axis=-1)
+    return _turned(np.stack(first, axis=-1), turns, state, restart)
+
+
+def _turned(chosen, steps_turns, state, restart):
+    """Return rpy_chain's output and state from the chosen forms and each row's turns."""
+    turns = np.cumsum(steps_turns, axis=0)
+    if state is not None:
+        turns += np.array(state[1])
+    if restart is not None and restart.any():
+        # pitch counts its turns from 0 again at each restart row
+        n = len(chosen)
+        since = np.maximum.accumulate(np.where(restart, np.arange(n), -1))
+        turns[:, 1] -= np.where(since >= 0, turns[np.maximum(since, 0), 1], 0.0)
+    out = chosen - TWO_PI * turns
+    return out, (tuple(chosen[-1].tolist()), tuple(turns[-1].tolist()))
+
+
+def _rpy_chain(first, state, restart):
+    """rpy_chain in general: each row's form decided from the row before (vectorized)."""
+    n = len(first[0])
     second = rpy_alternative(*first)
     forms = (first, second)
 
@@ -452,15 +505,7 @@ def rpy_chain(first, state, restart=None):
         steps[0] = 0.0
     else:
         steps[0] = chosen[0] - np.array(state[0])
-    turns = np.cumsum(whole_turns_array(steps), axis=0)
-    if state is not None:
-        turns += np.array(state[1])
-    if restart is not None and restart.any():
-        # pitch counts its turns from 0 again at each restart row
-        since = np.maximum.accumulate(np.where(restart, np.arange(n), -1))
-        turns[:, 1] -= np.where(since >= 0, turns[np.maximum(since, 0), 1], 0.0)
-    out = chosen - TWO_PI * turns
-    return out, (tuple(chosen[-1].tolist()), tuple(turns[-1].tolist()))
+    return _turned(chosen, whole_turns_array(steps), state, restart)
 
 
 def rpy_chain_step(first, state, restart=False):
@@ -485,6 +530,24 @@ def rpy_chain_step(first, state, restart=False):
     """
     if state is None:
         return tuple(first), (tuple(first), (0.0, 0.0, 0.0))
+    ref, (tr, tp, ty) = state
+    # the common case as in _principal_chain: within 1 rad of the row before (whichever
+    # form that took), the principal form is chosen and the whole turns are the rounded
+    r, p, y = first
+    dr, dp, dy = r - ref[0], p - ref[1], y - ref[2]
+    kr, kp, ky = round(dr / TWO_PI), round(dp / TWO_PI), round(dy / TWO_PI)
+    fr, fp, fy = dr - TWO_PI * kr, dp - TWO_PI * kp, dy - TWO_PI * ky
+    if fr * fr + fp * fp + fy * fy < 1.0:
+        tr += kr
+        tp = 0.0 if restart else tp + kp
+        ty += ky
+        return ((r - TWO_PI * tr, p - TWO_PI * tp, y - TWO_PI * ty),
+                ((r, p, y), (float(tr), float(tp), float(ty))))
+    return _rpy_step(first, state, restart)
+
+
+def _rpy_step(first, state, restart):
+    """rpy_chain_step in general: the nearer form, and the turns with the tie rule."""
     ref, (tr, tp, ty) = state
     second = rpy_alternative(*first)
     r, p, y = (first if restart or not prefers_second(rpy_distance(second, ref, round),

@@ -5,8 +5,8 @@ The per-sample paths work on Python floats with the shared kernels (no array ove
 so a live node and an offline tool that both feed a tracker get identical results.
 """
 
-from array import array
 import math
+import struct
 
 import numpy as np
 
@@ -17,8 +17,12 @@ from ._kernels import euler_parameters, hamilton, rotate_vector, rotation_matrix
 from ._streams import (_continuous, _prefix, compose, IDENTITY, rpy_chain, rpy_chain_step,
                        TIE)
 
-# pending RPY samples resolved in one vectorized step at the most (4 doubles each)
-_FLUSH = 4 * 4096
+# the outputs whose RPY is not yet resolved are kept as packed doubles (struct packing a
+# tuple is the cheapest append there is, and numpy reads the buffer without a copy); at
+# most this many bytes (4096 outputs) are resolved in one vectorized step
+_FLUSH = 32 * 4096
+_PACK = struct.Struct('4d').pack
+_UNPACK = struct.Struct('4d').unpack
 
 
 def _floats(value, size, what, error):
@@ -46,7 +50,7 @@ def _floats(value, size, what, error):
 # in the per-sample and the batch paths (so both normalize bit for bit alike); outside it,
 # where the squares would overflow or lose digits, both divide by the largest |component|
 # first (_unit_scaled, one row at a time in Python floats in both paths).
-_SQUARES = (1e-200, 1e200)
+_SQUARES = _LOW, _HIGH = (1e-200, 1e200)
 # below this dt (s) and |omega|^2 < _SQUARES[1], |omega| dt / 2 cannot overflow
 _LONGEST_DT = 1e100
 _sqrt, _sin, _cos = math.sqrt, math.sin, math.cos
@@ -90,11 +94,12 @@ def _out_of_tolerance(n, what, tol):
 
 def _unit_scaled(c, what, tol):
     """
-    Return (unit components, |q|) of a quaternion whose squares under- or overflow.
+    Return (direction, m, |q|) of a quaternion whose squares under- or overflow.
 
-    The components are divided by the largest |component| first, so any finite nonzero
-    quaternion has a direction, subnormal and near the float64 maximum alike; |q| may be
-    inf (the norm itself not a float64: then out of any tolerance) or 0 (likewise).
+    The direction is the components divided by the largest |component| (so any finite
+    nonzero quaternion has one, subnormal and near the float64 maximum alike; its squares
+    sum to between 1 and 4), m its length: direction / m is the unit quaternion. |q| may
+    be inf (the norm itself not a float64: then out of any tolerance) or 0 (likewise).
     """
     if not all(map(math.isfinite, c)):
         raise InvalidQuaternionError(f'{what} is a non-finite quaternion: {list(c)}',
@@ -102,17 +107,23 @@ def _unit_scaled(c, what, tol):
     s = max(map(abs, c))
     if s == 0.0:
         raise InvalidQuaternionError(f'{what} is a zero quaternion: {list(c)}', 'zero_norm')
-    u = [v / s for v in c]
-    m = math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2] + u[3] * u[3])
+    u = (c[0] / s, c[1] / s, c[2] / s, c[3] / s)
+    m = _sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2] + u[3] * u[3])
     n = s * m
     if tol is not None and not abs(n - 1.0) <= tol:
         raise _out_of_tolerance(n, what, tol)
-    return (u[0] / m, u[1] / m, u[2] / m, u[3] / m), n
+    return u, m, n
 
 
-def _unit(q, what, tol, assume_unit=False):
+def _checked(q, what, tol, assume_unit=False):
     """
-    Validate and normalize an input quaternion; a tuple of 4 floats.
+    Validate an input quaternion; return 4 floats of its direction, not yet unit.
+
+    In the common case that is q itself (its squares sum to within _SQUARES); else the
+    components divided by the largest |component| (see _unit_scaled). Either way
+    ``_normalized`` of the result is the unit quaternion, computed by the same
+    operations as the batch paths (``_row_norms``). Raises InvalidQuaternionError
+    (with ``reason``) for what is not a nonzero finite quaternion within tol.
 
     assume_unit: q is taken as it is (only made a tuple of floats), for a caller that
     validated it first (AttitudeTracker.unit_quaternion).
@@ -127,14 +138,25 @@ def _unit(q, what, tol, assume_unit=False):
     except TypeError:                          # not numbers: _floats says why
         n2 = None
     if type(n2) is not float:
-        w, x, y, z = _floats(q, 4, what, InvalidQuaternionError)
+        q = w, x, y, z = _floats(q, 4, what, InvalidQuaternionError)
         n2 = w * w + x * x + y * y + z * z
-    if _SQUARES[0] < n2 < _SQUARES[1]:
-        n = _sqrt(n2)
-        if tol is not None and abs(n - 1.0) > tol:
-            raise _out_of_tolerance(n, what, tol)
-        return (w / n, x / n, y / n, z / n)
+    if _LOW < n2 < _HIGH:
+        if tol is not None and abs(_sqrt(n2) - 1.0) > tol:
+            raise _out_of_tolerance(_sqrt(n2), what, tol)
+        return q
     return _unit_scaled((w, x, y, z), what, tol)[0]
+
+
+def _normalized(q):
+    """Return q / |q| for 4 floats whose squares sum to within _SQUARES."""
+    w, x, y, z = q
+    n = _sqrt(w * w + x * x + y * y + z * z)
+    return (w / n, x / n, y / n, z / n)
+
+
+def _unit(q, what, tol):
+    """Validate and normalize an input quaternion; a tuple of 4 floats."""
+    return _normalized(_checked(q, what, tol))
 
 
 def _row_norms(qs, what):
@@ -161,13 +183,12 @@ def _row_norms(qs, what):
     for k in np.flatnonzero(~plain).tolist():
         row = (float(w[k]), float(x[k]), float(y[k]), float(z[k]))
         try:
-            unit, norm = _unit_scaled(row, what, None)
+            direction, divisor[k], norms[k] = _unit_scaled(row, what, None)
         except InvalidQuaternionError:
             norms[k] = math.nan if not all(map(math.isfinite, row)) else 0.0
             continue
-        for comp, value in zip(c, unit):
+        for comp, value in zip(c, direction):
             comp[k] = value
-        divisor[k], norms[k] = 1.0, norm
     return c, divisor, norms
 
 
@@ -213,6 +234,11 @@ def _restarting(mul):
         return (np.maximum(a[0], g),) + tuple(np.where(keep, bv, hv)
                                               for bv, hv in zip(b[1:], h))
     return product
+
+
+def _base_product(q, dq):
+    """Return dq q: an increment expressed in the base frame (MATH 2.6.3)."""
+    return hamilton(dq, q)
 
 
 def _scalar_where(cond, a, b):
@@ -273,7 +299,7 @@ class AttitudeTracker:
 
     def __init__(self, increment_frame='body', initial=None, *, norm_tolerance=None,
                  matrix_atol=1e-6, rpy_restart_angle=None):
-        self._pending = array('d')
+        self._pending = bytearray()
         self.configure(increment_frame, initial, norm_tolerance=norm_tolerance,
                        matrix_atol=matrix_atol, rpy_restart_angle=rpy_restart_angle)
         self.reset()
@@ -301,6 +327,8 @@ class AttitudeTracker:
         # the initial attitude is normalized, never refused for its norm
         start = IDENTITY if initial is None else _unit(initial, 'initial', None)
         self._body = increment_frame == 'body'
+        # the composition of MATH 2.6.3: q dq (body frame) or dq q (base frame)
+        self._product = hamilton if self._body else _base_product
         self._norm_tolerance = norm_tolerance
         self._matrix_atol = matrix_atol
         self._initial = start
@@ -343,6 +371,12 @@ class AttitudeTracker:
         self._settle()
         return np.array(self._rpy)
 
+    @property
+    def rpy_tuple(self):
+        """Return ``rpy`` as a tuple of 3 Python floats (no numpy)."""
+        self._settle()
+        return self._rpy
+
     def reset(self, q=None, *, keep_turns=False):
         """
         Go back to the initial attitude (or to q), clearing all continuity state.
@@ -362,7 +396,7 @@ class AttitudeTracker:
             self._resolved = start        # the last output whose RPY is resolved
         self._restart = True              # the next RPY row (if a chain goes on) restarts
         self._q = start
-        self._pending = array('d', start)
+        self._pending = bytearray(_PACK(*start))
         return np.array(start)
 
     def set_attitude(self, q, assume_unit=False):
@@ -374,7 +408,8 @@ class AttitudeTracker:
         validated first does not pay twice. Returns the new attitude: a tuple of 4 Python
         floats for a tuple q (the one-sample path stays in floats), else ndarray (4,).
         """
-        out = self._emit(_unit(q, 'attitude', self._norm_tolerance, assume_unit))
+        out = self._emit(_checked(q, 'attitude', self._norm_tolerance, assume_unit),
+                         assume_unit)
         return out if type(q) is tuple else np.array(out)
 
     def set_matrix(self, m):
@@ -383,7 +418,8 @@ class AttitudeTracker:
 
         Raises InvalidRotationError for a bad matrix (see core.from_matrix).
         """
-        return np.array(self._emit(tuple(from_matrix(m, atol=self._matrix_atol).tolist())))
+        return np.array(self._emit(tuple(from_matrix(m, atol=self._matrix_atol).tolist()),
+                                   True))
 
     def apply_increment(self, dq, assume_unit=False):
         """
@@ -392,7 +428,9 @@ class AttitudeTracker:
         Validated and normalized as set_attitude's q; returns the new attitude as
         set_attitude does (a tuple for a tuple dq, else ndarray).
         """
-        out = self._compose(_unit(dq, 'increment', self._norm_tolerance, assume_unit))
+        # a unit q times dq: its squares sum to |dq|^2, within _SQUARES (_emit normalizes)
+        out = self._emit(self._product(
+            self._q, _checked(dq, 'increment', self._norm_tolerance, assume_unit)))
         return out if type(dq) is tuple else np.array(out)
 
     def set_attitudes(self, qs):
@@ -568,7 +606,7 @@ class AttitudeTracker:
             rate = _sqrt(r2)
             half = 0.5 * rate * dt
             s = _sin(half) / rate
-            return self._compose((_cos(half), x * s, y * s, z * s))
+            return self._emit(self._product(self._q, (_cos(half), x * s, y * s, z * s)))
         w = _vector(omega, 'angular velocity')
         if not (0.0 < dt < math.inf):
             raise InvalidInputError(f'dt must be finite and > 0, got {dt!r}', 'bad_dt')
@@ -578,8 +616,9 @@ class AttitudeTracker:
             raise InvalidInputError(f'angular velocity times dt is not finite: {list(w)}, dt '
                                     f'{dt!r}', 'non_finite')
         if rate == 0.0:
-            return self._emit(self._q)
-        return self._compose(euler_parameters(w, rate, angle, math.sin, math.cos))
+            return self._emit(self._q, True)
+        return self._emit(self._product(self._q, euler_parameters(w, rate, angle, math.sin,
+                                                                  math.cos)))
 
     def rotate(self, v):
         """
@@ -608,22 +647,25 @@ class AttitudeTracker:
 
     # -- internals -----------------------------------------------------------------------
 
-    def _compose(self, dq):
-        w, x, y, z = hamilton(self._q, dq) if self._body else hamilton(dq, self._q)
-        n = math.sqrt(w * w + x * x + y * y + z * z)     # unit times unit: no overflow
-        return self._emit((w / n, x / n, y / n, z / n))
+    def _emit(self, q, unit=False):
+        """
+        Make q normalized the new output, sign-continuous; return it (a tuple of floats).
 
-    def _emit(self, q):
-        """Make q (4 floats, unit) the new output, sign-continuous; return it (a tuple)."""
+        q: 4 floats whose squares sum to within _SQUARES (see _checked), normalized as
+        ``_normalized`` does (the batch paths' operations); taken as it is if ``unit``.
+        """
+        w, x, y, z = q
+        if not unit:
+            n = _sqrt(w * w + x * x + y * y + z * z)
+            w, x, y, z = w / n, x / n, y / n, z / n
         p = self._q
-        if q[0] * p[0] + q[1] * p[1] + q[2] * p[2] + q[3] * p[3] < -TIE:
-            q = (-q[0], -q[1], -q[2], -q[3])
-        self._q = q
+        if w * p[0] + x * p[1] + y * p[2] + z * p[3] < -TIE:
+            w, x, y, z = -w, -x, -y, -z
+        q = self._q = (w, x, y, z)
         pending = self._pending
-        pending.extend(q)
+        pending += _PACK(*q)
         if len(pending) >= _FLUSH:
             self._flush()
-            del pending[:]
         return q
 
     def _emit_rows(self, c):
@@ -639,21 +681,23 @@ class AttitudeTracker:
     def _settle(self):
         """Resolve the RPY of the outputs not yet resolved (pending)."""
         pending = self._pending
-        if len(pending) == 4:
-            q = tuple(pending)
+        if len(pending) == 32:
+            q = _UNPACK(pending)
             p = self._resolved
             restart = self._restart or (
                 q[0] * p[0] + q[1] * p[1] + q[2] * p[2] + q[3] * p[3] < self._restart_dot)
             self._rpy, self._rpy_state = rpy_chain_step(_scalar_rpy(q), self._rpy_state,
                                                         restart)
             self._resolved, self._restart = q, False
+            del pending[:]
         elif pending:
             self._flush()
-        del pending[:]
 
     def _flush(self):
+        """Resolve the RPY of all pending outputs, vectorized, and clear them."""
         # a copy, not a view: the buffer is cleared and refilled right after
-        flat = np.array(self._pending, dtype=np.float64)
+        flat = np.frombuffer(self._pending, dtype=np.float64).copy()
+        del self._pending[:]
         self._rpy_stream(components(flat.reshape(-1, 4)))
 
     def _rpy_stream(self, c):

@@ -1,0 +1,127 @@
+"""
+The continuous RPY chain's shortcut for the common case is the general rule, bit for bit.
+
+``rpy_chain`` and ``rpy_chain_step`` take the principal form without comparing the
+two forms where every row is within 1 rad of the row before (``_principal_chain``, and
+the same test for one row); elsewhere they decide in general (``_rpy_chain``,
+``_rpy_step``). These tests feed both the same streams and states and require the same
+bits, and pin where the shortcut applies.
+"""
+
+import math
+
+from hypothesis import given, settings, strategies as st
+import numpy as np
+import pytest
+
+from quat_tools import core
+from quat_tools.core import _streams
+from quat_tools.core._kernels import rpy_angles
+
+
+def _angles(qs):
+    c = tuple(np.ascontiguousarray(qs[:, i]) for i in range(4))
+    return rpy_angles(c, np.arctan2, np.hypot, np.where)
+
+
+def _stream(kind, n, rng):
+    """Attitudes (n, 4) of one kind of motion."""
+    if kind == 'wobble':              # small steps about random axes
+        axes, angles = rng.normal(size=(n, 3)), rng.normal(scale=0.05, size=n)
+    elif kind == 'spin':              # fast yaw, up to more than half a turn a step
+        axes, angles = np.tile([0.0, 0.0, 1.0], (n, 1)), np.full(n, rng.uniform(0.5, 3.2))
+    elif kind == 'flip':              # pitch through +-pi/2 again and again: gimbal lock
+        axes, angles = np.tile([0.0, 1.0, 0.0], (n, 1)), np.full(n, rng.uniform(1e-3, 0.5))
+    elif kind == 'tumble':            # anything: large random steps
+        axes, angles = rng.normal(size=(n, 3)), rng.uniform(-3.1, 3.1, size=n)
+    else:                             # slow turns, many whole turns of yaw
+        axes, angles = np.tile([0.0, 0.0, 1.0], (n, 1)), np.full(n, rng.uniform(0.01, 0.3))
+    start = core.from_axis_angle(rng.normal(size=3), rng.uniform(0.0, 6.0))
+    return core.compose(core.from_axis_angle(axes, angles), start)
+
+
+KINDS = ('wobble', 'spin', 'flip', 'tumble', 'slow')
+
+
+def _state(rng, first, how):
+    if how == 'none':
+        return None
+    if how == 'near':        # the row before the stream: the usual continuation
+        return (tuple(float(c[0]) + 0.01 for c in first), (1.0, -2.0, 3.0))
+    if how == 'other form':  # the row before took the alternative form
+        return (tuple(float(c) for c in _streams.rpy_alternative(*(c[0] for c in first))),
+                (0.0, 1.0, -1.0))
+    return (tuple(rng.uniform(-3.0, 3.0, size=3)), tuple(map(float, rng.integers(-3, 3, 3))))
+
+
+@pytest.mark.parametrize('kind', KINDS)
+@pytest.mark.parametrize('how', ['none', 'near', 'other form', 'far'])
+def test_rpy_chain_is_the_general_rule_bit_for_bit(kind, how):
+    rng = np.random.default_rng(abs(hash((kind, how))) % 2**32)
+    for trial in range(12):
+        first = _angles(_stream(kind, int(rng.integers(1, 2500)), rng))
+        state = _state(rng, first, how)
+        restart = None if trial % 3 else rng.random(len(first[0])) < 0.01
+        out, after = _streams.rpy_chain(first, state, restart)
+        ref, ref_after = _streams._rpy_chain(first, state, restart)
+        assert np.array_equal(out, ref)
+        assert after == ref_after
+
+
+def test_the_common_case_takes_the_shortcut():
+    # many turns of yaw at a tilt, in pieces as the tracker resolves them: away from
+    # gimbal lock every piece goes the short way, and it is still the general rule
+    turns = core.from_axis_angle([0.0, 0.0, 1.0], np.full(20000, 0.2))
+    qs = core.compose(turns, core.from_axis_angle([1.0, 0.0, 0.0], 0.3))
+    first, state = _angles(qs), None
+    for k in range(0, 20000, 4096):
+        piece = tuple(c[k:k + 4096] for c in first)
+        assert _streams._principal_chain(piece, state, None) is not None
+        out, after = _streams.rpy_chain(piece, state)
+        assert np.array_equal(out, _streams._rpy_chain(piece, state, None)[0])
+        state = after
+    assert state[1][2] == -round(20000 * 0.2 / (2 * math.pi))   # the whole turns of yaw
+
+
+@pytest.mark.parametrize('kind', KINDS)
+def test_rpy_chain_step_is_the_general_rule_bit_for_bit(kind):
+    rng = np.random.default_rng(KINDS.index(kind))
+    first = _angles(_stream(kind, 1500, rng))
+    restart = rng.random(1500) < 0.02
+    state = _state(rng, first, 'far')
+    for k in range(1500):
+        row = tuple(float(c[k]) for c in first)
+        out, after = _streams.rpy_chain_step(row, state, bool(restart[k]))
+        assert (out, after) == _streams._rpy_step(row, state, bool(restart[k]))
+        state = after
+
+
+angle = st.floats(-math.pi, math.pi)
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.tuples(angle, st.floats(-math.pi / 2, math.pi / 2), angle),
+       st.tuples(st.floats(-4.0, 4.0), st.floats(-4.0, 4.0), st.floats(-4.0, 4.0)),
+       st.tuples(*[st.integers(-5, 5).map(float)] * 3), st.booleans())
+def test_one_step_is_the_general_rule_for_any_state(first, ref, turns, restart):
+    state = (ref, turns)
+    want = _streams._rpy_step(first, state, restart)
+    assert _streams.rpy_chain_step(first, state, restart) == want
+    columns = tuple(np.array([c]) for c in first)
+    out, after = _streams.rpy_chain(columns, state, np.array([restart]))
+    assert (tuple(out[0].tolist()), after) == want
+
+
+def test_the_shortcut_applies_below_one_radian_squared_and_not_at_it():
+    state = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    below = tuple(np.array([c]) for c in (math.nextafter(1.0, 0.0), 0.0, 0.0))
+    at = tuple(np.array([c]) for c in (1.0, 0.0, 0.0))
+    assert _streams._principal_chain(below, state, None) is not None
+    assert _streams._principal_chain(at, state, None) is None
+    # and on the sum of the three squares, modulo whole turns
+    turned = tuple(np.array([c]) for c in (0.6 + 2 * math.pi, 0.6, 0.6 - 4 * math.pi))
+    assert _streams._principal_chain(turned, state, None) is None
+    small = tuple(np.array([c]) for c in (0.5 + 2 * math.pi, 0.5, 0.5 - 4 * math.pi))
+    out, after = _streams._principal_chain(small, state, None)
+    assert after[1] == (1.0, 0.0, -2.0)
+    assert np.array_equal(out, _streams._rpy_chain(small, state, None)[0])
