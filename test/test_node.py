@@ -223,10 +223,12 @@ def test_every_bad_input_class_is_rejected_counted_and_survived(node_and_client)
     c.pub['orientation'].publish(quaternion_msg(good, ns=2 * SEC))
     c.pub['increment'].publish(quaternion_msg([1, 0, 0, 0], ns=2 * SEC))
     c.pub['rotation_matrix'].publish(matrix_msg(core.to_matrix(good).ravel()))
-    # a zero stamp takes the latest attitude (the matrix is stamped by the node clock:
-    # beside it, any small stamp would be older than the attitude history)
-    c.pub['vector'].publish(vector_msg([1, 0, 0], ns=0))
     att = c.wait_for('attitude', 4)
+    # then the vector (topics are not ordered among each other: sent beside the
+    # attitudes, it may be taken first); a zero stamp takes the latest attitude (the
+    # matrix is stamped by the node clock: beside it, any small stamp would be older than
+    # the attitude history)
+    c.pub['vector'].publish(vector_msg([1, 0, 0], ns=0))
     vec = c.wait_for('vector_rotated', 1)
     for m in att:
         q = np.array(q_of(m))
