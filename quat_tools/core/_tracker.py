@@ -583,12 +583,28 @@ class AttitudeTracker:
         Returns the new attitude as set_attitude does (a tuple for a tuple omega, else
         ndarray).
         """
-        if type(omega) is tuple and len(omega) == 3:
-            return self._integrate(omega, dt)
-        return np.array(self._integrate(_vector(omega, 'angular velocity'), dt))
+        if type(omega) is tuple and len(omega) == 3 and type(dt) is float:
+            x, y, z = omega
+            try:
+                r2 = x * x + y * y + z * z
+            except TypeError:                  # not numbers: _integrate says why
+                r2 = None
+            # the common case inline: a rate and an angle far from under- and overflow
+            if type(r2) is float and _LOW < r2 < _HIGH and 0.0 < dt < _LONGEST_DT:
+                rate = _sqrt(r2)
+                half = 0.5 * rate * dt
+                s = _sin(half) / rate
+                return self._emit(self._product(self._q, (_cos(half), x * s, y * s, z * s)))
+        out = self._integrate(omega, dt)
+        return out if type(omega) is tuple else np.array(out)
 
     def _integrate(self, omega, dt):
-        """integrate_angular_velocity of 3 numbers; the new attitude, a tuple of floats."""
+        """
+        integrate_angular_velocity off its common case: checks, conversions, extremes.
+
+        Inputs made floats that the common case takes go back to it (the same result for
+        the same values, whatever their types); the new attitude, a tuple of floats.
+        """
         if type(dt) is not float:
             try:
                 if isinstance(dt, (str, bytes)):
@@ -596,20 +612,13 @@ class AttitudeTracker:
                 dt = float(dt)
             except (TypeError, ValueError):
                 raise InvalidInputError(f'dt is not a number: {dt!r}', 'bad_dt') from None
-        x, y, z = omega
-        try:
-            r2 = x * x + y * y + z * z
-        except TypeError:                      # not numbers: the checks below say why
-            r2 = None
-        # the common case inline: a rate and an angle far from under- and overflow
-        if type(r2) is float and _SQUARES[0] < r2 < _SQUARES[1] and 0.0 < dt < _LONGEST_DT:
-            rate = _sqrt(r2)
-            half = 0.5 * rate * dt
-            s = _sin(half) / rate
-            return self._emit(self._product(self._q, (_cos(half), x * s, y * s, z * s)))
         w = _vector(omega, 'angular velocity')
         if not (0.0 < dt < math.inf):
             raise InvalidInputError(f'dt must be finite and > 0, got {dt!r}', 'bad_dt')
+        x, y, z = w
+        # exactly the common case's condition, so the call below takes it (no recursion)
+        if _LOW < x * x + y * y + z * z < _HIGH and dt < _LONGEST_DT:
+            return self.integrate_angular_velocity(w, dt)
         rate = math.hypot(*w)
         angle = rate * dt
         if not math.isfinite(angle):
