@@ -94,6 +94,18 @@ def _ros_value(value):
     return list(value) if isinstance(value, tuple) else value
 
 
+def _raw_publish(publisher):
+    """
+    Return a function publishing serialized bytes on an rclpy publisher.
+
+    ``Publisher.publish`` tests the message's type and enters the handle's guard on every
+    call (about 1 us here); the node publishes only bytes, from its one thread, while the
+    node exists, so it calls the handle's ``publish_raw`` itself where rclpy has one.
+    """
+    raw = getattr(publisher.handle, 'publish_raw', None)
+    return raw if raw is not None else publisher.publish
+
+
 class AttitudeNode(Node):
     """
     The attitude of {B} in {A} as one sign-continuous stream, whichever input moved it.
@@ -130,8 +142,9 @@ class AttitudeNode(Node):
                     raise
                 self._missing_outputs[o.switch] = str(exc)
                 continue
-            self._output_publishers[o.name] = self.create_publisher(
+            publisher = self.create_publisher(
                 cls, o.topic, qos, event_callbacks=self._publisher_events(o.topic))
+            self._output_publishers[o.name] = _raw_publish(publisher)
         self._pub_diagnostics = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
         # Inputs are taken serialized and decoded by the engine (quat_tools.conversions):
         # several times cheaper than rclpy's conversion of message objects.
@@ -238,7 +251,8 @@ class AttitudeNode(Node):
                     f"'{topic}' jumped back in time by more than time_jump_threshold "
                     f'({self._settings.time_jump_threshold:g} s): the source '
                     'restarted; reset to initial_attitude')
-            t = now()
+            # the clock only where an output needs it (tf_max_rate): it costs microseconds
+            t = now() if self._policy.tf_period_ns else 0
             publish(out, t)
             if self._engine.capture_result is not None:
                 self._finish_capture(*self._engine.take_capture_result())
@@ -251,7 +265,7 @@ class AttitudeNode(Node):
         """Publish the messages of one engine Output and count it."""
         publishers = self._output_publishers
         for name, message in self._policy.messages(out, now_ns):
-            publishers[name].publish(message)
+            publishers[name](message)
         if out.vector is None:
             self._outputs += 1
         else:
