@@ -67,17 +67,18 @@ class Output(NamedTuple):
     """
     What one accepted message produced: a new attitude, or a rotated vector.
 
-    For a new attitude: ``attitude`` (4,) (w, x, y, z), ``rpy`` its continuous roll,
-    pitch, yaw (3,) and ``matrix`` the 9 entries of R row-major; ``vector`` is None. For a
-    vector: ``vector`` the rotated vector and ``attitude`` the attitude that rotated it;
-    ``rpy`` and ``matrix`` are None. ``time_jump``: the engine reset before this message.
+    For a new attitude: ``attitude`` (w, x, y, z), ``rpy`` its continuous roll, pitch,
+    yaw and ``matrix`` the 9 entries of R row-major, tuples of Python floats (one message
+    is handled without numpy); ``vector`` is None. For a vector: ``vector`` the rotated
+    vector, ndarray (3,), and ``attitude`` the attitude that rotated it; ``rpy`` and
+    ``matrix`` are None. ``time_jump``: the engine reset before this message.
     ``source``: the serialized input message, for an attitude from an ``imu`` message (the
     Imu output copies its motion), else None.
     """
 
     topic: str
     stamp_ns: int
-    attitude: np.ndarray
+    attitude: tuple
     vector: np.ndarray = None
     time_jump: bool = False
     rpy: tuple = None
@@ -317,7 +318,7 @@ class AttitudeEngine:
         if effect == 'vector':
             if self.history is not None and stamp:
                 return self._vector_at(name, stamp, value, jumped, now)
-            return Output(name, stamp, tracker.attitude, tracker.rotate(value), jumped)
+            return Output(name, stamp, tracker.attitude_tuple, tracker.rotate(value), jumped)
         if effect == 'attitude':
             tracker.set_attitude(value, assume_unit=True)
         elif effect == 'increment':
@@ -332,7 +333,7 @@ class AttitudeEngine:
             self.history.add(stamp, tracker.attitude_tuple)
             if self.pending:
                 self._release(stamp)
-        return Output(name, stamp, tracker.attitude, None, jumped, tracker.rpy_tuple,
+        return Output(name, stamp, tracker.attitude_tuple, None, jumped, tracker.rpy_tuple,
                       tracker.matrix_entries, raw if name == 'imu' else None)
 
     # -- vectors at their own stamps (vector_timing stamp) ------------------------------
@@ -354,9 +355,8 @@ class AttitudeEngine:
 
     def _rotated_at(self, stamp, value, jumped=False):
         """Return the vector Output of value rotated by the attitude at stamp (history)."""
-        q = self.history.at(stamp)
-        return Output('vector', stamp, q, np.array(rotate_floats(tuple(q.tolist()), value)),
-                      jumped)
+        q = tuple(self.history.at(stamp).tolist())
+        return Output('vector', stamp, q, np.array(rotate_floats(q, value)), jumped)
 
     def _release(self, stamp):
         """Publish the waiting vectors the attitude at stamp has passed (in arrival order)."""

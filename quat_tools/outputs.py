@@ -48,7 +48,7 @@ class Sources(NamedTuple):
 
 def _tf(o, policy):
     parent, child = policy.tf_frames
-    w, x, y, z = o.attitude.tolist()
+    w, x, y, z = o.attitude
     q = (w, -x, -y, -z) if policy.reverse_tf else (w, x, y, z)
     return conv.encode_tf_message(o.stamp_ns, parent, child, q)
 
@@ -61,7 +61,7 @@ def _tf_rows(b, rows, policy, sources):
 
 
 def _imu(o, policy):
-    w, x, y, z = o.attitude.tolist()
+    w, x, y, z = o.attitude
     head = (x, y, z, w) + policy.covariance_values
     if o.topic == 'imu' and o.source is not None:
         if policy.frames.identity:
@@ -211,7 +211,7 @@ class RateState:
         before, self.stamp, previous, self.attitude = self.stamp, stamp_ns, self.attitude, q
         if before is None or stamp_ns <= before:
             return False
-        self.current = tuple(rates_between(previous[None], q[None],
+        self.current = tuple(rates_between(np.array([previous]), np.array([q]),
                                            np.array([(stamp_ns - before) * 1e-9]))[0].tolist())
         return True
 

@@ -287,19 +287,14 @@ class Settings:
     names are refused too. Immutable: ``replace(**changes)`` returns a new Settings.
     """
 
-    __slots__ = ('_values',)
-
     def __init__(self, **values):
         checked = {p.name: p.default for p in PARAMETERS}
         for name, value in values.items():
             checked[name] = parameter(name).check(value)
         object.__setattr__(self, '_values', checked)
-
-    def __getattr__(self, name):
-        try:
-            return self._values[name]
-        except KeyError:
-            raise AttributeError(name) from None
+        # the values as plain attributes too: read on every message, and an attribute
+        # found by __getattr__ costs an exception (about 0.4 us a read)
+        self.__dict__.update(checked)
 
     def __setattr__(self, name, value):
         raise AttributeError('Settings are immutable: use replace()')

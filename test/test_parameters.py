@@ -1,6 +1,7 @@
 """The parameter table: one definition, its checks at their exact boundaries, the yaml file."""
 
 import math
+import pickle
 
 from helpers import ROOT
 import pytest
@@ -85,6 +86,16 @@ def test_settings_are_immutable_and_replace_checks():
         s.replace(imu_max_dt=-1)
     with pytest.raises(ParameterError, match="unknown parameter 'imu_max_td'"):
         Settings(imu_max_td=1.0)
+
+
+def test_every_parameter_reads_as_an_attribute_and_none_hides_a_method():
+    s = Settings(publish_tf=True, imu_max_dt=2)
+    assert {p.name: getattr(s, p.name) for p in PARAMETERS} == s.as_dict()
+    assert s.publish_tf is True and s.imu_max_dt == 2.0
+    assert not [p.name for p in PARAMETERS if hasattr(Settings, p.name)]
+    with pytest.raises(AttributeError):
+        s.imu_max_td
+    assert pickle.loads(pickle.dumps(s)) == s
 
 
 def test_offline_refuses_the_node_only_parameters_by_name():
