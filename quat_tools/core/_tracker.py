@@ -672,7 +672,7 @@ class AttitudeTracker:
             w, x, y, z = -w, -x, -y, -z
         q = self._q = (w, x, y, z)
         pending = self._pending
-        pending += _PACK(*q)
+        pending += _PACK(w, x, y, z)
         if len(pending) >= _FLUSH:
             self._flush()
         return q
