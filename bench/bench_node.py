@@ -243,6 +243,13 @@ def _wait_ready(proc, timeout=30.0):
     raise RuntimeError(f'{proc.args} not ready in {timeout} s')
 
 
+def _cpu_seconds(pid):
+    """Return the CPU time (user + system) a process has used so far, in seconds."""
+    with open(f'/proc/{pid}/stat') as f:
+        fields = f.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
 def measure(target, count, rate, idle=3.0):
     """Run one measurement against target ('node' or 'relay'); return a result dict."""
     label = re.sub(r'\W+', '_', target)
@@ -268,8 +275,13 @@ def measure(target, count, rate, idle=3.0):
         driver = _start(me + ['--role', 'driver', '--ns', namespace, '--count', str(count),
                               '--rate', str(rate), *extra])
         _wait_ready(receiver)
+        cpu_ready = _cpu_seconds(target_proc.pid)     # the receiver has matched
         sent = json.loads(driver.communicate(timeout=600)[0].strip().splitlines()[-1])
         got = json.loads(receiver.communicate(timeout=600)[0].strip().splitlines()[-1])
+        # the target's CPU from the receiver's matching to the end: its work on the
+        # messages, and its idle spin and the driver's discovery meanwhile (small beside
+        # it in a run of 2 s; a larger share of the short runs of --quick)
+        cpu = _cpu_seconds(target_proc.pid) - cpu_ready
     finally:
         processes.stop(target_proc)
     lat = np.array(got['latency_ns']) * 1e-6
@@ -280,6 +292,7 @@ def measure(target, count, rate, idle=3.0):
         'latency_ms_p99': float(np.percentile(lat, 99)) if lat.size else None,
         'latency_ms_last': float(lat[-1]) if lat.size else None,
         'throughput_hz': got['received'] / got['span_s'] if got['span_s'] else None,
+        'cpu_us_per_message': cpu / sent['sent'] * 1e6,
     }
 
 
@@ -306,7 +319,8 @@ def highest_rates(targets, rates, seconds, results, steps=2, report=print):
         ok = kept_up(r)
         report(f"  {target:17} at {rate:5d} Hz (offered {r['send_rate_hz']:6.0f}): lost "
                f"{r['lost']:5d}, latency median {_ms(r['latency_ms_median'])} ms, p99 "
-               f"{_ms(r['latency_ms_p99'])} ms, last {_ms(r['latency_ms_last'], 1)} ms"
+               f"{_ms(r['latency_ms_p99'])} ms, last {_ms(r['latency_ms_last'], 1)} ms, "
+               f"target CPU {r['cpu_us_per_message']:.0f} us/msg"
                f"{'' if ok else '  <- fell behind'}")
         if ok:
             best[target] = rate
@@ -387,6 +401,11 @@ def main(argv=None):
         r = next(x for x in results if x['target'] == target and x['rate_hz'] == 1000)
         print(f"latency at 1 kHz, {target:16}: median {r['latency_ms_median']:.3f} ms, p99 "
               f"{r['latency_ms_p99']:.3f} ms")
+    for target in targets:
+        r = next((x for x in results if x['target'] == target and x['rate_hz'] == 3000), None)
+        if r is not None:
+            print(f'CPU of the target per message at 3 kHz, {target:16}: '
+                  f"{r['cpu_us_per_message']:.0f} us")
     if args.json:
         with open(args.json, 'w') as f:
             json.dump({'results': results, 'best': best, 'ratio': ratio, 'burst': burst}, f,
