@@ -251,20 +251,18 @@ class AttitudeNode(Node):
                     f"'{topic}' jumped back in time by more than time_jump_threshold "
                     f'({self._settings.time_jump_threshold:g} s): the source '
                     'restarted; reset to initial_attitude')
-            # the clock only where an output needs it (tf_max_rate): it costs microseconds
-            t = now() if self._policy.tf_period_ns else 0
-            publish(out, t)
+            publish(out)
             if self._engine.capture_result is not None:
                 self._finish_capture(*self._engine.take_capture_result())
             if self._engine.released:          # vectors this attitude released
                 for vector in self._engine.take_released():
-                    publish(vector, t)
+                    publish(vector)
         return callback
 
-    def _publish(self, out, now_ns):
+    def _publish(self, out):
         """Publish the messages of one engine Output and count it."""
         publishers = self._output_publishers
-        for name, message in self._policy.messages(out, now_ns):
+        for name, message in self._policy.messages(out, self._now_ns):
             publishers[name](message)
         if out.vector is None:
             self._outputs += 1

@@ -273,11 +273,12 @@ class OutputPolicy:
         """Return the names of the outputs that are on."""
         return tuple(o.name for o in self.of_attitude + self.of_vector)
 
-    def messages(self, out, now_ns=0):
+    def messages(self, out, clock=None):
         """
         Return [(output name, serialized message)] for one engine Output, in order.
 
-        now_ns: the clock (for tf_max_rate).
+        clock: returns the node clock in ns; read only where tf_max_rate needs it (a read
+        costs microseconds).
         """
         if out.vector is not None:
             return [(o.name, o.encode(out, self)) for o in self.of_vector]
@@ -285,8 +286,8 @@ class OutputPolicy:
             self.reset()
         pairs = []
         for o in self.of_attitude:
-            if o.name == 'tf' and not self.gate.admit(out.stamp_ns, now_ns,
-                                                      self.tf_period_ns):
+            if o.name == 'tf' and not self.gate.admit(
+                    out.stamp_ns, clock() if self.tf_period_ns else 0, self.tf_period_ns):
                 continue
             if o.name == 'angular_velocity' and not self.rates.step(out.stamp_ns,
                                                                     out.attitude):

@@ -291,32 +291,31 @@ class Settings:
         checked = {p.name: p.default for p in PARAMETERS}
         for name, value in values.items():
             checked[name] = parameter(name).check(value)
-        object.__setattr__(self, '_values', checked)
-        # the values as plain attributes too: read on every message, and an attribute
-        # found by __getattr__ costs an exception (about 0.4 us a read)
+        # the values are the instance's attributes (its __dict__ holds them and nothing
+        # else): read on every message, as plain attributes they cost no lookup hook
         self.__dict__.update(checked)
 
     def __setattr__(self, name, value):
         raise AttributeError('Settings are immutable: use replace()')
 
     def __eq__(self, other):
-        return isinstance(other, Settings) and self._values == other._values
+        return isinstance(other, Settings) and self.__dict__ == other.__dict__
 
     def __hash__(self):
-        return hash(tuple(self._values.items()))
+        return hash(tuple(self.__dict__.items()))
 
     def __repr__(self):
-        changed = ', '.join(f'{n}={v!r}' for n, v in self._values.items()
+        changed = ', '.join(f'{n}={v!r}' for n, v in self.__dict__.items()
                             if v != BY_NAME[n].default)
         return f'Settings({changed})'
 
     def replace(self, **changes):
         """Return these settings with some values changed (checked as in the constructor)."""
-        return Settings(**{**self._values, **changes})
+        return Settings(**{**self.__dict__, **changes})
 
     def as_dict(self):
         """Return {name: value} of every parameter."""
-        return dict(self._values)
+        return dict(self.__dict__)
 
 
 def offline_settings(values):

@@ -200,12 +200,13 @@ def node_path(raws_by_topic, settings):
     engine, policy = AttitudeEngine(settings), OutputPolicy(settings)
     out = {}
     for name, bag_ns, raw in raws_by_topic:
+        clock = lambda: bag_ns                        # noqa: E731 (the bag time)
         try:
-            outs = [engine.feed(name, raw, lambda: bag_ns)]
+            outs = [engine.feed(name, raw, clock)]
         except Rejected:
             outs = []
         for o in outs + engine.take_released():      # and the vectors it released
-            for topic, data in policy.messages(o, bag_ns):
+            for topic, data in policy.messages(o, clock):
                 out.setdefault('/' + ('tf' if topic == 'tf' else topic), []).append(data)
     return out
 

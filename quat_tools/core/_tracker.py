@@ -17,12 +17,13 @@ from ._kernels import euler_parameters, hamilton, rotate_vector, rotation_matrix
 from ._streams import (_continuous, _prefix, compose, IDENTITY, rpy_chain, rpy_chain_step,
                        TIE)
 
-# the outputs whose RPY is not yet resolved are kept as packed doubles (struct packing a
-# tuple is the cheapest append there is, and numpy reads the buffer without a copy); at
-# most this many bytes (4096 outputs) are resolved in one vectorized step
-_FLUSH = 32 * 4096
-_PACK = struct.Struct('4d').pack
-_UNPACK = struct.Struct('4d').unpack
+# the outputs whose RPY is not yet resolved are kept as packed doubles, a record of
+# _ONE bytes each (struct packing a tuple is the cheapest append there is, and numpy
+# reads the buffer without a copy); at most _FLUSH bytes (4096 outputs) are resolved in
+# one vectorized step
+_RECORD = struct.Struct('4d')
+_PACK, _UNPACK, _ONE = _RECORD.pack, _RECORD.unpack, _RECORD.size
+_FLUSH = _ONE * 4096
 
 
 def _floats(value, size, what, error):
@@ -84,6 +85,18 @@ def rotate_floats(q, vec):
             raise InvalidInputError(f'the rotated vector overflows float64: {list(vec)}',
                                     'overflow')
     return out
+
+
+def _dt(dt):
+    """Return a time step as a float, or raise InvalidInputError (``bad_dt``)."""
+    if type(dt) is not float:
+        try:
+            if isinstance(dt, (str, bytes)):
+                raise TypeError(dt)
+            dt = float(dt)
+        except (TypeError, ValueError):
+            raise InvalidInputError(f'dt is not a number: {dt!r}', 'bad_dt') from None
+    return dt
 
 
 def _out_of_tolerance(n, what, tol):
@@ -583,42 +596,36 @@ class AttitudeTracker:
         Returns the new attitude as set_attitude does (a tuple for a tuple omega, else
         ndarray).
         """
+        r2 = None
         if type(omega) is tuple and len(omega) == 3 and type(dt) is float:
             x, y, z = omega
             try:
                 r2 = x * x + y * y + z * z
-            except TypeError:                  # not numbers: _integrate says why
-                r2 = None
-            # the common case inline: a rate and an angle far from under- and overflow
-            if type(r2) is float and _LOW < r2 < _HIGH and 0.0 < dt < _LONGEST_DT:
-                rate = _sqrt(r2)
-                half = 0.5 * rate * dt
-                s = _sin(half) / rate
-                return self._emit(self._product(self._q, (_cos(half), x * s, y * s, z * s)))
-        out = self._integrate(omega, dt)
+            except TypeError:                  # not numbers: _vector says why
+                pass
+        if type(r2) is not float:              # other types: as floats, or refused
+            dt = _dt(dt)
+            x, y, z = _vector(omega, 'angular velocity')
+            r2 = x * x + y * y + z * z
+        # the common case inline: a rate and an angle far from under- and overflow
+        if _LOW < r2 < _HIGH and 0.0 < dt < _LONGEST_DT:
+            rate = _sqrt(r2)
+            half = 0.5 * rate * dt
+            s = _sin(half) / rate
+            out = self._emit(self._product(self._q, (_cos(half), x * s, y * s, z * s)))
+        else:
+            out = self._integrate_otherwise((x, y, z), dt)
         return out if type(omega) is tuple else np.array(out)
 
-    def _integrate(self, omega, dt):
+    def _integrate_otherwise(self, omega, dt):
         """
-        integrate_angular_velocity off its common case: checks, conversions, extremes.
+        integrate_angular_velocity off its common case: refusals, zero rates, extremes.
 
-        Inputs made floats that the common case takes go back to it (the same result for
-        the same values, whatever their types); the new attitude, a tuple of floats.
+        omega: 3 floats, dt a float; the new attitude, a tuple of floats.
         """
-        if type(dt) is not float:
-            try:
-                if isinstance(dt, (str, bytes)):
-                    raise TypeError(dt)
-                dt = float(dt)
-            except (TypeError, ValueError):
-                raise InvalidInputError(f'dt is not a number: {dt!r}', 'bad_dt') from None
         w = _vector(omega, 'angular velocity')
         if not (0.0 < dt < math.inf):
             raise InvalidInputError(f'dt must be finite and > 0, got {dt!r}', 'bad_dt')
-        x, y, z = w
-        # exactly the common case's condition, so the call below takes it (no recursion)
-        if _LOW < x * x + y * y + z * z < _HIGH and dt < _LONGEST_DT:
-            return self.integrate_angular_velocity(w, dt)
         rate = math.hypot(*w)
         angle = rate * dt
         if not math.isfinite(angle):
@@ -690,7 +697,7 @@ class AttitudeTracker:
     def _settle(self):
         """Resolve the RPY of the outputs not yet resolved (pending)."""
         pending = self._pending
-        if len(pending) == 32:
+        if len(pending) == _ONE:
             q = _UNPACK(pending)
             p = self._resolved
             restart = self._restart or (
