@@ -27,6 +27,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter as RosParameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSPolicyKind, QoSProfile,
                        ReliabilityPolicy)
+from rclpy.utilities import remove_ros_args
 from std_srvs.srv import Trigger
 
 from .engine import AttitudeEngine, Ignored, Queued, Rejected
@@ -412,14 +413,22 @@ def main(args=None):
     """
     Run attitude_node until Ctrl-C or SIGTERM; exit code 0 on a clean stop.
 
-    Arguments rcl cannot parse (``--ros-args``) and refused parameters are one line on
-    stderr and exit code 2.
+    Arguments rcl cannot parse (``--ros-args``), arguments that are not ROS arguments
+    (the node takes none of its own) and refused parameters are one line on stderr and
+    exit code 2.
     """
     try:
         rclpy.init(args=args)
     except RCLError as exc:
         reason = str(exc).split(', at /')[0]          # rcl appends its source locations
         print(f'attitude_node: invalid arguments: {reason}', file=sys.stderr, flush=True)
+        return 2
+    unknown = remove_ros_args(sys.argv if args is None else args)[1:]
+    if unknown:
+        print(f'attitude_node: unrecognized arguments: {" ".join(unknown)} (it takes none '
+              'of its own: parameters and remappings go after --ros-args)', file=sys.stderr,
+              flush=True)
+        rclpy.try_shutdown()
         return 2
     node = None
     try:

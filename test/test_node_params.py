@@ -187,6 +187,23 @@ def test_arguments_rcl_cannot_parse_are_one_line_for_node_and_tool(tmp_path, sta
     assert 'Traceback' not in run.stderr
 
 
+@pytest.mark.parametrize('args, unknown', [
+    (['--bogus'], '--bogus'),
+    # rcl takes publish_tf:=true for a remap rule of the old syntax (and warns so)
+    (['--ros-arg', '-p', 'publish_tf:=true'], '--ros-arg -p'),
+    (['extra', '--ros-args', '-r', '__ns:=/unknown_args'], 'extra')])
+def test_arguments_that_are_not_ros_arguments_are_refused_in_one_line(args, unknown):
+    # the node takes no arguments of its own: a mistyped --ros-args must not start it
+    # with its parameters silently unread
+    run = subprocess.run([str(BIN / 'attitude_node'), *args], env=ros_env(), cwd=ROOT,
+                         capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2, run.stdout + run.stderr
+    ours = [line for line in run.stderr.splitlines() if not line.startswith('[WARN] [')]
+    assert ours == [f'attitude_node: unrecognized arguments: {unknown} (it takes none of '
+                    'its own: parameters and remappings go after --ros-args)']
+    assert 'ready:' not in run.stdout
+
+
 def test_run_time_refusals_give_the_tables_reason(start_node, make_client):
     node = start_node()
     c = make_client(node.namespace, inputs=[], outputs=[])
