@@ -397,13 +397,21 @@ def spin(node, should_stop=None):
     Spin a node with the EventsExecutor until shutdown (Ctrl-C, SIGTERM) or should_stop().
 
     ``EventsExecutor.spin()`` is broken in the Jazzy wheels (it busy-loops and dispatches
-    nothing), so it is driven with spin_once, which also returns for rclpy's shutdown.
+    nothing), so it is driven with spin_once, which also returns for rclpy's shutdown. A
+    signal may shut the context down between the check and spin_once, which then raises
+    (ExternalShutdownException, or rcl's "context is not valid" as an RCLError): that is
+    the end of the spin too.
     """
     executor = EventsExecutor(context=node.context)
     executor.add_node(node)
     try:
         while node.context.ok() and not (should_stop and should_stop()):
-            executor.spin_once(timeout_sec=0.1)
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except (ExternalShutdownException, RCLError):
+                if node.context.ok():
+                    raise                   # not a shutdown: a real error
+                break
     finally:
         executor.remove_node(node)
         executor.shutdown()

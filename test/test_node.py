@@ -410,6 +410,31 @@ def test_params_file_and_remapping(start_node, make_client, tmp_path):
     assert node.stop() == 0
 
 
+def test_a_shutdown_between_the_check_and_the_wait_ends_the_spin_cleanly():
+    # a signal can shut the context down after spin's context.ok() and before spin_once:
+    # a fresh-clone run met it (SIGTERM, exit code 1 and rcl's "context is not valid");
+    # here the shutdown comes exactly there, from should_stop
+    import rclpy
+    from quat_tools.attitude_node import AttitudeNode, spin
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=None)
+    node = AttitudeNode(context=context)
+    calls = []
+
+    def shut_down_then_go_on():
+        calls.append(1)
+        if len(calls) == 3:
+            rclpy.try_shutdown(context=context)
+        return False
+
+    try:
+        spin(node, should_stop=shut_down_then_go_on)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    assert len(calls) == 3
+
+
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
 def test_signals_end_the_node_cleanly(start_node, sig):
     node = start_node()
