@@ -417,6 +417,21 @@ def test_rate_increments_are_the_per_sample_increments():
     assert strict.integrate_angular_velocities(omegas, dts)[0].shape == (500, 4)
 
 
+@pytest.mark.parametrize('dt, reason', [('0.1', 'bad_dt'), (b'1', 'bad_dt'), (None, 'bad_dt'),
+                                        (1j, 'bad_dt'), (10 ** 400, 'overflow'),
+                                        (0.0, 'bad_dt'), (float('inf'), 'bad_dt')],
+                         ids=['str', 'bytes', 'none', 'complex', 'huge_int', 'zero', 'inf'])
+def test_a_bad_dt_is_refused_alike_one_by_one_and_in_rows(dt, reason):
+    one, many = core.AttitudeTracker(), core.AttitudeTracker()
+    with pytest.raises(core.InvalidInputError) as err:
+        one.integrate_angular_velocity((0.0, 0.0, 1.0), dt)
+    assert err.value.reason == reason
+    with pytest.raises(core.InvalidInputError) as err:
+        many.integrate_angular_velocities([[0.0, 0.0, 1.0]] * 2, [0.1, dt])
+    assert err.value.reason == reason
+    assert one.attitude_tuple == many.attitude_tuple == (1.0, 0.0, 0.0, 0.0)
+
+
 def test_is_rotation_is_what_from_matrix_accepts():
     rng = np.random.default_rng(12)
     m = core.to_matrix(random_unit(rng, 600))

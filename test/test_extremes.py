@@ -152,6 +152,53 @@ def test_strings_and_objects_are_refused_with_a_reason(bad):
         assert err.value.reason == 'not_numeric'
 
 
+# a Python integer beyond float64 (10**400) is a number no float64 holds: refused with
+# the typed error, never an OverflowError traceback; the state stays as it was
+
+HUGE = 10 ** 400
+TRACKER_CALLS = {
+    'set_attitude tuple': ('set_attitude', ((HUGE, 0, 0, 0),)),
+    'set_attitude list': ('set_attitude', ([HUGE, 0, 0, 0],)),
+    'apply_increment tuple': ('apply_increment', ((1.0, 0.0, 0.0, HUGE),)),
+    'apply_increment list': ('apply_increment', ([1.0, 0.0, HUGE, 0.0],)),
+    'integrate omega': ('integrate_angular_velocity', ((0.0, HUGE, 0.0), 0.1)),
+    'integrate dt': ('integrate_angular_velocity', ((0.0, 1.0, 0.0), HUGE)),
+    'rotate': ('rotate', ((HUGE, 0.0, 0.0),)),
+    'set_attitudes': ('set_attitudes', ([[1.0, 0.0, 0.0, 0.0], [HUGE, 0, 0, 0]],)),
+    'unit_quaternion': ('unit_quaternion', ((HUGE, 0, 0, 0),)),
+}
+HUGE_CALLS = {
+    'normalize': lambda: core.normalize([HUGE, 0, 0, 0]),
+    'to_matrix': lambda: core.to_matrix([0, HUGE, 0, 0]),
+    'rotate q': lambda: core.rotate([HUGE, 0, 0, 0], [1, 0, 0]),
+    'rotate v': lambda: core.rotate([1, 0, 0, 0], [HUGE, 0, 0]),
+    'from_axis_angle axis': lambda: core.from_axis_angle([HUGE, 0, 0], 1.0),
+    'from_axis_angle angle': lambda: core.from_axis_angle([1, 0, 0], HUGE),
+    'from_matrix': lambda: core.from_matrix([[HUGE, 0, 0], [0, 1, 0], [0, 0, 1]]),
+    'make_continuous': lambda: core.make_continuous([[1, 0, 0, 0], [HUGE, 0, 0, 0]]),
+    'unwrap': lambda: core.unwrap([0.0, HUGE]),
+}
+
+
+@pytest.mark.parametrize('name', list(HUGE_CALLS))
+def test_an_integer_beyond_float64_is_refused(name):
+    with pytest.raises(core.QuatToolsError) as err:
+        HUGE_CALLS[name]()
+    assert err.value.reason == 'overflow'
+    assert 'float64' in str(err.value)
+
+
+@pytest.mark.parametrize('name', list(TRACKER_CALLS))
+def test_an_integer_beyond_float64_is_refused_by_the_tracker(name):
+    method, args = TRACKER_CALLS[name]
+    t = core.AttitudeTracker(initial=core.from_axis_angle([0, 1, 0], 0.4))
+    before = t.attitude_tuple
+    with pytest.raises(core.QuatToolsError) as err:
+        getattr(t, method)(*args)
+    assert err.value.reason == 'overflow'
+    assert t.attitude_tuple == before
+
+
 # 5. streams: a NaN or zero row refuses the whole call, with its index
 
 @pytest.mark.parametrize('call, row', [

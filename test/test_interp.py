@@ -181,6 +181,43 @@ def test_history_memory_is_bounded():
             core.AttitudeHistory(1.0, max_samples=bad)
 
 
+BAD_STAMPS = [1.5, -0.5, '5', b'5', 1j, math.nan, math.inf, 10 ** 400, 2 ** 63, -2 ** 63 - 1,
+              None, True, np.float64(2.5), np.uint64(2 ** 63), [5]]
+
+
+@pytest.mark.parametrize('bad', BAD_STAMPS, ids=repr)
+def test_history_stamps_are_integer_nanoseconds(bad):
+    h = core.AttitudeHistory(1.0)
+    h.add(0, (1.0, 0.0, 0.0, 0.0))
+    q = core.from_axis_angle([0, 0, 1], 0.1)
+    for call in (lambda: h.add(bad, q), lambda: h.at(bad), lambda: h.samples(bad),
+                 lambda: h.extend([bad], [q]), lambda: h.extend(np.array([bad]), [q])):
+        with pytest.raises(core.InvalidInputError) as info:
+            call()
+        assert info.value.reason in ('bad_stamp', 'wrong_shape')
+    assert len(h) == 1 and h.span == (0, 0)
+
+
+def test_history_takes_integers_and_whole_floats_alike():
+    q = core.from_axis_angle([0, 0, 1], 0.1)
+    ints, floats = core.AttitudeHistory(10.0), core.AttitudeHistory(10.0)
+    ints.add(0, (1.0, 0.0, 0.0, 0.0))
+    floats.add(0.0, (1.0, 0.0, 0.0, 0.0))
+    ints.add(2 * 10**9, q)
+    floats.add(np.float64(2e9), q)
+    ints.extend(np.array([3, 4], dtype=np.uint32) * 10**9, [q, q])
+    floats.extend([3e9, 4e9], [q, q])
+    assert ints.span == floats.span == (0, 4 * 10**9)
+    assert type(floats.span[1]) is int
+    assert ints.at(10**9).tolist() == floats.at(1e9).tolist()
+    assert ints.samples(np.int64(2 * 10**9))[0] == floats.samples(2e9)[0] == 1
+    for bad in (True, False):
+        with pytest.raises(core.InvalidInputError):
+            core.AttitudeHistory(bad)
+        with pytest.raises(core.InvalidInputError):
+            core.AttitudeHistory(1.0, max_samples=bad)
+
+
 @pytest.mark.parametrize('max_samples', [7, 10**6])
 def test_history_extend_is_add_one_by_one(max_samples):
     rng = np.random.default_rng(8)

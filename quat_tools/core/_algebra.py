@@ -16,7 +16,8 @@ def as_real(value, name, error):
     Return value as a float64 array, or raise `error` (reason ``not_numeric``).
 
     Integers and floats are taken; complex numbers are refused (numpy would drop the
-    imaginary part with only a warning), and so are booleans, strings and other objects.
+    imaginary part with only a warning), and so are booleans, strings and other objects;
+    an integer beyond the float64 range is refused with reason ``overflow``.
     """
     try:
         arr = np.asarray(value)
@@ -35,9 +36,18 @@ def as_real(value, name, error):
                         'not_numeric')
         try:
             return arr.astype(np.float64)
+        except OverflowError:                  # a Python int beyond the float64 range
+            raise error(f'{name} holds a number beyond the float64 range: '
+                        f'{_shown(arr.reshape(-1).tolist()[:4])}', 'overflow') from None
         except (TypeError, ValueError) as exc:
             raise error(f'{name} is not numeric: {exc}', 'not_numeric') from None
     raise error(f'{name} is not numeric: dtype {arr.dtype}', 'not_numeric')
+
+
+def _shown(values):
+    """Return values for an error message, with integers too long to print named by size."""
+    return [f'<an integer of {v.bit_length()} bits>' if isinstance(v, int) and
+            v.bit_length() > 64 else v for v in values]
 
 
 def as_array(value, tail, name, error):

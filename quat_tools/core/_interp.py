@@ -27,6 +27,50 @@ _SMALL = 1e-8
 _UNIT_N2 = 4.5e-16
 
 
+_INT64 = (-2 ** 63, 2 ** 63 - 1)
+
+
+def _bad_stamp(value, what):
+    shown = f'an integer of {value.bit_length()} bits' if isinstance(value, int) else \
+        repr(value)
+    return InvalidInputError(f'{what} must be integer nanoseconds within int64, got {shown}',
+                             'bad_stamp')
+
+
+def _stamp(value, what='stamp'):
+    """
+    Return a stamp as a Python int (ns), or raise InvalidInputError (``bad_stamp``).
+
+    Integers within int64 are taken, and floats that are whole numbers (2e9); a fraction
+    of a nanosecond, a bool, a string, NaN or inf is refused (never truncated).
+    """
+    if type(value) is int and _INT64[0] <= value <= _INT64[1]:
+        return value                           # the common case: a ROS stamp
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer,
+                                                                     np.floating)):
+        raise _bad_stamp(value, what)
+    if isinstance(value, (float, np.floating)) and not (math.isfinite(value)
+                                                        and value == math.floor(value)):
+        raise _bad_stamp(value, what)
+    stamp = int(value)
+    if not _INT64[0] <= stamp <= _INT64[1]:
+        raise _bad_stamp(value, what)
+    return stamp
+
+
+def _stamps_ns(values):
+    """Return stamps (ns) as an int64 array, each as _stamp takes it, or raise."""
+    arr = np.asarray(values)
+    if arr.dtype.kind == 'i':
+        return arr.astype(np.int64, copy=False)
+    if arr.dtype.kind in 'uf' or arr.dtype == object:
+        flat = arr.reshape(-1).tolist()
+        return np.array([_stamp(v, f'stamp {k}') for k, v in enumerate(flat)],
+                        dtype=np.int64).reshape(arr.shape)
+    raise InvalidInputError(f'stamps must be integer nanoseconds, got dtype {arr.dtype}',
+                            'bad_stamp')
+
+
 class ExtrapolationError(QuatToolsError):
     """
     A time outside the samples: no extrapolation (as tf2's "extrapolation" errors).
@@ -287,11 +331,12 @@ class AttitudeHistory:
     """
 
     def __init__(self, duration, max_samples=1_000_000):
-        if not (isinstance(duration, (int, float)) and math.isfinite(duration)
-                and duration > 0):
+        if not (isinstance(duration, (int, float)) and not isinstance(duration, bool)
+                and math.isfinite(duration) and duration > 0):
             raise InvalidInputError(f'duration must be a finite number > 0, got '
                                     f'{duration!r}', 'bad_duration')
-        if not (isinstance(max_samples, int) and max_samples >= 1):
+        if not (isinstance(max_samples, int) and not isinstance(max_samples, bool)
+                and max_samples >= 1):
             raise InvalidInputError(f'max_samples must be an integer >= 1, got '
                                     f'{max_samples!r}', 'bad_size')
         self.duration_ns = int(round(duration * 1e9))
@@ -318,7 +363,7 @@ class AttitudeHistory:
 
     def add(self, stamp_ns, q):
         """Add a sample: an integer stamp (ns) and a quaternion (normalized)."""
-        stamp_ns = int(stamp_ns)
+        stamp_ns = _stamp(stamp_ns)
         if type(q) is tuple and len(q) == 4 and type(q[0]) is float \
                 and abs(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] - 1.0) <= _UNIT_N2:
             pass                               # 4 floats, unit to rounding: kept as they are
@@ -345,7 +390,10 @@ class AttitudeHistory:
         The same as add() for each in turn; qs (N, 4) unit to rounding (normalized here).
         Returns the samples' quaternions as kept, (N, 4).
         """
-        stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
+        stamps_ns = _stamps_ns(stamps_ns)
+        if stamps_ns.ndim != 1:
+            raise InvalidInputError(f'stamps: expected shape (N,), got {stamps_ns.shape}',
+                                    'wrong_shape')
         if not len(stamps_ns):
             return np.empty((0, 4))
         stamps = self._stamps
@@ -381,7 +429,7 @@ class AttitudeHistory:
         among the samples kept; stamps (M,) int64, qs (M, 4).
         """
         lo = self._first
-        at = max(bisect.bisect_right(self._stamps, int(since_ns), lo) - 1, lo)
+        at = max(bisect.bisect_right(self._stamps, _stamp(since_ns), lo) - 1, lo)
         return (at - lo, np.array(self._stamps[at:], dtype=np.int64),
                 np.array(self._qs[at:], dtype=np.float64).reshape(-1, 4))
 
@@ -400,7 +448,7 @@ class AttitudeHistory:
         Raises ExtrapolationError: ``too_old`` before the oldest sample kept, ``future``
         after the newest (or with no sample yet).
         """
-        stamp_ns = int(stamp_ns)
+        stamp_ns = _stamp(stamp_ns)
         stamps = self._stamps
         if not len(self):
             raise ExtrapolationError('no attitude yet', 'future')

@@ -10,7 +10,7 @@ import struct
 
 import numpy as np
 
-from ._algebra import as_array, as_quaternion, components
+from ._algebra import _shown, as_array, as_quaternion, as_real, components
 from ._convert import from_matrix
 from ._errors import InvalidInputError, InvalidQuaternionError
 from ._kernels import euler_parameters, hamilton, rotate_vector, rotation_matrix, rpy_angles
@@ -38,6 +38,9 @@ def _floats(value, size, what, error):
         value = value.tolist()
     try:
         out = tuple(map(float, value))
+    except OverflowError:                      # a Python int beyond the float64 range
+        raise error(f'{what} holds a number beyond the float64 range: '
+                    f'{_shown(list(value))}', 'overflow') from None
     except (TypeError, ValueError) as exc:
         raise error(f'{what} is not numeric: {exc}', 'not_numeric') from None
     if len(out) != size:
@@ -94,6 +97,9 @@ def _dt(dt):
             if isinstance(dt, (str, bytes)):
                 raise TypeError(dt)
             dt = float(dt)
+        except OverflowError:
+            raise InvalidInputError(f'dt is beyond the float64 range: {_shown([dt])[0]}',
+                                    'overflow') from None
         except (TypeError, ValueError):
             raise InvalidInputError(f'dt is not a number: {dt!r}', 'bad_dt') from None
     return dt
@@ -148,7 +154,7 @@ def _checked(q, what, tol, assume_unit=False):
     w, x, y, z = q
     try:
         n2 = w * w + x * x + y * y + z * z    # the common case: 4 floats, no conversion
-    except TypeError:                          # not numbers: _floats says why
+    except (TypeError, OverflowError):         # not numbers or not floats: _floats says why
         n2 = None
     if type(n2) is not float:
         q = w, x, y, z = _floats(q, 4, what, InvalidQuaternionError)
@@ -520,7 +526,12 @@ class AttitudeTracker:
         (1, 0, 0, 0) for a zero rate. Raises InvalidInputError for the first bad row.
         """
         w = as_array(omegas, (3,), 'angular velocity', InvalidInputError)
-        dts = np.asarray(dts, dtype=np.float64)
+        try:
+            dts = as_real(dts, 'dts', InvalidInputError)
+        except InvalidInputError as exc:      # the reason integrate_angular_velocity gives
+            if exc.reason != 'not_numeric':
+                raise
+            raise InvalidInputError(str(exc), 'bad_dt') from None
         if w.ndim != 2 or dts.shape != w.shape[:1]:
             raise InvalidInputError(f'expected omegas (N, 3) and dts (N,), got {w.shape} '
                                     f'and {dts.shape}', 'wrong_shape')
@@ -601,7 +612,7 @@ class AttitudeTracker:
             x, y, z = omega
             try:
                 r2 = x * x + y * y + z * z
-            except TypeError:                  # not numbers: _vector says why
+            except (TypeError, OverflowError):  # not numbers or not floats: _vector says
                 pass
         if type(r2) is not float:              # other types: as floats, or refused
             dt = _dt(dt)
