@@ -71,6 +71,21 @@ def test_normalize_and_everything_built_on_it_at_any_magnitude(scale):
     np.testing.assert_allclose(core.AttitudeTracker().apply_increment(q), u, atol=1e-15)
 
 
+@pytest.mark.parametrize('frame', ['body', 'base'])
+@pytest.mark.parametrize('scale', MAGNITUDES + [1e-140, 1e-139, 1e139, 1e140])
+def test_an_increment_of_any_magnitude_one_by_one(scale, frame):
+    # 1e-140 and 1e140: squares summing to the ends of the range a product is normalized
+    # in as it is (1e-280, 1e280); beyond it the increment is scaled first
+    u = np.array([0.5, -0.5, 0.5, 0.5])
+    q = u * scale if scale >= 1e-300 else np.array([scale, -scale, scale, scale])
+    start = core.from_axis_angle([0.3, -1.0, 0.2], 0.8)
+    expected = core.multiply(start, u) if frame == 'body' else core.multiply(u, start)
+    for given_as in (tuple(q.tolist()), q.tolist(), q):
+        t = core.AttitudeTracker(frame, initial=start)
+        np.testing.assert_allclose(t.apply_increment(given_as), expected, rtol=0, atol=5e-16)
+        assert abs(math.fsum(c * c for c in t.attitude_tuple) - 1.0) < 5e-16
+
+
 @pytest.mark.parametrize('scale', [1e-300, 1e-100, 1e100, 1e300])
 def test_inverse_at_any_magnitude_whose_inverse_is_a_float(scale):
     q = np.array([0.5, -0.5, 0.5, 0.5]) * scale

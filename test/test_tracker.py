@@ -2,9 +2,11 @@
 
 import math
 
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 from quat_tools import core
+from quat_tools.core._kernels import hamilton
 from scipy.spatial.transform import Rotation
 
 
@@ -256,3 +258,33 @@ def test_bad_dts_raise_with_a_tuple_rate_too(dt):
         t.integrate_angular_velocity((0.0, 0.0, 2.0), dt)
     assert info.value.reason in ('bad_dt', 'non_finite')
     assert t.attitude.tolist() == [1.0, 0.0, 0.0, 0.0]
+
+
+# -- one increment: the kernel's product, normalized, continued (the tracker writes the
+# product out on its one-sample path; this holds it to _kernels.hamilton bit for bit, and
+# its sign rule to the dot with the previous output, including increments whose w is 0)
+
+parts = st.floats(-2.0, 2.0, allow_subnormal=False)
+scalars = st.one_of(parts, st.sampled_from([0.0, -0.0, 1e-300, -1e-300, 1e-13, -1e-13,
+                                            1e-12, -1e-12, 2e-12, -2e-12]))
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.tuples(parts, parts, parts, parts), st.tuples(scalars, parts, parts, parts),
+       st.sampled_from(['body', 'base']))
+def test_one_increment_is_the_kernel_product_normalized_and_continued(start, dq, frame):
+    if math.fsum(c * c for c in start) < 1e-6 or math.fsum(c * c for c in dq) < 1e-6:
+        return
+    t = core.AttitudeTracker(frame, initial=start)
+    p = t.attitude_tuple
+    w, x, y, z = hamilton(p, dq) if frame == 'body' else hamilton(dq, p)
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    out = (w / n, x / n, y / n, z / n)
+    if out[0] * p[0] + out[1] * p[1] + out[2] * p[2] + out[3] * p[3] < -1e-12:
+        out = tuple(-c for c in out)
+    assert t.apply_increment(dq) == out
+    for given_as in (list(dq), np.array(dq)):
+        other = core.AttitudeTracker(frame, initial=start)
+        assert tuple(other.apply_increment(given_as).tolist()) == out
+    trusted = core.AttitudeTracker(frame, initial=start, norm_tolerance=0.0)
+    assert trusted.apply_increment(dq, assume_unit=True) == out

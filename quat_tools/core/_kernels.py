@@ -14,6 +14,9 @@ def hamilton(p, q):
     """
     Return the Hamilton product p * q componentwise (MATH 2.6.1, product).
 
+    AttitudeTracker._emit writes these same operations out for one sample (a call there
+    costs a tenth of its time); test_tracker holds the two equal bit for bit.
+
     Parameters
     ----------
     p : sequence of 4 floats or arrays

@@ -1,8 +1,9 @@
 """
 AttitudeTracker: one attitude, updated one sample at a time, published as a continuous stream.
 
-The per-sample paths work on Python floats with the shared kernels (no array overhead),
-so a live node and an offline tool that both feed a tracker get identical results.
+The per-sample paths work on Python floats with the shared kernels (no array overhead;
+the Hamilton product is written out in ``AttitudeTracker._emit``, the hottest path), so
+a live node and an offline tool that both feed a tracker get identical results.
 """
 
 import math
@@ -55,6 +56,10 @@ def _floats(value, size, what, error):
 # where the squares would overflow or lose digits, both divide by the largest |component|
 # first (_unit_scaled, one row at a time in Python floats in both paths).
 _SQUARES = _LOW, _HIGH = (1e-200, 1e200)
+# a product of a unit attitude and an increment whose squares sum to within this range is
+# normalized as it is: its components' squares neither overflow nor lose digits that
+# matter (every increment _checked passes is well inside)
+_PRODUCT = _PRODUCT_LOW, _PRODUCT_HIGH = (1e-280, 1e280)
 # below this dt (s) and |omega|^2 < _SQUARES[1], |omega| dt / 2 cannot overflow
 _LONGEST_DT = 1e100
 _sqrt, _sin, _cos = math.sqrt, math.sin, math.cos
@@ -255,11 +260,6 @@ def _restarting(mul):
     return product
 
 
-def _base_product(q, dq):
-    """Return dq q: an increment expressed in the base frame (MATH 2.6.3)."""
-    return hamilton(dq, q)
-
-
 def _scalar_where(cond, a, b):
     return a if cond else b
 
@@ -345,9 +345,8 @@ class AttitudeTracker:
                                     f'{rpy_restart_angle!r}', 'bad_tolerance')
         # the initial attitude is normalized, never refused for its norm
         start = IDENTITY if initial is None else _unit(initial, 'initial', None)
-        self._body = increment_frame == 'body'
         # the composition of MATH 2.6.3: q dq (body frame) or dq q (base frame)
-        self._product = hamilton if self._body else _base_product
+        self._body = increment_frame == 'body'
         self._norm_tolerance = norm_tolerance
         self._matrix_atol = matrix_atol
         self._initial = start
@@ -428,7 +427,7 @@ class AttitudeTracker:
         floats for a tuple q (the one-sample path stays in floats), else ndarray (4,).
         """
         out = self._emit(_checked(q, 'attitude', self._norm_tolerance, assume_unit),
-                         assume_unit)
+                         unit=assume_unit)
         return out if type(q) is tuple else np.array(out)
 
     def set_matrix(self, m):
@@ -438,7 +437,7 @@ class AttitudeTracker:
         Raises InvalidRotationError for a bad matrix (see core.from_matrix).
         """
         return np.array(self._emit(tuple(from_matrix(m, atol=self._matrix_atol).tolist()),
-                                   True))
+                                   unit=True))
 
     def apply_increment(self, dq, assume_unit=False):
         """
@@ -447,9 +446,15 @@ class AttitudeTracker:
         Validated and normalized as set_attitude's q; returns the new attitude as
         set_attitude does (a tuple for a tuple dq, else ndarray).
         """
-        # a unit q times dq: its squares sum to |dq|^2, within _SQUARES (_emit normalizes)
-        out = self._emit(self._product(
-            self._q, _checked(dq, 'increment', self._norm_tolerance, assume_unit)))
+        # a tuple is composed as it is and validated only if the product is refused (for
+        # a unit attitude |q dq| = |dq|), unless its own norm is held to a tolerance
+        if type(dq) is tuple and (assume_unit or self._norm_tolerance is None):
+            out = self._emit(dq, True)
+            if out is not None:
+                return out
+        # _checked's direction has squares within _SQUARES: the product is never refused
+        tol = None if assume_unit else self._norm_tolerance
+        out = self._emit(_checked(dq, 'increment', tol), True)
         return out if type(dq) is tuple else np.array(out)
 
     def set_attitudes(self, qs):
@@ -607,13 +612,14 @@ class AttitudeTracker:
         Returns the new attitude as set_attitude does (a tuple for a tuple omega, else
         ndarray).
         """
-        r2 = None
-        if type(omega) is tuple and len(omega) == 3 and type(dt) is float:
-            x, y, z = omega
+        if type(omega) is tuple and type(dt) is float:
             try:
+                x, y, z = omega
                 r2 = x * x + y * y + z * z
-            except (TypeError, OverflowError):  # not numbers or not floats: _vector says
-                pass
+            except (TypeError, ValueError, OverflowError):  # _vector says why
+                r2 = None
+        else:
+            r2 = None
         if type(r2) is not float:              # other types: as floats, or refused
             dt = _dt(dt)
             x, y, z = _vector(omega, 'angular velocity')
@@ -623,7 +629,7 @@ class AttitudeTracker:
             rate = _sqrt(r2)
             half = 0.5 * rate * dt
             s = _sin(half) / rate
-            out = self._emit(self._product(self._q, (_cos(half), x * s, y * s, z * s)))
+            out = self._emit((_cos(half), x * s, y * s, z * s), True)
         else:
             out = self._integrate_otherwise((x, y, z), dt)
         return out if type(omega) is tuple else np.array(out)
@@ -643,9 +649,8 @@ class AttitudeTracker:
             raise InvalidInputError(f'angular velocity times dt is not finite: {list(w)}, dt '
                                     f'{dt!r}', 'non_finite')
         if rate == 0.0:
-            return self._emit(self._q, True)
-        return self._emit(self._product(self._q, euler_parameters(w, rate, angle, math.sin,
-                                                                  math.cos)))
+            return self._emit(self._q, unit=True)
+        return self._emit(euler_parameters(w, rate, angle, math.sin, math.cos), True)
 
     def rotate(self, v):
         """
@@ -674,19 +679,49 @@ class AttitudeTracker:
 
     # -- internals -----------------------------------------------------------------------
 
-    def _emit(self, q, unit=False):
+    def _emit(self, q, increment=False, unit=False):
         """
-        Make q normalized the new output, sign-continuous; return it (a tuple of floats).
+        Make q, or the attitude composed with the increment q, the new output; return it.
 
-        q: 4 floats whose squares sum to within _SQUARES (see _checked), normalized as
-        ``_normalized`` does (the batch paths' operations); taken as it is if ``unit``.
+        increment: q is an increment in the increment frame, composed onto the attitude
+        (MATH 2.6.3: ``attitude q`` body, ``q attitude`` base) by the Hamilton product
+        written out: ``_kernels.hamilton``'s operations, inline because a call costs a
+        tenth of this method's time (test_tracker holds the two equal bit for bit).
+        Returns None and changes nothing where q is not 4 numbers whose product is 4
+        floats with squares summing to within _PRODUCT: the caller validates q then
+        (for a unit attitude ``|attitude q| = |q|``, so only a bad q is refused).
+
+        Else the result is normalized as ``_normalized`` does (the batch paths'
+        operations), taken as it is if ``unit`` (q: 4 floats; otherwise with squares
+        summing to within _SQUARES, see _checked), made sign-continuous with the previous
+        output (flipped where their dot is below -TIE) and recorded for the RPY stream.
         """
-        w, x, y, z = q
-        if not unit:
-            n = _sqrt(w * w + x * x + y * y + z * z)
-            w, x, y, z = w / n, x / n, y / n, z / n
         p = self._q
-        if w * p[0] + x * p[1] + y * p[2] + z * p[3] < -TIE:
+        if increment:
+            try:
+                if self._body:
+                    (a, b, c, d), (e, f, g, h) = p, q
+                else:
+                    (a, b, c, d), (e, f, g, h) = q, p
+                w = a * e - b * f - c * g - d * h
+                x = a * f + b * e + c * h - d * g
+                y = a * g - b * h + c * e + d * f
+                z = a * h + b * g - c * f + d * e
+                n2 = w * w + x * x + y * y + z * z
+            except (TypeError, ValueError, OverflowError):
+                return None                    # not 4 numbers: the caller says why
+            if type(n2) is not float or not _PRODUCT_LOW < n2 < _PRODUCT_HIGH:
+                return None
+        else:
+            w, x, y, z = q
+            n2 = None if unit else w * w + x * x + y * y + z * z
+        if n2 is not None:
+            n = _sqrt(n2)
+            w, x, y, z = w / n, x / n, y / n, z / n
+        # the dot of the normalized product with the attitude p is q's w |p|^2 / |q| up
+        # to rounding (about 1e-15): for an increment with w >= 0 never below -TIE, so
+        # the dot is computed only where it can decide
+        if (not increment or q[0] < 0.0) and w * p[0] + x * p[1] + y * p[2] + z * p[3] < -TIE:
             w, x, y, z = -w, -x, -y, -z
         q = self._q = (w, x, y, z)
         pending = self._pending
