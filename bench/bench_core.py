@@ -4,9 +4,10 @@ Benchmark of quat_tools.core against scipy.spatial.transform.Rotation, side by s
 The tracker's one-sample calls are timed against a plain-Python Hamilton product of four
 floats (the cost of the arithmetic itself), in the same run.
 
-Each case runs both on the same data in the same process, takes the best of several
-repeats (the least disturbed run on a shared machine) and prints the ratio to its
-baseline; absolute times on these machines are noise, the ratios are what to read.
+Each case runs both on the same data in the same process, taking turns, takes the best
+of several repeats of each (the least disturbed run on a shared machine) and prints the
+ratio to its baseline; absolute times on these machines are noise, the ratios are what
+to read.
 Run with ``make bench``.
 """
 
@@ -20,22 +21,28 @@ from quat_tools import core
 from scipy.spatial.transform import Rotation
 
 
-def best_time(func, repeats):
-    """Return the least wall time of func() over repeats runs, in seconds."""
-    best = float('inf')
+def best_times(funcs, repeats):
+    """
+    Return the least wall time of each of funcs() over repeats rounds, in seconds.
+
+    The funcs take turns within each round, so a moment of load on the shared machine
+    falls on all of them alike rather than on whichever ran then.
+    """
+    best = [float('inf')] * len(funcs)
     for _ in range(repeats):
-        start = time.perf_counter()
-        func()
-        best = min(best, time.perf_counter() - start)
+        for k, func in enumerate(funcs):
+            start = time.perf_counter()
+            func()
+            best[k] = min(best[k], time.perf_counter() - start)
     return best
 
 
-def per_call(func, args, repeats):
-    """Return the least time of one call func(a) over the sequence args, in microseconds."""
+def calls(func, args):
+    """Return a function that calls func(a) for each a of the sequence args."""
     def run():
         for a in args:
             func(a)
-    return best_time(run, repeats) / len(args) * 1e6
+    return run
 
 
 def main(argv=None):
@@ -56,8 +63,7 @@ def main(argv=None):
     rows = []
 
     def case(name, ours, base, base_name, goal, goal_text):
-        t_ours = best_time(ours, reps)
-        t_base = best_time(base, reps)
+        t_ours, t_base = best_times([ours, base], reps)
         ratio = t_ours / t_base
         rows.append({'case': name, 'ours_s': t_ours, 'baseline': base_name,
                      'baseline_s': t_base, 'ratio': ratio, 'goal': goal_text,
@@ -95,22 +101,23 @@ def main(argv=None):
         return (aw * aw - ax * ax - ay * ay - az * az, aw * ax + ax * aw + ay * az - az * ay,
                 aw * ay - ax * az + ay * aw + az * ax, aw * az + ax * ay - ay * ax + az * aw)
 
-    calls = [
+    one_sample = [
         ('AttitudeTracker.set_attitude', tracker.set_attitude, sample_q),
         ('AttitudeTracker.apply_increment', tracker.apply_increment, sample_inc),
         ('AttitudeTracker.integrate_angular_velocity',
          lambda w: tracker.integrate_angular_velocity(w, 0.001), sample_w),
         ('AttitudeTracker.rotate', tracker.rotate, sample_v),
     ]
-    for name, func, data in calls:
-        us = per_call(func, data, reps)
-        base_us = per_call(hamilton, sample_q, reps)
+    for name, func, data in one_sample:
+        us, base_us = (t / len(data) * 1e6 for t in best_times(
+            [calls(func, data), calls(hamilton, sample_q)], reps))
         rows.append({'case': name, 'ours_s': us * 1e-6,
                      'baseline': 'plain-Python Hamilton product of 4 floats',
                      'baseline_s': base_us * 1e-6, 'ratio': us / base_us,
                      'goal': '<= 1.0 us per call', 'met': bool(us <= 1.0)})
-    us = per_call(lambda q: (tracker.apply_increment(q), tracker.rpy), sample_inc, reps)
-    base_us = per_call(lambda q: scipy_rot.as_euler('xyz'), sample_inc, reps)
+    us, base_us = (t / len(sample_inc) * 1e6 for t in best_times(
+        [calls(lambda q: (tracker.apply_increment(q), tracker.rpy), sample_inc),
+         calls(lambda q: scipy_rot.as_euler('xyz'), sample_inc)], reps))
     rows.append({'case': 'AttitudeTracker.rpy (read after each update)', 'ours_s': us * 1e-6,
                  'baseline': 'scipy Rotation.as_euler', 'baseline_s': base_us * 1e-6,
                  'ratio': us / base_us, 'goal': 'no goal', 'met': None})

@@ -618,39 +618,36 @@ class AttitudeTracker:
                 r2 = x * x + y * y + z * z
             except (TypeError, ValueError, OverflowError):  # _vector says why
                 r2 = None
-        else:
-            r2 = None
-        if type(r2) is not float:              # other types: as floats, or refused
-            dt = _dt(dt)
-            x, y, z = _vector(omega, 'angular velocity')
-            r2 = x * x + y * y + z * z
-        # the common case inline: a rate and an angle far from under- and overflow
-        if _LOW < r2 < _HIGH and 0.0 < dt < _LONGEST_DT:
-            rate = _sqrt(r2)
-            half = 0.5 * rate * dt
-            s = _sin(half) / rate
-            out = self._emit((_cos(half), x * s, y * s, z * s), True)
-        else:
-            out = self._integrate_otherwise((x, y, z), dt)
+            # the common case: a rate and an angle far from under- and overflow, and
+            # _kernels.euler_parameters written out (as _integrate_otherwise calls it)
+            if type(r2) is float and _LOW < r2 < _HIGH and 0.0 < dt < _LONGEST_DT:
+                rate = _sqrt(r2)
+                half = 0.5 * (rate * dt)
+                s = _sin(half) / rate
+                return self._emit((_cos(half), x * s, y * s, z * s), True)
+        out = self._integrate_otherwise(omega, dt)
         return out if type(omega) is tuple else np.array(out)
 
     def _integrate_otherwise(self, omega, dt):
         """
-        integrate_angular_velocity off its common case: refusals, zero rates, extremes.
+        integrate_angular_velocity of inputs to convert, refusals, zero rates, extremes.
 
-        omega: 3 floats, dt a float; the new attitude, a tuple of floats.
+        The new attitude, a tuple of floats; for the common case the same operations as
+        integrate_angular_velocity's inline ones (test_tracker holds them equal).
         """
-        w = _vector(omega, 'angular velocity')
+        dt = _dt(dt)
+        w = x, y, z = _vector(omega, 'angular velocity')
         if not (0.0 < dt < math.inf):
             raise InvalidInputError(f'dt must be finite and > 0, got {dt!r}', 'bad_dt')
-        rate = math.hypot(*w)
+        r2 = x * x + y * y + z * z
+        rate = _sqrt(r2) if _LOW < r2 < _HIGH else math.hypot(x, y, z)
         angle = rate * dt
         if not math.isfinite(angle):
             raise InvalidInputError(f'angular velocity times dt is not finite: {list(w)}, dt '
                                     f'{dt!r}', 'non_finite')
         if rate == 0.0:
             return self._emit(self._q, unit=True)
-        return self._emit(euler_parameters(w, rate, angle, math.sin, math.cos), True)
+        return self._emit(euler_parameters(w, rate, angle, _sin, _cos), True)
 
     def rotate(self, v):
         """
