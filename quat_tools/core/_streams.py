@@ -133,7 +133,7 @@ def make_continuous(qs, previous=None):
                                          f'{previous.shape}', 'wrong_shape')
         _reject_bad_rows(previous[None], 'previous', InvalidQuaternionError, zero=True)
         previous = tuple(previous.tolist())
-    return np.stack(_continuous(components(qs), previous), axis=-1).reshape(qs.shape)
+    return _continuous(components(qs), previous).reshape(qs.shape)
 
 
 # Consecutive outputs at |dot| <= TIE are a step of 180 degrees (to 1e-12): there q and -q
@@ -145,7 +145,7 @@ TIE = 1e-12
 
 def _continuous(c, previous=None, scale=None, given=True):
     """
-    Return the components of a sign-continuous stream (see make_continuous).
+    Return a sign-continuous stream (see make_continuous) as rows, ndarray (n, 4).
 
     Parameters
     ----------
@@ -181,15 +181,23 @@ def _continuous(c, previous=None, scale=None, given=True):
         dots[1:] *= scale[1:] * scale[:-1]
         dots[:1] *= scale[:1]
     negatives = np.cumsum(dots < -TIE, dtype=np.int64)
-    restarts = (np.abs(dots) <= TIE) & given
-    if n and previous is None:
-        restarts[0] = True
-    restart = np.maximum.accumulate(np.where(restarts, np.arange(n), -1))
-    before = np.where(restart >= 0, negatives[np.maximum(restart, 0)], 0)
-    sign = 1.0 - 2.0 * ((negatives - before) & 1)
+    if np.ndim(given) == 0 and not given:
+        # products only: no row restarts but the first (whose dot is 0 without a
+        # previous), so the parities count from the start
+        sign = 1.0 - 2.0 * (negatives & 1)    # products only
+    else:
+        restarts = (np.abs(dots) <= TIE) & given
+        if n and previous is None:
+            restarts[0] = True
+        restart = np.maximum.accumulate(np.where(restarts, np.arange(n), -1))
+        before = np.where(restart >= 0, negatives[np.maximum(restart, 0)], 0)
+        sign = 1.0 - 2.0 * ((negatives - before) & 1)
     if scale is not None:
         sign *= scale
-    return tuple(v * sign for v in c)
+    out = np.empty((n, 4))
+    for k, v in enumerate(c):                 # written in place: no stack of the columns
+        np.multiply(v, sign, out=out[:, k])
+    return out
 
 
 def _prefix(c, mul, identity=IDENTITY):
@@ -289,7 +297,7 @@ def compose(increments, start=None, frame='body'):
     inv_norm = w * w + x * x + y * y + z * z
     np.sqrt(inv_norm, out=inv_norm)
     np.divide(1.0, inv_norm, out=inv_norm)
-    return np.stack(_continuous(prefix, q0, inv_norm, given=False), axis=-1)
+    return _continuous(prefix, q0, inv_norm, given=False)
 
 
 def unwrap(angles, previous=None):

@@ -590,8 +590,8 @@ class AttitudeTracker:
         if absolute.all():
             return self._emit_rows(_continuous(c, self._q))
         if not absolute.any():
-            out = compose(np.stack(c, axis=-1), self._q, self.increment_frame)
-            return self._emit_rows(components(out))
+            return self._emit_rows(compose(np.stack(c, axis=-1), self._q,
+                                           self.increment_frame))
         # (restart, w, x, y, z) elements; the current attitude is the first
         seq = (np.concatenate([[0.0], absolute]),) + tuple(
             np.concatenate([[s], x]) for s, x in zip(self._q, c))
@@ -727,13 +727,12 @@ class AttitudeTracker:
             self._flush()
         return q
 
-    def _emit_rows(self, c):
-        """Make the sign-continuous components c the latest outputs; (attitudes, rpy)."""
-        attitudes = np.stack(c, axis=-1)
+    def _emit_rows(self, attitudes):
+        """Make the sign-continuous rows (n, 4) the latest outputs; (attitudes, rpy)."""
         if not len(attitudes):
             return attitudes, np.empty((0, 3))
         self._settle()
-        rpy = self._rpy_stream(c)
+        rpy = self._rpy_stream(tuple(attitudes.T))
         self._q = tuple(attitudes[-1].tolist())
         return attitudes, rpy
 
