@@ -267,21 +267,36 @@ def test_from_axis_angle_errors(axis, angle, reason):
 
 # 8. from_matrix: the nearest rotation for a matrix within atol
 
-@pytest.mark.parametrize('err', [1e-13, 1e-10, 1e-8, 1e-6, 1.4e-6, 1.6e-6, 9.9e-6, 9e-5])
+@pytest.mark.parametrize('err', [1e-13, 1e-10, 1e-8, 1e-6, 1.4e-6, 1.6e-6, 9.9e-6, 9e-5,
+                                 3e-4, 9e-4])
 def test_from_matrix_gives_the_nearest_rotation(err):
     rng = np.random.default_rng(14)
     r = Rotation.random(500, random_state=14).as_matrix()
     e = rng.normal(size=r.shape)
     first = np.abs(np.einsum('nji,njk->nik', r + 1e-9 * e, r + 1e-9 * e) - np.eye(3))
     m = r + (err / first.max(axis=(1, 2)) * 1e-9)[:, None, None] * e   # off by about err
-    assert core.is_rotation(m, atol=1e-4).all()
-    q = core.from_matrix(m, atol=1e-4)
+    assert core.is_rotation(m, atol=2e-3).all()
+    q = core.from_matrix(m, atol=2e-3)
     u, _, vt = np.linalg.svd(m)                      # orthogonal Procrustes: U V^T
     nearest = core.from_matrix(u @ vt)
     angle = 2.0 * np.arcsin(np.minimum(1.0, np.linalg.norm(
         core.multiply(core.conjugate(nearest), q)[:, 1:], axis=1)))
     assert angle.max() < 1e-12
     np.testing.assert_array_equal(q, core.canonical(q))
+
+
+def test_a_matrix_gives_the_same_bits_alone_and_in_any_batch():
+    # how far a matrix is refined depends on its own error only, never on the others of
+    # its batch: the node (one matrix a message) and the bag tool (blocks) agree
+    rng = np.random.default_rng(15)
+    r = Rotation.random(600, random_state=15).as_matrix()
+    off = rng.choice([0.0, 1e-13, 1e-8, 1e-7, 5e-7, 3e-6, 3e-5, 2e-4], size=(600, 1, 1))
+    m = r + off * rng.normal(size=r.shape)
+    batch = core.from_matrix(m, atol=1e-3)
+    alone = np.array([core.from_matrix(x, atol=1e-3) for x in m])
+    assert batch.tolist() == alone.tolist()
+    order = rng.permutation(600)
+    assert core.from_matrix(m[order], atol=1e-3).tolist() == batch[order].tolist()
 
 
 # hypothesis: magnitudes over the whole float64 range

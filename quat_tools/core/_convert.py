@@ -138,7 +138,13 @@ def _raise_if_invalid(finite, err, det, shape, atol):
             f'matrix is not a proper rotation: det R = {d[i]:.6g} <= 0 (a reflection)'))
 
 
-def _pivot_rows(k_flat, out):
+# A matrix whose max |R^T R - I| = e is above this is refined to the nearest rotation:
+# Shepperd's method on it gives a rotation up to about 1.4 e away from the nearest one,
+# so below this it is within 1e-13 already.
+_REFINE_ABOVE = 1e-14
+
+
+def _pivot_rows(k_flat, out, err=None, atol=None):
     """
     Write the normalized pivot row of K = 4 q q^T for one block (Shepperd's method).
 
@@ -149,6 +155,12 @@ def _pivot_rows(k_flat, out):
     out : ndarray
         Shape (n, 4), written in place: unit, pivot component (hence w if it is nonzero
         and large) positive; the sign is made canonical by the caller.
+    err : ndarray
+        Shape (n,), optional: max |R^T R - I| of each matrix. Those above _REFINE_ABOVE
+        and within atol are refined to the nearest rotation (_refine) before the rows
+        are written.
+    atol : float
+        from_matrix's tolerance on max |R^T R - I| (with err).
 
     """
     n = k_flat.shape[1]
@@ -169,21 +181,25 @@ def _pivot_rows(k_flat, out):
     scale += z * z
     np.sqrt(scale, out=scale)
     np.divide(np.where(w < 0.0, -1.0, 1.0), scale, out=scale)
-    np.multiply(row.T, scale[:, None], out=out)
+    off = None if err is None else (err > _REFINE_ABOVE) & (err <= atol)
+    if off is None or not off.any():
+        np.multiply(row.T, scale[:, None], out=out)   # normalized and laid out in one pass
+        return
+    row *= scale
+    if off.all():
+        row = _refine(k_flat, row, err)
+    else:
+        at = np.flatnonzero(off)
+        row[:, at] = _refine(k_flat[:, at], row[:, at], err[at])
+    out[...] = row.T
 
 
 _COMPONENT_OFFSETS = np.arange(4)[:, None]
 
 
-# A matrix whose max |R^T R - I| = e is above this is refined to the nearest rotation:
-# Shepperd's method on it gives a rotation up to about 1.4 e away from the nearest one,
-# so below this it is within 1e-13 already.
-_REFINE_ABOVE = 1e-14
-
-
-def _refine(k, q, err):
+def _refine(k, c, err):
     """
-    Refine the pivot rows q (m, 4) of K (k: 16 rows (m,)) to the nearest rotation.
+    Refine the pivot rows c (4, m) of K (k: 16 rows (m,)) to the nearest rotation; (4, m).
 
     The nearest rotation to M in the Frobenius norm (the polar factor, orthogonal
     Procrustes) maximizes tr(R^T M) = q^T K q - 1 over unit q: its quaternion is the
@@ -191,21 +207,52 @@ def _refine(k, q, err):
     is one power step from a unit vector; each further step ``q <- K q / |K q|`` shrinks
     the error by about e / 4 (the ratio of K's two largest eigenvalues), so one step is
     enough below e = 1.5e-6 and two below 1e-4 for 1e-12 rad; beyond, steps go on until q
-    stops moving.
+    stops moving. Each row takes the steps its own e asks for, so a matrix gives the same
+    bits whatever else is in its batch.
     """
-    worst = float(err.max())
-    steps = 1 if worst <= 1.5e-6 else 2 if worst <= 1e-4 else 100
-    k = k.reshape(4, 4, -1)
-    c = np.ascontiguousarray(q.T)                        # (4, m)
-    for _ in range(steps):
-        new = np.einsum('abm,bm->am', k, c)
-        new *= 1.0 / np.sqrt(np.einsum('am,am->m', new, new))
-        moved = float(np.abs(new - c).max()) if steps == 100 else 1.0
-        c = new
-        if moved <= 1e-15:
-            break
+    c = _power_step(k, c)                                  # every row: at least one
+    more = np.flatnonzero(err > 1.5e-6)
+    if len(more):
+        sub = c[:, more] = _power_step(k[:, more], c[:, more])
+        far = more[err[more] > 1e-4]
+        if len(far):
+            c[:, far] = _converged(k[:, far], sub[:, err[more] > 1e-4])
     c *= np.where(c[0] < 0.0, -1.0, 1.0)
-    return c.T
+    return c
+
+
+def _power_step(k, c):
+    """
+    Return K c / |K c| for the 16 rows of K and c (4, m), column by column.
+
+    Written out elementwise, in place (einsum's sums differ in the last bits where m is
+    1), so a column's result does not depend on the others.
+    """
+    new = np.empty_like(c)
+    term = np.empty(c.shape[1])
+    for a in range(4):
+        np.multiply(k[4 * a], c[0], out=new[a])
+        for b in (1, 2, 3):
+            new[a] += np.multiply(k[4 * a + b], c[b], out=term)
+    scale = new[0] * new[0]
+    for b in (1, 2, 3):
+        scale += np.multiply(new[b], new[b], out=term)
+    np.sqrt(scale, out=scale)
+    new *= np.divide(1.0, scale, out=scale)
+    return new
+
+
+def _converged(k, c):
+    """Take power steps on each column of c until it moves by at most 1e-15 (or 98)."""
+    active = np.arange(c.shape[1])
+    for _ in range(98):
+        new = _power_step(k[:, active], c[:, active])
+        moving = np.abs(new - c[:, active]).max(axis=0) > 1e-15
+        c[:, active] = new
+        active = active[moving]
+        if not len(active):
+            break
+    return c
 
 
 def from_matrix(m, *, atol=1e-6, assume_valid=False):
@@ -263,17 +310,10 @@ def from_matrix(m, *, atol=1e-6, assume_valid=False):
             k_flat = weights @ flat[lo:hi].T     # (16 [+ 9], block), rows contiguous
             if not assume_valid:
                 _measure_rotation(k_flat[16:], finite[lo:hi], err[lo:hi], det[lo:hi])
-            _pivot_rows(k_flat[:16], out[lo:hi])
-            if not assume_valid:
-                # not orthonormal to rounding (and no worse than atol: others raise
-                # below): the nearest rotation
-                e = err[lo:hi]
-                off = (e > _REFINE_ABOVE) & (e <= atol)
-                if off.all():
-                    out[lo:hi] = _refine(k_flat[:16], out[lo:hi], e)
-                elif off.any():
-                    at = np.flatnonzero(off)
-                    out[lo + at] = _refine(k_flat[:16, at], out[lo + at], e[at])
+            # not orthonormal to rounding (and no worse than atol: others raise below):
+            # the nearest rotation
+            _pivot_rows(k_flat[:16], out[lo:hi], None if assume_valid else err[lo:hi],
+                        atol)
     if not assume_valid:
         _raise_if_invalid(finite, err, det, batch, atol)
     zero_w = out[:, 0] == 0.0
