@@ -4,10 +4,10 @@ Benchmark of quat_tools.core against scipy.spatial.transform.Rotation, side by s
 The tracker's one-sample calls are timed against a plain-Python Hamilton product of four
 floats (the cost of the arithmetic itself), in the same run.
 
-Each case runs both on the same data in the same process, taking turns, takes the best
-of several repeats of each (the least disturbed run on a shared machine) and prints the
-ratio to its baseline; absolute times on these machines are noise, the ratios are what
-to read.
+Each case runs both on the same data in the same process (the one-sample cases taking
+turns with their baseline), takes the best of several repeats of each (the least
+disturbed run on a shared machine) and prints the ratio to its baseline; absolute times
+on these machines are noise, the ratios are what to read.
 Run with ``make bench``.
 """
 
@@ -63,7 +63,9 @@ def main(argv=None):
     rows = []
 
     def case(name, ours, base, base_name, goal, goal_text):
-        t_ours, t_base = best_times([ours, base], reps)
+        # the batch cases one after the other (taking turns, each would meet the other's
+        # memory: the cache and the pages a 10^6-row case leaves behind are part of it)
+        (t_ours,), (t_base,) = best_times([ours], reps), best_times([base], reps)
         ratio = t_ours / t_base
         rows.append({'case': name, 'ours_s': t_ours, 'baseline': base_name,
                      'baseline_s': t_base, 'ratio': ratio, 'goal': goal_text,
@@ -108,6 +110,8 @@ def main(argv=None):
          lambda w: tracker.integrate_angular_velocity(w, 0.001), sample_w),
         ('AttitudeTracker.rotate', tracker.rotate, sample_v),
     ]
+    # the one-sample cases take turns with their baseline (no memory to share; a moment of
+    # load falls on both)
     for name, func, data in one_sample:
         us, base_us = (t / len(data) * 1e6 for t in best_times(
             [calls(func, data), calls(hamilton, sample_q)], reps))
