@@ -61,9 +61,16 @@ def _stamp(value, what='stamp'):
 def _stamps_ns(values):
     """Return stamps (ns) as an int64 array, each as _stamp takes it, or raise."""
     arr = np.asarray(values)
-    if arr.dtype.kind == 'i':
+    kind = arr.dtype.kind
+    if kind == 'u' and not (arr.size and arr.max() > _INT64[1]):
+        kind = 'i'
+    elif kind == 'f':
+        with np.errstate(invalid='ignore'):
+            whole = (np.floor(arr) == arr) & (arr >= -2.0 ** 63) & (arr < 2.0 ** 63)
+        kind = 'i' if whole.all() else 'O'     # 'O': _stamp names the first bad one
+    if kind == 'i':
         return arr.astype(np.int64, copy=False)
-    if arr.dtype.kind in 'uf' or arr.dtype == object:
+    if kind in 'uO':
         flat = arr.reshape(-1).tolist()
         return np.array([_stamp(v, f'stamp {k}') for k, v in enumerate(flat)],
                         dtype=np.int64).reshape(arr.shape)
