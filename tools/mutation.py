@@ -95,12 +95,12 @@ MUTATIONS = [
     ('no_nearest_rotation', 'quat_tools/core/_convert.py', '_REFINE_ABOVE = 1e-14',
      '_REFINE_ABOVE = 1.0', CORE),
     ('one_refinement_step_always', 'quat_tools/core/_convert.py',
-     'more = np.flatnonzero(err > 1.5e-6)', 'more = np.flatnonzero(err > 1.0)', CORE),
+     'more = np.flatnonzero(err > 1.5e-6) ', 'more = np.flatnonzero(err > 1.0) ', CORE),
     ('two_refinement_steps_at_most', 'quat_tools/core/_convert.py',
      'for _ in range(98):', 'for _ in range(0):', CORE),
     ('refinement_steps_by_the_batch', 'quat_tools/core/_convert.py',
-     'more = np.flatnonzero(err > 1.5e-6)', 'more = np.flatnonzero(err > 1.5e-6)\n'
-     '    more = np.arange(len(err)) if len(more) else more', CORE),
+     'more = np.flatnonzero(err > 1.5e-6) ', 'more = np.flatnonzero(err > 1.5e-6)\n'
+     '    more = np.arange(len(err)) if len(more) else more ', CORE),
     ('streams_pass_bad_rows', 'quat_tools/core/_streams.py',
      '    if a.size == 0:\n        return', '    if True:\n        return', CORE),
     ('inverse_overflow_unchecked', 'quat_tools/core/_algebra.py',

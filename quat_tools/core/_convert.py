@@ -210,13 +210,13 @@ def _refine(k, c, err):
     stops moving. Each row takes the steps its own e asks for, so a matrix gives the same
     bits whatever else is in its batch.
     """
-    c = _power_step(k, c)                                  # every row: at least one
-    more = np.flatnonzero(err > 1.5e-6)
+    c = _power_step(k, c)                                  # every row: one step
+    more = np.flatnonzero(err > 1.5e-6)                    # these a second
     if len(more):
-        sub = c[:, more] = _power_step(k[:, more], c[:, more])
-        far = more[err[more] > 1e-4]
+        c[:, more] = _power_step(k[:, more], c[:, more])
+        far = np.flatnonzero(err > 1e-4)                   # and these until they stop
         if len(far):
-            c[:, far] = _converged(k[:, far], sub[:, err[more] > 1e-4])
+            c[:, far] = _converged(k[:, far], c[:, far])
     c *= np.where(c[0] < 0.0, -1.0, 1.0)
     return c
 
