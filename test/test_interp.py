@@ -173,9 +173,10 @@ def test_history_memory_is_bounded():
         # are cut when their dead head outgrows what is kept
         assert len(timed._stamps) <= 2 * len(timed) + 1
     assert len(timed) == 1001 and timed.span == (18999 * 10**6, 19999 * 10**6)
-    for bad in (0.0, -1.0, math.inf, math.nan, '1'):
+    for bad in (0.0, -1.0, math.inf, math.nan, '1', 10 ** 400, 1e300, 1e11, None, 1j):
         with pytest.raises(core.InvalidInputError):
             core.AttitudeHistory(bad)
+    assert core.AttitudeHistory(9e9).duration_ns == 9 * 10**18     # 285 years: int64 holds it
     for bad in (0, -5, 2.5):
         with pytest.raises(core.InvalidInputError):
             core.AttitudeHistory(1.0, max_samples=bad)
@@ -191,7 +192,8 @@ def test_history_stamps_are_integer_nanoseconds(bad):
     h.add(0, (1.0, 0.0, 0.0, 0.0))
     q = core.from_axis_angle([0, 0, 1], 0.1)
     for call in (lambda: h.add(bad, q), lambda: h.at(bad), lambda: h.samples(bad),
-                 lambda: h.extend([bad], [q]), lambda: h.extend(np.array([bad]), [q])):
+                 lambda: h.extend([bad], [q]), lambda: h.extend(np.array([bad]), [q]),
+                 lambda: h.extend([[1, 2], [bad]], [q, q])):
         with pytest.raises(core.InvalidInputError) as info:
             call()
         assert info.value.reason in ('bad_stamp', 'wrong_shape')

@@ -16,7 +16,8 @@ import math
 
 import numpy as np
 
-from ._algebra import as_quaternion, as_real, components, conjugate, multiply, normalize
+from ._algebra import (_shown, as_quaternion, as_real, components, conjugate, multiply,
+                       normalize)
 from ._errors import InvalidInputError, QuatToolsError
 from ._kernels import hamilton
 
@@ -28,6 +29,8 @@ _UNIT_N2 = 4.5e-16
 
 
 _INT64 = (-2 ** 63, 2 ** 63 - 1)
+# the longest history, s: its span in ns is an int64 (9.2e18 ns, 292 years)
+_LONGEST = 9e9
 
 
 def _bad_stamp(value, what):
@@ -60,7 +63,11 @@ def _stamp(value, what='stamp'):
 
 def _stamps_ns(values):
     """Return stamps (ns) as an int64 array, each as _stamp takes it, or raise."""
-    arr = np.asarray(values)
+    try:
+        arr = np.asarray(values)
+    except (TypeError, ValueError) as exc:     # ragged lists and the like
+        raise InvalidInputError(f'stamps are not an array of numbers: {exc}',
+                                'bad_stamp') from None
     kind = arr.dtype.kind
     if kind == 'u' and not (arr.size and arr.max() > _INT64[1]):
         kind = 'i'
@@ -339,9 +346,10 @@ class AttitudeHistory:
 
     def __init__(self, duration, max_samples=1_000_000):
         if not (isinstance(duration, (int, float)) and not isinstance(duration, bool)
-                and math.isfinite(duration) and duration > 0):
-            raise InvalidInputError(f'duration must be a finite number > 0, got '
-                                    f'{duration!r}', 'bad_duration')
+                and 0 < duration <= _LONGEST):
+            shown = _shown([duration])[0] if isinstance(duration, int) else repr(duration)
+            raise InvalidInputError(f'duration must be a number of seconds in (0, '
+                                    f'{_LONGEST:g}], got {shown}', 'bad_duration')
         if not (isinstance(max_samples, int) and not isinstance(max_samples, bool)
                 and max_samples >= 1):
             raise InvalidInputError(f'max_samples must be an integer >= 1, got '
