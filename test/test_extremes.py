@@ -5,6 +5,8 @@ Right answers at any magnitude float64 holds, typed errors (with a reason) for
 everything else, never inf or NaN out of valid input.
 """
 
+from decimal import Decimal
+from fractions import Fraction
 import math
 import warnings
 
@@ -250,6 +252,11 @@ def test_inverse_and_multiply_overflow_raise():
     assert err.value.reason == 'non_finite'
     np.testing.assert_array_equal(core.multiply([1e154, 0, 0, 0], [1e154, 0, 0, 0]),
                                   [1e308, 0, 0, 0])
+    with pytest.raises(core.InvalidQuaternionError) as err:
+        core.norm([[1.0, 0, 0, 0], [1e308, 1e308, 1e308, 1e308]])   # 2e308: no float64
+    assert err.value.reason == 'overflow' and 'index (1,)' in str(err.value)
+    np.testing.assert_array_equal(core.norm([[1e308, 0, 0, 0], [SUBNORMAL, 0, 0, 0]]),
+                                  [1e308, SUBNORMAL])
 
 
 # 7. from_axis_angle: every bad input a typed error with its reason
@@ -333,3 +340,91 @@ def test_any_magnitude_gives_the_unit_answer(c, scale):
         exact = np.ldexp(scaled_axis, -math.frexp(float(np.abs(scaled_axis).max()))[1])
         np.testing.assert_allclose(core.from_axis_angle(scaled_axis, 0.7),
                                    core.from_axis_angle(exact, 0.7), rtol=0, atol=1e-13)
+
+
+# every entry point with odd input: a typed error or a finite answer, never another
+# exception (a traceback in a node or a tool) and never inf or NaN
+
+ODD = [None, 'abc', b'x', {}, {1: 2}, set(), [], [[]], [[1, 2], [3]], np.datetime64('2020-01-01'),
+       [Decimal('1'), 0, 0, 0], [Fraction(1, 2), 0, 0, 0], np.array([True, False, False, False]),
+       np.zeros((0, 4)), np.zeros((0,)), np.array(1.0), [[[[1.0]]]], [object()] * 4,
+       [10 ** 400, 0, 0, 0], [1, 0, 0, '0'], np.array(['1', '0', '0', '0']), [np.nan] * 4,
+       [np.inf, 0, 0, 0], [1e308] * 4, [SUBNORMAL] * 4, np.ones((2, 3, 4)), np.ones((3, 3)),
+       np.ones((2, 3, 3)), np.eye(3), np.eye(3) * 1e308, np.full((3, 3), np.nan), [1j, 0, 0, 0],
+       1.0, 0, -1, 10 ** 400, 'generator']
+I4 = [1.0, 0.0, 0.0, 0.0]
+ENTRY_POINTS = {
+    'normalize': core.normalize, 'norm': core.norm, 'conjugate': core.conjugate,
+    'inverse': core.inverse, 'multiply': lambda a: core.multiply(a, I4),
+    'multiply_right': lambda a: core.multiply(I4, a), 'to_matrix': core.to_matrix,
+    'from_matrix': core.from_matrix, 'is_rotation': core.is_rotation, 'to_rpy': core.to_rpy,
+    'from_rpy': core.from_rpy, 'to_axis_angle': core.to_axis_angle,
+    'from_axis_angle': lambda a: core.from_axis_angle(a, 1.0),
+    'from_axis_angle_angle': lambda a: core.from_axis_angle([1, 0, 0], a),
+    'rotate': lambda a: core.rotate(a, [1, 0, 0]), 'rotate_vector': lambda a: core.rotate(I4, a),
+    'canonical': core.canonical, 'make_continuous': core.make_continuous,
+    'make_continuous_previous': lambda a: core.make_continuous([I4], previous=a),
+    'compose': core.compose, 'compose_start': lambda a: core.compose([I4], start=a),
+    'unwrap': core.unwrap, 'continuous_rpy': core.continuous_rpy,
+    'slerp': lambda a: core.slerp(a, I4, 0.5), 'slerp_t': lambda a: core.slerp(I4, I4, a),
+    'interpolate_at': lambda a: core.interpolate([0.0, 1.0], [I4, I4], a),
+    'interpolate_stamps': lambda a: core.interpolate(a, [I4, I4], 0.5),
+    'angular_velocity': lambda a: core.angular_velocity(a, [I4, I4]),
+    'tracker.set_attitude': lambda a: core.AttitudeTracker().set_attitude(a),
+    'tracker.apply_increment': lambda a: core.AttitudeTracker().apply_increment(a),
+    'tracker.integrate': lambda a: core.AttitudeTracker().integrate_angular_velocity(a, 0.1),
+    'tracker.integrate_dt': lambda a: core.AttitudeTracker().integrate_angular_velocity(
+        (0.0, 0.0, 1.0), a),
+    'tracker.rotate': lambda a: core.AttitudeTracker().rotate(a),
+    'tracker.set_matrix': lambda a: core.AttitudeTracker().set_matrix(a),
+    'tracker.set_attitudes': lambda a: core.AttitudeTracker().set_attitudes(a),
+    'tracker.apply_increments': lambda a: core.AttitudeTracker().apply_increments(a),
+    'tracker.integrate_many': lambda a: core.AttitudeTracker().integrate_angular_velocities(
+        a, [0.1]),
+    'tracker.integrate_many_dts': lambda a:
+        core.AttitudeTracker().integrate_angular_velocities([[0, 0, 1]], a),
+    'tracker.extend': lambda a: core.AttitudeTracker().extend(a, True),
+    'tracker.accepts': lambda a: core.AttitudeTracker().accepts(a),
+    'tracker.reset': lambda a: core.AttitudeTracker().reset(a),
+    'tracker.initial': lambda a: core.AttitudeTracker(initial=a).attitude,
+    'tracker.unit_quaternion': lambda a: core.AttitudeTracker().unit_quaternion(a),
+    'history.add': lambda a: core.AttitudeHistory(1.0).add(0, a),
+    'history.add_stamp': lambda a: core.AttitudeHistory(1.0).add(a, I4),
+    'history.extend': lambda a: core.AttitudeHistory(1.0).extend([0], a),
+    'history.extend_stamps': lambda a: core.AttitudeHistory(1.0).extend(a, [I4]),
+    'history.duration': lambda a: core.AttitudeHistory(a).duration_ns,
+}
+
+
+def finite_parts(result):
+    """Yield the numeric arrays in a result (arrays, tuples of them, numbers)."""
+    if isinstance(result, (tuple, list)):
+        for part in result:
+            yield from finite_parts(part)
+    elif result is not None:
+        arr = np.asarray(result)
+        if arr.dtype.kind in 'iuf':
+            yield arr
+
+
+def finite_numbers(value):
+    """Whether value is numbers, all finite (then so must an answer be)."""
+    try:
+        return bool(np.isfinite(np.asarray(value, dtype=np.float64)).all())
+    except (TypeError, ValueError, OverflowError):
+        return False
+
+
+@pytest.mark.parametrize('name', list(ENTRY_POINTS))
+def test_odd_inputs_give_a_typed_error_or_a_finite_answer(name):
+    # (elementwise functions such as norm and conjugate pass a NaN on as numpy does;
+    # the stream functions refuse it, test_a_bad_row_refuses_the_whole_stream...)
+    for odd in ODD:
+        value = (x for x in range(4)) if isinstance(odd, str) and odd == 'generator' else odd
+        try:
+            result = ENTRY_POINTS[name](value)
+        except core.QuatToolsError:
+            continue
+        if finite_numbers(odd):
+            for arr in finite_parts(result):
+                assert np.isfinite(arr).all(), (name, odd, result)

@@ -61,6 +61,8 @@ MUTATIONS = [
     ('huge_integers_overflow_unchecked', 'quat_tools/core/_algebra.py',
      '        except OverflowError:                  # a Python int beyond the float64 range\n',
      '        except ZeroDivisionError:\n', CORE),
+    ('norm_overflow_unchecked', 'quat_tools/core/_algebra.py',
+     '    if np.any(beyond):\n', '    if False:\n', CORE),
     ('history_truncates_fractional_stamps', 'quat_tools/core/_interp.py',
      '    if isinstance(value, (float, np.floating)) and not (math.isfinite(value)\n',
      '    if isinstance(value, (float, np.floating)) and not (math.isfinite(value) or 1\n',

@@ -117,10 +117,24 @@ def norm(q):
 
     Returns
     -------
-    ndarray, shape (...)
+    ndarray, shape (...); NaN where q has a NaN (elementwise, as numpy)
+
+    Raises
+    ------
+    InvalidQuaternionError
+        ``overflow`` where q is finite but its norm is beyond float64 (``[1e308] * 4``;
+        ``normalize`` still finds its direction).
 
     """
-    return _safe_norm(as_quaternion(q))
+    q = as_quaternion(q)
+    n = _safe_norm(q)
+    with np.errstate(invalid='ignore'):
+        beyond = np.isinf(n) & np.isfinite(q).all(axis=-1)
+    if np.any(beyond):
+        first = q[beyond][0] if np.ndim(beyond) else q
+        raise InvalidQuaternionError(f'the norm overflows float64: {_where_text(beyond)}'
+                                     f'{first.tolist()}', 'overflow')
+    return n
 
 
 # Where the sum of squares lies in this range, it neither overflowed nor lost digits to

@@ -104,7 +104,8 @@ def _unit(q, name):
     q = as_quaternion(q, name)
     unit = normalize(q)
     w, x, y, z = components(q)
-    n2 = w * w + x * x + y * y + z * z       # in this order: AttitudeHistory.add's test
+    with np.errstate(over='ignore', under='ignore'):    # huge or tiny: not unit, normalized
+        n2 = w * w + x * x + y * y + z * z   # in this order: AttitudeHistory.add's test
     return np.where((np.abs(n2 - 1.0) <= _UNIT_N2)[..., None], q, unit)
 
 
