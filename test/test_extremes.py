@@ -393,6 +393,19 @@ ENTRY_POINTS = {
     'history.extend': lambda a: core.AttitudeHistory(1.0).extend([0], a),
     'history.extend_stamps': lambda a: core.AttitudeHistory(1.0).extend(a, [I4]),
     'history.duration': lambda a: core.AttitudeHistory(a).duration_ns,
+    'history.max_samples': lambda a: core.AttitudeHistory(1.0, max_samples=a).max_samples,
+    'history.at': lambda a: core.AttitudeHistory(1.0).at(a),
+    'history.samples': lambda a: core.AttitudeHistory(1.0).samples(a),
+    'left_matrix': core.left_matrix, 'right_matrix': core.right_matrix,
+    # settings: a typed error for anything but what they take
+    'tracker.increment_frame': lambda a: core.AttitudeTracker(a).increment_frame,
+    'tracker.norm_tolerance': lambda a: core.AttitudeTracker(norm_tolerance=a).attitude,
+    'tracker.matrix_atol': lambda a: core.AttitudeTracker(matrix_atol=a).attitude,
+    'tracker.rpy_restart_angle': lambda a: core.AttitudeTracker(rpy_restart_angle=a).rpy,
+    'compose.frame': lambda a: core.compose([I4], frame=a),
+    'angular_velocity.frame': lambda a: core.angular_velocity([0, 1], [I4, I4], frame=a),
+    'from_matrix.atol': lambda a: core.from_matrix(np.eye(3), atol=a),
+    'is_rotation.atol': lambda a: core.is_rotation(np.eye(3), atol=a),
 }
 
 

@@ -1,8 +1,10 @@
 """Quaternion algebra of MATH 2.6.1 and the Grassmann matrices of MATH 2.6.4."""
 
+import math
+
 import numpy as np
 
-from ._errors import InvalidQuaternionError
+from ._errors import InvalidInputError, InvalidQuaternionError
 from ._kernels import hamilton
 
 
@@ -42,6 +44,35 @@ def as_real(value, name, error):
         except (TypeError, ValueError) as exc:
             raise error(f'{name} is not numeric: {exc}', 'not_numeric') from None
     raise error(f'{name} is not numeric: dtype {arr.dtype}', 'not_numeric')
+
+
+def check_frame(frame, name='frame'):
+    """Return frame if it is 'body' or 'base', else raise InvalidInputError (bad_frame)."""
+    if not (isinstance(frame, str) and frame in ('body', 'base')):
+        raise InvalidInputError(f"{name} must be 'body' or 'base', got {frame!r}", 'bad_frame')
+    return frame
+
+
+def check_setting(value, name, low=0.0, high=math.inf, low_open=False):
+    """
+    Return a numeric setting as a float, or raise InvalidInputError (``bad_tolerance``).
+
+    The value must be a real number (not a bool) in [low, high] ((low, high] with
+    low_open); NaN is not.
+    """
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_))
+    if ok:
+        try:
+            value = float(value)
+        except OverflowError:                  # an int beyond float64
+            ok = False
+    if not (ok and (low < value if low_open else low <= value) and value <= high):
+        span = f"{'(' if low_open else '['}{low:g}, {high:g}]"
+        shown = _shown([value])[0] if isinstance(value, int) else repr(value)
+        raise InvalidInputError(f'{name} must be a number in {span}, got {shown}',
+                                'bad_tolerance')
+    return value
 
 
 def _shown(values):

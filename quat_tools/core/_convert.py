@@ -7,7 +7,7 @@ MATH 2.6.2 (R(q) and its inverse), 2.6.3 (vector rotation) and 2.6.4 (Euler para
 import numpy as np
 
 from ._algebra import (_BLOCK, _scaled, _where_text, as_array, as_quaternion, as_real,
-                       canonical, components, normalize)
+                       canonical, check_setting, components, normalize)
 from ._errors import InvalidInputError, InvalidRotationError
 from ._kernels import euler_parameters, hamilton, rotate_vector, rotation_matrix, rpy_angles
 
@@ -297,6 +297,7 @@ def from_matrix(m, *, atol=1e-6, assume_valid=False):
 
     """
     m = as_matrix(m)
+    atol = check_setting(atol, 'atol')
     batch = m.shape[:-2]
     flat = m.reshape(-1, 9)
     n = flat.shape[0]
@@ -338,6 +339,7 @@ def is_rotation(m, atol=1e-6):
 
     """
     m = as_matrix(m)
+    atol = check_setting(atol, 'atol')
     flat = m.reshape(-1, 9)
     n = flat.shape[0]
     finite, err, det = np.empty(n, dtype=bool), np.empty(n), np.empty(n)

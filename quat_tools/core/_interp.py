@@ -16,8 +16,8 @@ import math
 
 import numpy as np
 
-from ._algebra import (_shown, as_quaternion, as_real, components, conjugate, multiply,
-                       normalize)
+from ._algebra import (_shown, as_quaternion, as_real, check_frame, components, conjugate,
+                       multiply, normalize)
 from ._errors import InvalidInputError, QuatToolsError
 from ._kernels import hamilton
 
@@ -276,8 +276,7 @@ def angular_velocity(stamps, qs, frame='body'):
            [0., 0., 2.]])
 
     """
-    if frame not in ('body', 'base'):
-        raise InvalidInputError(f"frame must be 'body' or 'base', got {frame!r}", 'bad_frame')
+    check_frame(frame)
     qs = normalize(as_quaternion(qs, 'qs'))
     if qs.ndim != 2:
         raise InvalidInputError(f'qs: expected shape (N, 4), got {qs.shape}', 'wrong_shape')
@@ -295,7 +294,7 @@ def rates_between(a, b, dt, frame='body'):
 
     The rows of angular_velocity, for given pairs: a, b (N, 4) unit, dt (N,) > 0 seconds.
     """
-    r = multiply(conjugate(a), b) if frame == 'body' else multiply(b, conjugate(a))
+    r = multiply(conjugate(a), b) if check_frame(frame) == 'body' else multiply(b, conjugate(a))
     r = np.where(r[:, :1] < 0.0, -r, r)
     w, x, y, z = components(r)
     n = np.sqrt(x * x + y * y + z * z)

@@ -9,7 +9,8 @@ import math
 
 import numpy as np
 
-from ._algebra import _BLOCK, _where_text, as_quaternion, as_real, components, normalize
+from ._algebra import (_BLOCK, _where_text, as_quaternion, as_real, check_frame, components,
+                       normalize)
 from ._convert import as_vector
 from ._errors import InvalidInputError, InvalidQuaternionError
 from ._kernels import hamilton
@@ -275,8 +276,7 @@ def compose(increments, start=None, frame='body'):
     array([-1.,  0.,  0.,  0.])
 
     """
-    if frame not in ('body', 'base'):
-        raise InvalidInputError(f"frame must be 'body' or 'base', got {frame!r}", 'bad_frame')
+    check_frame(frame)
     inc = as_quaternion(increments, 'increments')
     if inc.ndim != 2:
         raise InvalidQuaternionError(f'increments: expected shape (N, 4), got {inc.shape}',

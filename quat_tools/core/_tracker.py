@@ -11,7 +11,8 @@ import struct
 
 import numpy as np
 
-from ._algebra import _shown, as_array, as_quaternion, as_real, components
+from ._algebra import (_shown, as_array, as_quaternion, as_real, check_frame, check_setting,
+                       components)
 from ._convert import from_matrix
 from ._errors import InvalidInputError, InvalidQuaternionError
 from ._kernels import euler_parameters, hamilton, rotate_vector, rotation_matrix, rpy_angles
@@ -330,19 +331,13 @@ class AttitudeTracker:
 
         Invalid settings raise InvalidInputError (a ValueError) and change nothing.
         """
-        if increment_frame not in ('body', 'base'):
-            raise InvalidInputError(
-                f"increment_frame must be 'body' or 'base', got {increment_frame!r}",
-                'bad_frame')
-        if norm_tolerance is not None and not norm_tolerance >= 0.0:
-            raise InvalidInputError(f'norm_tolerance must be >= 0, got {norm_tolerance!r}',
-                                    'bad_tolerance')
-        if not matrix_atol >= 0.0:
-            raise InvalidInputError(f'matrix_atol must be >= 0, got {matrix_atol!r}',
-                                    'bad_tolerance')
-        if rpy_restart_angle is not None and not 0.0 < rpy_restart_angle <= math.pi:
-            raise InvalidInputError(f'rpy_restart_angle must be in (0, pi], got '
-                                    f'{rpy_restart_angle!r}', 'bad_tolerance')
+        check_frame(increment_frame, 'increment_frame')
+        if norm_tolerance is not None:
+            norm_tolerance = check_setting(norm_tolerance, 'norm_tolerance')
+        matrix_atol = check_setting(matrix_atol, 'matrix_atol')
+        if rpy_restart_angle is not None:
+            rpy_restart_angle = check_setting(rpy_restart_angle, 'rpy_restart_angle', 0.0,
+                                              math.pi, low_open=True)
         # the initial attitude is normalized, never refused for its norm
         start = IDENTITY if initial is None else _unit(initial, 'initial', None)
         # the composition of MATH 2.6.3: q dq (body frame) or dq q (base frame)
