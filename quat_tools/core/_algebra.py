@@ -69,16 +69,23 @@ def check_setting(value, name, low=0.0, high=math.inf, low_open=False):
             ok = False
     if not (ok and (low < value if low_open else low <= value) and value <= high):
         span = f"{'(' if low_open else '['}{low:g}, {high:g}]"
-        shown = _shown([value])[0] if isinstance(value, int) else repr(value)
-        raise InvalidInputError(f'{name} must be a number in {span}, got {shown}',
+        raise InvalidInputError(f'{name} must be a number in {span}, got {_repr(value)}',
                                 'bad_tolerance')
     return value
 
 
+def _huge(v):
+    return isinstance(v, int) and v.bit_length() > 64
+
+
+def _repr(value):
+    """Return repr(value) for an error message, an integer too long to print named by size."""
+    return f'<an integer of {value.bit_length()} bits>' if _huge(value) else repr(value)
+
+
 def _shown(values):
     """Return values for an error message, with integers too long to print named by size."""
-    return [f'<an integer of {v.bit_length()} bits>' if isinstance(v, int) and
-            v.bit_length() > 64 else v for v in values]
+    return [_repr(v) if _huge(v) else v for v in values]
 
 
 def as_array(value, tail, name, error):

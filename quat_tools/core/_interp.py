@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from ._algebra import (_shown, as_quaternion, as_real, check_frame, components, conjugate,
+from ._algebra import (_repr, as_quaternion, as_real, check_frame, components, conjugate,
                        multiply, normalize)
 from ._errors import InvalidInputError, QuatToolsError
 from ._kernels import hamilton
@@ -34,10 +34,8 @@ _LONGEST = 9e9
 
 
 def _bad_stamp(value, what):
-    shown = f'an integer of {value.bit_length()} bits' if isinstance(value, int) else \
-        repr(value)
-    return InvalidInputError(f'{what} must be integer nanoseconds within int64, got {shown}',
-                             'bad_stamp')
+    return InvalidInputError(f'{what} must be integer nanoseconds within int64, got '
+                             f'{_repr(value)}', 'bad_stamp')
 
 
 def _stamp(value, what='stamp'):
@@ -347,9 +345,8 @@ class AttitudeHistory:
     def __init__(self, duration, max_samples=1_000_000):
         if not (isinstance(duration, (int, float)) and not isinstance(duration, bool)
                 and 0 < duration <= _LONGEST):
-            shown = _shown([duration])[0] if isinstance(duration, int) else repr(duration)
             raise InvalidInputError(f'duration must be a number of seconds in (0, '
-                                    f'{_LONGEST:g}], got {shown}', 'bad_duration')
+                                    f'{_LONGEST:g}], got {_repr(duration)}', 'bad_duration')
         if not (isinstance(max_samples, int) and not isinstance(max_samples, bool)
                 and max_samples >= 1):
             raise InvalidInputError(f'max_samples must be an integer >= 1, got '

@@ -185,7 +185,7 @@ def _continuous(c, previous=None, scale=None, given=True):
     if np.ndim(given) == 0 and not given:
         # products only: no row restarts but the first (whose dot is 0 without a
         # previous), so the parities count from the start
-        sign = 1.0 - 2.0 * (negatives & 1)    # products only
+        sign = 1.0 - 2.0 * (negatives & 1)
     else:
         restarts = (np.abs(dots) <= TIE) & given
         if n and previous is None:

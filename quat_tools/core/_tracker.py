@@ -11,7 +11,7 @@ import struct
 
 import numpy as np
 
-from ._algebra import (_shown, as_array, as_quaternion, as_real, check_frame, check_setting,
+from ._algebra import (_repr, _shown, as_array, as_quaternion, as_real, check_frame, check_setting,
                        components)
 from ._convert import from_matrix
 from ._errors import InvalidInputError, InvalidQuaternionError
@@ -104,7 +104,7 @@ def _dt(dt):
                 raise TypeError(dt)
             dt = float(dt)
         except OverflowError:
-            raise InvalidInputError(f'dt is beyond the float64 range: {_shown([dt])[0]}',
+            raise InvalidInputError(f'dt is beyond the float64 range: {_repr(dt)}',
                                     'overflow') from None
         except (TypeError, ValueError):
             raise InvalidInputError(f'dt is not a number: {dt!r}', 'bad_dt') from None
