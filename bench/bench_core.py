@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 from quat_tools import core
+from quat_tools.core._tracker import RPY_BLOCK
 from scipy.spatial.transform import Rotation
 
 
@@ -89,11 +90,15 @@ def main(argv=None):
     case('compose (body)', lambda: core.compose(small), lambda: core.multiply(small, qb),
          'core.multiply of n independent pairs', lambda r: r <= 5.0, '<= 5x')
 
-    # one sample at a time, as the node feeds the tracker: tuples of Python floats
-    sample_q = [tuple(q) for q in qa[:2000].tolist()]
-    sample_inc = [tuple(q) for q in small[:2000].tolist()]
-    sample_v = [tuple(v) for v in np.random.default_rng(4).normal(size=(2000, 3)).tolist()]
-    sample_w = [tuple(v) for v in np.random.default_rng(6).normal(size=(2000, 3)).tolist()]
+    # one sample at a time, as the node feeds the tracker: tuples of Python floats. The
+    # tracker resolves the continuous RPY of its outputs in blocks (_tracker.RPY_BLOCK):
+    # every timed run is two whole blocks, so each includes the same share of that work
+    # (with runs shorter than a block, the best of them was one that resolved none)
+    m = 2 * RPY_BLOCK
+    sample_q = [tuple(q) for q in np.resize(qa, (m, 4)).tolist()]
+    sample_inc = [tuple(q) for q in np.resize(small, (m, 4)).tolist()]
+    sample_v = [tuple(v) for v in np.random.default_rng(4).normal(size=(m, 3)).tolist()]
+    sample_w = [tuple(v) for v in np.random.default_rng(6).normal(size=(m, 3)).tolist()]
     tracker = core.AttitudeTracker()
     scipy_rot = Rotation.from_quat(rot_a.as_quat()[0])
 

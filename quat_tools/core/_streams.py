@@ -440,36 +440,45 @@ def _principal_chain(first, state, restart):
     rounded ones. The result is then rpy_chain's bit for bit: the same operations on the
     same values. rpy_chain_step takes the same shortcut for one row.
     """
-    if state is None:
-        steps = [c[1:] - c[:-1] for c in first]
-    else:
-        steps = [c - np.concatenate(([before], c[:-1])) for c, before in zip(first, state[0])]
-    rounded = [np.rint(d / TWO_PI) for d in steps]
-    folded = [d - TWO_PI * r for d, r in zip(steps, rounded)]
-    near = folded[0] * folded[0] + folded[1] * folded[1] + folded[2] * folded[2]
+    n = len(first[0])
+    before = (None,) * 3 if state is None else state[0]
+    near, turns = 0.0, []
+    for c, b in zip(first, before):
+        step = np.empty(n)
+        np.subtract(c[1:], c[:-1], out=step[1:])
+        step[0] = 0.0 if b is None else c[0] - b
+        rounded = np.rint(step / TWO_PI)
+        step -= TWO_PI * rounded           # folded
+        near = near + step * step
+        turns.append(rounded)
     if not (near < 1.0).all():
         return None
-    turns = np.empty((len(first[0]), 3))
-    if state is None:
-        turns[0] = 0.0
-        turns[1:] = np.stack(rounded, axis=-1)
-    else:
-        turns[:] = np.stack(rounded, axis=-1)
-    return _turned(np.stack(first, axis=-1), turns, state, restart)
+    return _turned(first, turns, state, restart)
 
 
-def _turned(chosen, steps_turns, state, restart):
-    """Return rpy_chain's output and state from the chosen forms and each row's turns."""
-    turns = np.cumsum(steps_turns, axis=0)
-    if state is not None:
-        turns += np.array(state[1])
+def _turned(chosen, turns, state, restart):
+    """
+    Return rpy_chain's output and state from the chosen forms and each row's turns.
+
+    chosen: the forms' columns (roll, pitch, yaw); turns: each column's whole turns per
+    step (made cumulative here, in place). Column by column: a cumulative sum along a
+    column of an (n, 3) array is the same sequence of additions, strided and slower.
+    """
+    n = len(chosen[0])
+    out = np.empty((n, 3))
     if restart is not None and restart.any():
         # pitch counts its turns from 0 again at each restart row
-        n = len(chosen)
         since = np.maximum.accumulate(np.where(restart, np.arange(n), -1))
-        turns[:, 1] -= np.where(since >= 0, turns[np.maximum(since, 0), 1], 0.0)
-    out = chosen - TWO_PI * turns
-    return out, (tuple(chosen[-1].tolist()), tuple(turns[-1].tolist()))
+    else:
+        since = None
+    for k, (c, t) in enumerate(zip(chosen, turns)):
+        np.cumsum(t, out=t)
+        if state is not None:
+            t += state[1][k]
+        if k == 1 and since is not None:
+            t -= np.where(since >= 0, t[np.maximum(since, 0)], 0.0)
+        np.subtract(c, TWO_PI * t, out=out[:, k])
+    return out, (tuple(float(c[-1]) for c in chosen), tuple(float(t[-1]) for t in turns))
 
 
 def _rpy_chain(first, state, restart):
@@ -505,15 +514,14 @@ def _rpy_chain(first, state, restart):
     last = np.maximum.accumulate(np.where(constant, np.arange(n), 0))
     parity = np.cumsum(flip)
     use_second = value[last] ^ ((parity - parity[last]) & 1).astype(bool)
-    chosen = np.where(use_second[:, None], np.stack(second, axis=-1),
-                      np.stack(first, axis=-1))
-    steps = np.empty_like(chosen)
-    steps[1:] = chosen[1:] - chosen[:-1]
-    if state is None:
-        steps[0] = 0.0
-    else:
-        steps[0] = chosen[0] - np.array(state[0])
-    return _turned(chosen, whole_turns_array(steps), state, restart)
+    chosen = [np.where(use_second, s, f) for s, f in zip(second, first)]
+    turns = []
+    for k, c in enumerate(chosen):
+        step = np.empty(n)
+        np.subtract(c[1:], c[:-1], out=step[1:])
+        step[0] = 0.0 if state is None else c[0] - state[0][k]
+        turns.append(whole_turns_array(step))
+    return _turned(chosen, turns, state, restart)
 
 
 def rpy_chain_step(first, state, restart=False):

@@ -21,11 +21,12 @@ from ._streams import (_continuous, _prefix, compose, IDENTITY, rpy_chain, rpy_c
 
 # the outputs whose RPY is not yet resolved are kept as packed doubles, a record of
 # _ONE bytes each (struct packing a tuple is the cheapest append there is, and numpy
-# reads the buffer without a copy); at most _FLUSH bytes (4096 outputs) are resolved in
-# one vectorized step
+# reads the buffer without a copy); they are resolved RPY_BLOCK outputs at a time, in
+# one vectorized step (a block of _FLUSH bytes)
+RPY_BLOCK = 4096
 _RECORD = struct.Struct('4d')
 _PACK, _UNPACK, _ONE = _RECORD.pack, _RECORD.unpack, _RECORD.size
-_FLUSH = _ONE * 4096
+_FLUSH = _ONE * RPY_BLOCK
 
 
 def _floats(value, size, what, error):
@@ -748,10 +749,10 @@ class AttitudeTracker:
 
     def _flush(self):
         """Resolve the RPY of all pending outputs, vectorized, and clear them."""
-        # a copy, not a view: the buffer is cleared and refilled right after
-        flat = np.frombuffer(self._pending, dtype=np.float64).copy()
+        # components copies the buffer (transposed): it can be cleared and refilled then
+        c = components(np.frombuffer(self._pending, dtype=np.float64).reshape(-1, 4))
         del self._pending[:]
-        self._rpy_stream(components(flat.reshape(-1, 4)))
+        self._rpy_stream(c)
 
     def _rpy_stream(self, c):
         """Continue the RPY chain through the outputs c (components); their RPY (n, 3)."""
