@@ -266,6 +266,17 @@ def test_rpy_range_endpoint_is_pi_not_minus_pi():
     assert rpy[0] > 0 and rpy[2] > 0
 
 
+@pytest.mark.parametrize('q, expected', [
+    ((0.0, 0.0, 0.0, 1.0), (0.0, 0.0, np.pi)), ((0.0, 0.0, 0.0, -1.0), (0.0, 0.0, np.pi)),
+    ((0.0, 1.0, 0.0, 0.0), (np.pi, 0.0, 0.0)), ((0.0, -1.0, 0.0, 0.0), (np.pi, 0.0, 0.0))])
+def test_an_exact_half_turn_is_plus_pi_batch_and_one_by_one(q, expected):
+    # the folds' boundaries: an angle computed as exactly pi stays, exactly -pi is pi
+    # (roll and yaw in (-pi, pi]); the array path and the tracker's one-float path alike
+    assert tuple(core.to_rpy(q).tolist()) == expected
+    assert tuple(core.to_rpy(np.array([q] * 3)).tolist()[1]) == expected
+    assert core.AttitudeTracker(initial=q).rpy_tuple == expected
+
+
 def test_rotate_is_q_v_qstar_and_r_v(rotations):
     q = from_scipy(rotations.as_quat())
     v = np.random.default_rng(9).normal(size=(len(q), 3))

@@ -107,6 +107,7 @@ def euler_parameters(axis, norm, angle, sin, cos):
 
 
 GIMBAL = 1e-13
+_TWO_PI = 2.0 * pi
 
 
 def rpy_angles(q, atan2, hypot, where):
@@ -144,10 +145,15 @@ def rpy_angles(q, atan2, hypot, where):
     half_diff = atan2(d, c)
     half_sum = where(minus < GIMBAL, half_diff, half_sum)      # pitch = +pi/2
     half_diff = where(plus < GIMBAL, half_sum, half_diff)      # pitch = -pi/2
-    return _fold(half_sum - half_diff, where), pitch, _fold(half_sum + half_diff, where)
+    return _fold(half_sum - half_diff), pitch, _fold(half_sum + half_diff)
 
 
-def _fold(angle, where):
-    """Fold an angle in (-3 pi, 3 pi) into (-pi, pi]."""
-    angle = where(angle > pi, angle - 2.0 * pi, angle)
-    return where(angle <= -pi, angle + 2.0 * pi, angle)
+def _fold(angle):
+    """
+    Fold an angle in (-3 pi, 3 pi) into (-pi, pi]: a float or an array, the same way.
+
+    A comparison is a bool (or a bool array) and 2 pi times it 0 or 2 pi: no selection
+    call, which for one float is most of the cost.
+    """
+    angle = angle - _TWO_PI * (angle > pi)
+    return angle + _TWO_PI * (angle <= -pi)

@@ -551,6 +551,12 @@ def rpy_chain_step(first, state, restart=False):
     # form that took), the principal form is chosen and the whole turns are the rounded
     r, p, y = first
     dr, dp, dy = r - ref[0], p - ref[1], y - ref[2]
+    if dr * dr + dp * dp + dy * dy < 1.0:
+        # most steps: each below 1 rad, so the rounded turns below are 0 and the folded
+        # steps the steps themselves (adding the 0 turns makes a -0.0 count 0.0, as here)
+        tr, ty = tr + 0.0, ty + 0.0
+        tp = 0.0 if restart else tp + 0.0
+        return ((r - TWO_PI * tr, p - TWO_PI * tp, y - TWO_PI * ty), ((r, p, y), (tr, tp, ty)))
     kr, kp, ky = round(dr / TWO_PI), round(dp / TWO_PI), round(dy / TWO_PI)
     fr, fp, fy = dr - TWO_PI * kr, dp - TWO_PI * kp, dy - TWO_PI * ky
     if fr * fr + fp * fp + fy * fy < 1.0:
