@@ -38,11 +38,17 @@ def best_times(funcs, repeats):
     return best
 
 
-def calls(func, args):
-    """Return a function that calls func(a) for each a of the sequence args."""
-    def run():
-        for a in args:
-            func(a)
+def calls(func, args, dt=None):
+    """Return a function that calls func(a), or func(a, dt), for each a of args."""
+    # a loop as a caller writes it (a wrapper for the dt would be timed with the call)
+    if dt is None:
+        def run():
+            for a in args:
+                func(a)
+    else:
+        def run():
+            for a in args:
+                func(a, dt)
     return run
 
 
@@ -109,17 +115,16 @@ def main(argv=None):
                 aw * ay - ax * az + ay * aw + az * ax, aw * az + ax * ay - ay * ax + az * aw)
 
     one_sample = [
-        ('AttitudeTracker.set_attitude', tracker.set_attitude, sample_q),
-        ('AttitudeTracker.apply_increment', tracker.apply_increment, sample_inc),
+        ('AttitudeTracker.set_attitude', calls(tracker.set_attitude, sample_q)),
+        ('AttitudeTracker.apply_increment', calls(tracker.apply_increment, sample_inc)),
         ('AttitudeTracker.integrate_angular_velocity',
-         lambda w: tracker.integrate_angular_velocity(w, 0.001), sample_w),
-        ('AttitudeTracker.rotate', tracker.rotate, sample_v),
+         calls(tracker.integrate_angular_velocity, sample_w, 0.001)),
+        ('AttitudeTracker.rotate', calls(tracker.rotate, sample_v)),
     ]
     # the one-sample cases take turns with their baseline (no memory to share; a moment of
     # load falls on both)
-    for name, func, data in one_sample:
-        us, base_us = (t / len(data) * 1e6 for t in best_times(
-            [calls(func, data), calls(hamilton, sample_q)], reps))
+    for name, run in one_sample:
+        us, base_us = (t / m * 1e6 for t in best_times([run, calls(hamilton, sample_q)], reps))
         rows.append({'case': name, 'ours_s': us * 1e-6,
                      'baseline': 'plain-Python Hamilton product of 4 floats',
                      'baseline_s': base_us * 1e-6, 'ratio': us / base_us,

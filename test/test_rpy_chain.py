@@ -1,11 +1,11 @@
 """
 The continuous RPY chain's shortcut for the common case is the general rule, bit for bit.
 
-``rpy_chain`` and ``rpy_chain_step`` take the principal form without comparing the
-two forms where every row is within 1 rad of the row before (``_principal_chain``, and
-the same test for one row); elsewhere they decide in general (``_rpy_chain``,
-``_rpy_step``). These tests feed both the same streams and states and require the same
-bits, and pin where the shortcut applies.
+``rpy_chain`` and ``rpy_chain_step`` take one form (the principal one, or past gimbal
+lock the alternative one) without comparing the two where every row of it is within
+1 rad of the row before (``_one_form_chain``, and the same test for one row); elsewhere
+they decide in general (``_rpy_chain``, ``_rpy_step``). These tests feed both the same
+streams and states and require the same bits, and pin where the shortcut applies.
 """
 
 import math
@@ -76,7 +76,7 @@ def test_the_common_case_takes_the_shortcut():
     first, state = _angles(qs), None
     for k in range(0, 20000, 4096):
         piece = tuple(c[k:k + 4096] for c in first)
-        assert _streams._principal_chain(piece, state, None) is not None
+        assert _streams._one_form_chain(piece, state, None) is not None
         out, after = _streams.rpy_chain(piece, state)
         assert np.array_equal(out, _streams._rpy_chain(piece, state, None)[0])
         state = after
@@ -116,12 +116,54 @@ def test_the_shortcut_applies_below_one_radian_squared_and_not_at_it():
     state = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     below = tuple(np.array([c]) for c in (math.nextafter(1.0, 0.0), 0.0, 0.0))
     at = tuple(np.array([c]) for c in (1.0, 0.0, 0.0))
-    assert _streams._principal_chain(below, state, None) is not None
-    assert _streams._principal_chain(at, state, None) is None
+    assert _streams._one_form_chain(below, state, None) is not None
+    assert _streams._one_form_chain(at, state, None) is None
     # and on the sum of the three squares, modulo whole turns
     turned = tuple(np.array([c]) for c in (0.6 + 2 * math.pi, 0.6, 0.6 - 4 * math.pi))
-    assert _streams._principal_chain(turned, state, None) is None
+    assert _streams._one_form_chain(turned, state, None) is None
     small = tuple(np.array([c]) for c in (0.5 + 2 * math.pi, 0.5, 0.5 - 4 * math.pi))
-    out, after = _streams._principal_chain(small, state, None)
+    out, after = _streams._one_form_chain(small, state, None)
     assert after[1] == (1.0, 0.0, -2.0)
     assert np.array_equal(out, _streams._rpy_chain(small, state, None)[0])
+
+
+def _past_gimbal_lock(n):
+    """Attitudes that pitch on through +pi/2, then turn about yaw at that pose, smoothly."""
+    over = core.from_axis_angle([0.0, 1.0, 0.0], np.linspace(0.0, 2.2, 400))
+    turns = core.compose(core.from_axis_angle([0.3, -0.2, 1.0], np.full(n, 0.01)), over[-1])
+    return np.vstack([over, turns])
+
+
+def test_a_stream_in_the_other_form_takes_a_shortcut_too(monkeypatch):
+    # past gimbal lock the chain runs on in the alternative form (pitch beyond pi/2); a
+    # smooth stream there is decided as cheaply as in the principal form, to the same bits
+    first = _angles(_past_gimbal_lock(12000))
+    general = _streams._rpy_chain
+    ref, ref_state = general(first, None, None)
+    assert abs(ref[-1, 1]) > math.pi / 2                      # in the other form at the end
+    calls = []
+    monkeypatch.setattr(_streams, '_rpy_chain', lambda *a: calls.append(1) or general(*a))
+    state, pieces = None, []
+    for k in range(0, len(first[0]), 4096):
+        out, state = _streams.rpy_chain(tuple(c[k:k + 4096] for c in first), state)
+        pieces.append(out)
+    assert len(calls) == 1                        # the piece with the pass, only
+    assert np.array_equal(np.vstack(pieces), ref) and state == ref_state
+
+
+def test_one_step_in_the_other_form_takes_a_shortcut_too(monkeypatch):
+    first = _angles(_past_gimbal_lock(3000))
+    rows = [tuple(float(c[k]) for c in first) for k in range(len(first[0]))]
+    general = _streams._rpy_step
+    calls = []
+    monkeypatch.setattr(_streams, '_rpy_step', lambda *a: calls.append(1) or general(*a))
+    state = None
+    for k, row in enumerate(rows):
+        before = len(calls)
+        out, after = _streams.rpy_chain_step(row, state)
+        if k:
+            assert (out, after) == general(row, state, False)
+        state = after
+        if k >= 600:
+            assert len(calls) == before, k        # well past the pass: no general step
+    assert abs(out[1]) > math.pi / 2

@@ -422,24 +422,30 @@ def rpy_chain(first, state, restart=None):
     n = len(first[0])
     if n == 0:
         return np.empty((0, 3)), state
-    near = _principal_chain(first, state, restart)
+    near = _one_form_chain(first, state, restart)
+    if near is None and state is not None and (restart is None or not restart.any()):
+        # past gimbal lock a chain runs on in the alternative form: the same shortcut
+        near = _one_form_chain(rpy_alternative(*first), state, None)
     if near is not None:
         return near
     return _rpy_chain(first, state, restart)
 
 
-def _principal_chain(first, state, restart):
+def _one_form_chain(forms, state, restart):
     """
-    Return rpy_chain's result where every row takes the principal form, else None.
+    Return rpy_chain's result where every row takes the given form, else None.
 
-    The common case, cheaply: where each row is within 1 rad (squared distance, modulo
-    whole turns) of the row before (of the state's form for the first row), the other
-    form is at least 2 (pi - 1)^2 > 9 rad^2 away from it (its roll and yaw differ by pi
-    and less than 1 more), so rpy_chain prefers the principal form at every row; and no
-    step is near half a turn (its fold is below 1 rad), so its whole turns are the
-    rounded ones. The result is then rpy_chain's bit for bit: the same operations on the
-    same values. rpy_chain_step takes the same shortcut for one row.
+    The common case, cheaply: where each row of ``forms`` (the principal forms, or all
+    the alternative ones) is within 1 rad (squared distance, modulo whole turns) of the
+    row before (of the state's form for the first row), the other form is at least
+    2 (pi - 1)^2 > 9 rad^2 away from it (its roll and yaw differ by pi and less than 1
+    more), so rpy_chain prefers this form at every row; and no step is near half a turn
+    (its fold is below 1 rad), so its whole turns are the rounded ones. The result is
+    then rpy_chain's bit for bit: the same operations on the same values. A restart row
+    takes the principal form whatever is near: the alternative ones come without.
+    rpy_chain_step takes the same shortcut for one row.
     """
+    first = forms
     n = len(first[0])
     before = (None,) * 3 if state is None else state[0]
     near, turns = 0.0, []
@@ -546,10 +552,19 @@ def rpy_chain_step(first, state, restart=False):
     """
     if state is None:
         return tuple(first), (tuple(first), (0.0, 0.0, 0.0))
+    out = _one_form_step(first, state, restart)
+    if out is None and not restart:
+        # past gimbal lock (as rpy_chain): the alternative form, the same shortcut
+        out = _one_form_step(rpy_alternative(*first), state, False)
+    return _rpy_step(first, state, restart) if out is None else out
+
+
+def _one_form_step(form, state, restart):
+    """rpy_chain_step's result where the row takes this form (as _one_form_chain), else None."""
     ref, (tr, tp, ty) = state
-    # the common case as in _principal_chain: within 1 rad of the row before (whichever
-    # form that took), the principal form is chosen and the whole turns are the rounded
-    r, p, y = first
+    # the common case as in _one_form_chain: within 1 rad of the row before (whichever
+    # form that took), this form is chosen and the whole turns are the rounded ones
+    r, p, y = form
     dr, dp, dy = r - ref[0], p - ref[1], y - ref[2]
     if dr * dr + dp * dp + dy * dy < 1.0:
         # most steps: each below 1 rad, so the rounded turns below are 0 and the folded
@@ -565,7 +580,7 @@ def rpy_chain_step(first, state, restart=False):
         ty += ky
         return ((r - TWO_PI * tr, p - TWO_PI * tp, y - TWO_PI * ty),
                 ((r, p, y), (float(tr), float(tp), float(ty))))
-    return _rpy_step(first, state, restart)
+    return None
 
 
 def _rpy_step(first, state, restart):
