@@ -445,21 +445,24 @@ def _one_form_chain(forms, state, restart):
     takes the principal form whatever is near: the alternative ones come without.
     rpy_chain_step takes the same shortcut for one row.
     """
-    first = forms
-    n = len(first[0])
-    before = (None,) * 3 if state is None else state[0]
     near, turns = 0.0, []
-    for c, b in zip(first, before):
-        step = np.empty(n)
-        np.subtract(c[1:], c[:-1], out=step[1:])
-        step[0] = 0.0 if b is None else c[0] - b
+    for k, c in enumerate(forms):
+        step = _steps(c, state, k)
         rounded = np.rint(step / TWO_PI)
         step -= TWO_PI * rounded           # folded
         near = near + step * step
         turns.append(rounded)
     if not (near < 1.0).all():
         return None
-    return _turned(first, turns, state, restart)
+    return _turned(forms, turns, state, restart)
+
+
+def _steps(column, state, k):
+    """Return the steps of one angle's column from row to row, the first from the state."""
+    step = np.empty(len(column))
+    np.subtract(column[1:], column[:-1], out=step[1:])
+    step[0] = 0.0 if state is None else column[0] - state[0][k]
+    return step
 
 
 def _turned(chosen, turns, state, restart):
@@ -521,12 +524,7 @@ def _rpy_chain(first, state, restart):
     parity = np.cumsum(flip)
     use_second = value[last] ^ ((parity - parity[last]) & 1).astype(bool)
     chosen = [np.where(use_second, s, f) for s, f in zip(second, first)]
-    turns = []
-    for k, c in enumerate(chosen):
-        step = np.empty(n)
-        np.subtract(c[1:], c[:-1], out=step[1:])
-        step[0] = 0.0 if state is None else c[0] - state[0][k]
-        turns.append(whole_turns_array(step))
+    turns = [whole_turns_array(_steps(c, state, k)) for k, c in enumerate(chosen)]
     return _turned(chosen, turns, state, restart)
 
 

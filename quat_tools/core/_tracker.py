@@ -749,10 +749,10 @@ class AttitudeTracker:
 
     def _flush(self):
         """Resolve the RPY of all pending outputs, vectorized, and clear them."""
-        # components copies the buffer (transposed): it can be cleared and refilled then
-        c = components(np.frombuffer(self._pending, dtype=np.float64).reshape(-1, 4))
+        # a copy, not a view: the buffer is cleared and refilled right after
+        flat = np.frombuffer(self._pending, dtype=np.float64).copy()
         del self._pending[:]
-        self._rpy_stream(c)
+        self._rpy_stream(components(flat.reshape(-1, 4)))
 
     def _rpy_stream(self, c):
         """Continue the RPY chain through the outputs c (components); their RPY (n, 3)."""
