@@ -1,5 +1,7 @@
 """Sign continuity, composition and multi-turn angles (MATH 2.6.1 last point, 2.6.3)."""
 
+import warnings
+
 import numpy as np
 import pytest
 from quat_tools import core
@@ -88,6 +90,45 @@ def test_compose_a_million_tiny_increments_without_drift():
     expected = core.from_axis_angle([1.0, -2.0, 0.5], step * np.arange(1, n + 1))
     np.testing.assert_allclose(out, expected, atol=1e-12)
     np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1.0, atol=1e-15)
+
+
+@pytest.mark.parametrize('scale', ['tiny', 'small', 'large', 'huge', 'mixed', 'slightly'])
+@pytest.mark.parametrize('n', [2, 300, 5000])
+def test_compose_normalizes_increments_of_any_norm(scale, n):
+    # "normalized here": increments whose norms multiply beyond float64 (1.5 ** 2000, or
+    # two of 1e-155) made the rows after that NaN, with only RuntimeWarnings
+    rng = np.random.default_rng(n)
+    unit = random_unit(rng, n)
+    start = random_unit(rng, 1)[0]
+    norms = {'tiny': np.full(n, 1e-155), 'small': np.full(n, 0.5), 'large': np.full(n, 1.5),
+             'huge': np.full(n, 1e150), 'mixed': 10.0 ** rng.uniform(-100, 100, n),
+             'slightly': np.sqrt(1.0 + np.full(n, 40.0 / n))}[scale]   # n2 within 64 / n
+    for frame in ('body', 'base'):
+        want = core.compose(unit, start=start, frame=frame)
+        with warnings.catch_warnings():
+            warnings.simplefilter('error')
+            out = core.compose(unit * norms[:, None], start=start, frame=frame)
+        np.testing.assert_allclose(out, want, atol=1e-12)
+        np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1.0, atol=1e-15)
+
+
+def test_compose_takes_rows_near_unit_as_they_are_and_the_rest_normalized():
+    # the fast path's bound: squared norms within 1 +- min(0.5, 64 / n), so that the
+    # running product of n norms stays within e^+-64; a row just outside is normalized
+    # first. The two paths agree to rounding, so the bound shows in the bits
+    n = 1000
+    unit = core.from_axis_angle(np.tile([0.3, -0.2, 0.9], (n, 1)), 0.01)
+    slack = 64.0 / n
+    inside = unit * np.sqrt(1.0 + 0.999 * slack)
+    outside = unit * np.sqrt(1.0 + 1.001 * slack)
+    composed = core.compose(inside)
+    assert not np.array_equal(composed, core.compose(unit))      # as they are
+    np.testing.assert_allclose(composed, core.compose(unit), atol=1e-12)
+    np.testing.assert_array_equal(core.compose(outside), core.compose(core.normalize(outside)))
+    short = core.from_axis_angle(np.tile([0.3, -0.2, 0.9], (3, 1)), 0.01)
+    np.testing.assert_array_equal(core.compose(short * np.sqrt(1.6)),
+                                  core.compose(core.normalize(short * np.sqrt(1.6))))
+    assert not np.array_equal(core.compose(short * np.sqrt(1.4)), core.compose(short))
 
 
 def test_compose_default_start_and_rejections():

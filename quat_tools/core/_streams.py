@@ -246,6 +246,10 @@ def _prefix(c, mul, identity=IDENTITY):
     return tuple(g.T.reshape(-1)[:n] for g in grid)
 
 
+# compose's bound on the increments it takes as they are (see there)
+_NORM_PRODUCT = 64.0
+
+
 def compose(increments, start=None, frame='body'):
     """
     Return the cumulative attitudes of a sequence of incremental rotations (MATH 2.6.3).
@@ -287,8 +291,14 @@ def compose(increments, start=None, frame='body'):
                                      'wrong_shape')
     c = components(inc)
     n2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + c[3] * c[3]
-    if not np.all((n2 > 0.0) & (n2 < np.inf)):
-        c = components(normalize(inc))       # rescales huge / tiny rows, raises for bad ones
+    # the rows are composed as they are and the products normalized once at the end, so
+    # the running product of their norms must stay far inside float64: squared norms
+    # within 1 +- slack keep it within e^+-64 (the common case: unit rows to rounding);
+    # else every row is normalized first (which rescales huge and tiny rows, and raises
+    # for bad ones: NaN, inf and zero rows fail this test too)
+    slack = min(0.5, _NORM_PRODUCT / max(len(n2), 1))
+    if not np.all((n2 > 1.0 - slack) & (n2 < 1.0 + slack)):
+        c = components(normalize(inc))
     # The start is the first element of the sequence: its prefix products are the attitudes.
     c = tuple(np.concatenate([[s], x]) for s, x in zip(q0, c))
     mul = hamilton if frame == 'body' else (lambda a, b: hamilton(b, a))
