@@ -33,6 +33,23 @@ def test_make_continuous_removes_injected_flips():
     np.testing.assert_array_equal(core.make_continuous(flipped, previous=prev), -smooth)
 
 
+@pytest.mark.parametrize('scale', [1e-300, 1e-160, 1e-3, 0.5, 2.0, 1e3, 1e160, 1e300])
+def test_make_continuous_decides_as_for_unit_rows_at_any_norm(scale):
+    # the rows' dots decide, held to TIE: for rows of norm 1e-160 every dot was a "tie"
+    # (no flip at all), for 1e160 they overflowed; decided on the directions now, and each
+    # row still comes out as given or negated
+    rng = np.random.default_rng(21)
+    smooth = core.from_axis_angle([0.2, 0.5, -1.0], np.linspace(0, 30, 3000))
+    signs = rng.choice([-1.0, 1.0], size=len(smooth))
+    rows = smooth * (signs * scale * rng.uniform(0.5, 2.0, len(smooth)))[:, None]
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        out = core.make_continuous(rows)
+        after = core.make_continuous(rows, previous=-smooth[0] * scale)
+    np.testing.assert_array_equal(out, rows * (signs * signs[0])[:, None])
+    np.testing.assert_array_equal(after, rows * -signs[:, None])
+
+
 def test_make_continuous_edge_cases():
     assert core.make_continuous(np.empty((0, 4))).shape == (0, 4)
     with pytest.raises(ValueError, match=r'expected shape \(N, 4\)'):

@@ -133,8 +133,23 @@ def make_continuous(qs, previous=None):
             raise InvalidQuaternionError(f'previous: expected shape (4,), got '
                                          f'{previous.shape}', 'wrong_shape')
         _reject_bad_rows(previous[None], 'previous', InvalidQuaternionError, zero=True)
-        previous = tuple(previous.tolist())
-    return _continuous(components(qs), previous).reshape(qs.shape)
+    c = components(qs)
+    rows = qs if previous is None else np.vstack([previous, qs])
+    n2 = np.einsum('ij,ij->i', rows, rows)
+    decide = None
+    if not np.all(np.abs(n2 - 1.0) <= _NEAR_UNIT):
+        # the dots are held to TIE as for unit rows: decided on the directions (of rows of
+        # norm 1e-160 every dot was a tie, of 1e160 they overflowed); rows as given
+        rows = normalize(rows)
+        decide = components(rows[len(rows) - len(qs):])
+    if previous is not None:
+        previous = tuple(rows[0].tolist()) if decide is not None else tuple(previous.tolist())
+    return _continuous(c, previous, decide=decide).reshape(qs.shape)
+
+
+# make_continuous decides on the rows as given where their squared norms are within this
+# of 1 (the dots then differ from the directions' by a millionth of TIE at most)
+_NEAR_UNIT = 1e-6
 
 
 # Consecutive outputs at |dot| <= TIE are a step of 180 degrees (to 1e-12): there q and -q
@@ -144,7 +159,7 @@ def make_continuous(qs, previous=None):
 TIE = 1e-12
 
 
-def _continuous(c, previous=None, scale=None, given=True):
+def _continuous(c, previous=None, scale=None, given=True, decide=None):
     """
     Return a sign-continuous stream (see make_continuous) as rows, ndarray (n, 4).
 
@@ -153,7 +168,9 @@ def _continuous(c, previous=None, scale=None, given=True):
     c : tuple of 4 ndarray
         Shape (n,) each, the components w, x, y, z.
     previous : tuple of 4 float, optional
-        The last output before the stream.
+        The last output before the stream (as ``decide``, where that is given).
+    decide : tuple of 4 ndarray, optional
+        The rows whose dots decide the signs, if not c (make_continuous: c's directions).
     scale : ndarray, optional
         Shape (n,), a positive factor applied to every row on the way (a normalization).
     given : bool or ndarray of bool
@@ -163,7 +180,7 @@ def _continuous(c, previous=None, scale=None, given=True):
 
     """
     n = len(c[0])
-    w, x, y, z = c
+    w, x, y, z = c if decide is None else decide
     # The rule of AttitudeTracker, row by row: a candidate is negated when its dot with
     # the output before it is below -TIE. With d_k = dot(row k, row k-1) as given, that
     # output is row k-1 times its sign s_{k-1}, so s_k = -s_{k-1} if d_k < -TIE and
