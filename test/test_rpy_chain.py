@@ -167,3 +167,15 @@ def test_one_step_in_the_other_form_takes_a_shortcut_too(monkeypatch):
         if k >= 600:
             assert len(calls) == before, k        # well past the pass: no general step
     assert abs(out[1]) > math.pi / 2
+
+
+def test_a_restart_on_a_whole_turn_step_counts_pitch_from_zero():
+    # a restart row whose yaw steps across +-pi takes the shortcut with whole turns (not
+    # the one without): pitch's turns start again from 0 there too, one row and a block
+    state = ((0.1, 0.2, 3.1), (0.0, 2.0, 5.0))
+    row = (0.1, 0.2, -3.1)
+    want = _streams._rpy_step(row, state, True)
+    assert want[1][1] == (0.0, 0.0, 4.0)               # yaw one turn back, pitch 0
+    assert _streams.rpy_chain_step(row, state, True) == want
+    out, after = _streams.rpy_chain(tuple(np.array([c]) for c in row), state, np.array([True]))
+    assert (tuple(out[0].tolist()), after) == want
