@@ -90,6 +90,8 @@ MUTATIONS = [
      'slack = min(0.5, ', 'slack = min(50.0, ', CORE),
     ('make_continuous_on_raw_dots', 'quat_tools/core/_streams.py',
      '_NEAR_UNIT = 1e-6', '_NEAR_UNIT = 1e300', CORE),
+    ('rpy_no_turn_step_keeps_pitch_turns', 'quat_tools/core/_streams.py',
+     '        tp = 0.0 if restart else tp + 0.0', '        tp = tp + 0.0', CORE),
     ('rpy_fold_keeps_minus_pi', 'quat_tools/core/_kernels.py',
      'angle + _TWO_PI * (angle <= -pi)', 'angle + _TWO_PI * (angle < -pi)', CORE),
     ('rpy_step_shortcut_keeps_pitch_turns', 'quat_tools/core/_streams.py',
