@@ -1,6 +1,7 @@
 """SLERP, interpolation of a sampled stream, angular velocity, AttitudeHistory (scipy oracle)."""
 
 import math
+import warnings
 
 from hypothesis import given, strategies as st
 import numpy as np
@@ -131,6 +132,21 @@ def test_angular_velocity_refuses_bad_stamps():
     with pytest.raises(core.InvalidInputError):
         core.angular_velocity([0.0, 1.0, 2.0], qs, frame='world')
     np.testing.assert_allclose(core.angular_velocity([0.0, 1e-3], [qs[0], qs[0]]), 0.0)
+
+
+def test_angular_velocity_beyond_float64_is_overflow_not_inf():
+    # a turn over a subnormal dt: the rate is beyond float64 (it was inf with a
+    # RuntimeWarning); the largest finite rates still come out
+    qs = core.from_axis_angle([0, 0, 1], [0.0, 0.4, 0.8])
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        with pytest.raises(core.InvalidInputError, match='overflows float64') as info:
+            core.angular_velocity([0.0, 5e-324, 1e-323], qs)
+        assert info.value.reason == 'overflow'
+        np.testing.assert_allclose(core.angular_velocity([0.0, 1e-300, 2e-300], qs)[:, 2],
+                                   0.4e300, rtol=1e-12)
+        np.testing.assert_array_equal(core.angular_velocity([0.0, 5e-324], [qs[0], qs[0]]),
+                                      [[0.0, 0.0, 0.0]])
 
 
 def test_history_looks_up_by_slerp_and_keeps_its_duration():

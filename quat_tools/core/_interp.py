@@ -283,7 +283,14 @@ def angular_velocity(stamps, qs, frame='body'):
     if np.any(dt <= 0):
         k = int(np.argmax(dt <= 0))
         raise InvalidInputError(f'stamps must increase: dt = {dt[k]!r} s at {k}', 'bad_dt')
-    return rates_between(qs[:-1], qs[1:], dt, frame)
+    with np.errstate(over='ignore'):
+        rates = rates_between(qs[:-1], qs[1:], dt, frame)
+    bad = ~np.isfinite(rates).all(axis=-1)
+    if bad.any():                     # a turn over a dt of a few subnormals
+        k = int(np.argmax(bad))
+        raise InvalidInputError(f'the angular velocity overflows float64: dt = {dt[k]!r} s '
+                                f'at {k}', 'overflow')
+    return rates
 
 
 def rates_between(a, b, dt, frame='body'):
@@ -300,7 +307,8 @@ def rates_between(a, b, dt, frame='body'):
     # rotation angle 2 atan2(|r_v|, r_w) about r_v / |r_v|; its limit 2 / r_w at 0
     factor = np.where(small, 2.0 / np.maximum(w, 1e-300),
                       2.0 * np.arctan2(n, w) / np.where(small, 1.0, n))
-    return np.stack([x, y, z], axis=-1) * (factor / dt)[:, None]
+    # (the vector times the factor, then divided by dt: a zero vector stays zero at any dt)
+    return np.stack([x, y, z], axis=-1) * factor[:, None] / dt[:, None]
 
 
 def _slerp_floats(p, q, t):
