@@ -259,6 +259,23 @@ def test_inverse_and_multiply_overflow_raise():
                                   [1e308, SUBNORMAL])
 
 
+def test_an_angle_beyond_float64_is_named_as_such_one_by_one_and_in_rows():
+    # a finite rate times a finite dt that overflows: the message says so in both paths
+    # (the rows said "angular velocity must be finite" of a finite one)
+    tracker = core.AttitudeTracker()
+    for call in (lambda: tracker.integrate_angular_velocity((1e200, 0.0, 0.0), 1e200),
+                 lambda: tracker.integrate_angular_velocities([[0, 0, 1], [1e200, 0, 0]],
+                                                              [0.1, 1e200])):
+        with pytest.raises(core.InvalidInputError, match='angular velocity times dt') as err:
+            call()
+        assert err.value.reason == 'non_finite'
+    with pytest.raises(core.InvalidInputError, match='angular velocity of row 1 must be '
+                                                     'finite') as err:
+        tracker.integrate_angular_velocities([[0, 0, 1], [np.inf, 0, 0]], [0.1, 0.1])
+    assert err.value.reason == 'non_finite'
+    np.testing.assert_array_equal(tracker.attitude, [1.0, 0.0, 0.0, 0.0])   # nothing changed
+
+
 # 7. from_axis_angle: every bad input a typed error with its reason
 
 @pytest.mark.parametrize('axis, angle, reason', [

@@ -548,6 +548,9 @@ class AttitudeTracker:
             if not 0.0 < dts[k] < math.inf:
                 raise InvalidInputError(f'dt of row {k} must be finite and > 0, got '
                                         f'{dts[k]!r}', 'bad_dt')
+            if np.isfinite(w[k]).all():             # the angle overflows, not omega
+                raise InvalidInputError(f'angular velocity times dt of row {k} is not finite: '
+                                        f'{w[k].tolist()}, dt {dts[k]!r}', 'non_finite')
             raise InvalidInputError(f'angular velocity of row {k} must be finite, got '
                                     f'{w[k].tolist()}', 'non_finite')
         # a zero rate gives angle 0: the increment (1, 0, 0, 0), as the per-sample path
