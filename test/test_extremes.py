@@ -118,6 +118,61 @@ def test_the_batch_tracker_normalizes_odd_rows_bit_for_bit_as_the_per_sample_one
     assert not core.AttitudeTracker(norm_tolerance=0.01).accepts(rows[:2]).any()
 
 
+# runs of rows of any norm: what a row function does with each row's direction, it does
+# with the rows whatever their norms (one row at a time, the fuzz below, could not show
+# what a run of them does: compose's running product, make_continuous's dots)
+
+def _unit_run(n=120):
+    rng = np.random.default_rng(31)
+    steps = core.from_axis_angle(rng.normal(size=(n, 3)), rng.uniform(0.0, 0.3, n))
+    return core.compose(steps, start=core.from_axis_angle([0.3, 0.1, -0.9], 2.0))
+
+
+STAMPS = np.arange(120) * 0.01
+ROW_FUNCTIONS = {
+    'normalize': core.normalize, 'to_matrix': core.to_matrix, 'to_rpy': core.to_rpy,
+    'to_axis_angle': lambda q: np.hstack([x.reshape(len(q), -1)
+                                          for x in core.to_axis_angle(q)]),
+    'rotate': lambda q: core.rotate(q, [0.3, -1.2, 2.0]),
+    'compose': core.compose, 'compose base': lambda q: core.compose(q, frame='base'),
+    'compose start': lambda q: core.compose(q[1:], start=q[0]),
+    'make_continuous signs': lambda q: np.sign(core.make_continuous(q * (-1.0) ** np.arange(
+        len(q))[:, None])) * np.sign(q * (-1.0) ** np.arange(len(q))[:, None]),
+    'make_continuous previous': lambda q: np.sign(core.make_continuous(q[1:], previous=-q[0]))
+    * np.sign(q[1:]),
+    'slerp': lambda q: core.slerp(q[:-1], q[1:], 0.3),
+    'interpolate': lambda q: core.interpolate(STAMPS, q, STAMPS[:-1] + 0.004),
+    'angular_velocity': lambda q: core.angular_velocity(STAMPS, q),
+    'angular_velocity base': lambda q: core.angular_velocity(STAMPS, q, 'base'),
+    'set_attitudes': lambda q: core.AttitudeTracker().set_attitudes(q)[0],
+    'apply_increments': lambda q: core.AttitudeTracker().apply_increments(q)[0],
+    'extend': lambda q: core.AttitudeTracker().extend(q, np.arange(len(q)) % 3 == 0)[0],
+    'rpy of a run': lambda q: core.AttitudeTracker().apply_increments(q)[1],
+    'history': lambda q: np.array([_history(q).at(int(s * 1e9) + 4_000_000)
+                                   for s in STAMPS[:-1]]),
+}
+
+
+def _history(q):
+    h = core.AttitudeHistory(10.0)
+    h.extend((STAMPS * 1e9).astype(np.int64), q)
+    return h
+
+
+@pytest.mark.parametrize('name', list(ROW_FUNCTIONS))
+@pytest.mark.parametrize('norms', ['1e-300', '1e-160', '1e-3', '1.5', '1e3', '1e160', '1e300',
+                                   'mixed'])
+def test_a_run_of_rows_of_any_norm_gives_the_unit_rows_answer(name, norms):
+    unit = _unit_run()
+    scale = (10.0 ** np.random.default_rng(32).uniform(-300, 300, len(unit))
+             if norms == 'mixed' else np.full(len(unit), float(norms)))
+    with np.errstate(under='ignore'):
+        rows = unit * scale[:, None]
+    want = ROW_FUNCTIONS[name](unit)
+    got = ROW_FUNCTIONS[name](rows)
+    np.testing.assert_allclose(got, want, rtol=1e-11, atol=1e-11)
+
+
 # 4. complex input is refused everywhere, never truncated
 
 COMPLEX_CALLS = {

@@ -307,7 +307,8 @@ def compose(increments, start=None, frame='body'):
         raise InvalidQuaternionError(f'start: expected shape (4,), got {np.shape(start)}',
                                      'wrong_shape')
     c = components(inc)
-    n2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + c[3] * c[3]
+    with np.errstate(over='ignore'):          # a huge row: normalized below
+        n2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + c[3] * c[3]
     # the rows are composed as they are and the products normalized once at the end, so
     # the running product of their norms must stay far inside float64: squared norms
     # within 1 +- slack keep it within e^+-64 (the common case: unit rows to rounding);
