@@ -106,13 +106,14 @@ def make_continuous(qs, previous=None):
     Parameters
     ----------
     qs : array_like
-        Shape (N, 4), scalar-first (w, x, y, z).
+        Shape (N, 4), scalar-first (w, x, y, z), nonzero rows of any norm (the signs are
+        decided on their directions).
     previous : array_like
         Shape (4,), optional; the last output before qs, that row 0 must agree with.
 
     Returns
     -------
-    ndarray, shape (N, 4), a new array (qs is not modified)
+    ndarray, shape (N, 4), a new array (qs is not modified): each row as given or negated
 
     Examples
     --------
