@@ -135,17 +135,20 @@ def make_continuous(qs, previous=None):
                                          f'{previous.shape}', 'wrong_shape')
         _reject_bad_rows(previous[None], 'previous', InvalidQuaternionError, zero=True)
     c = components(qs)
-    rows = qs if previous is None else np.vstack([previous, qs])
-    n2 = np.einsum('ij,ij->i', rows, rows)
     decide = None
-    if not np.all(np.abs(n2 - 1.0) <= _NEAR_UNIT):
+    if not (_near_unit(qs) and (previous is None or _near_unit(previous))):
         # the dots are held to TIE as for unit rows: decided on the directions (of rows of
         # norm 1e-160 every dot was a tie, of 1e160 they overflowed); rows as given
-        rows = normalize(rows)
-        decide = components(rows[len(rows) - len(qs):])
+        decide = components(normalize(qs))
+        previous = None if previous is None else normalize(previous)
     if previous is not None:
-        previous = tuple(rows[0].tolist()) if decide is not None else tuple(previous.tolist())
+        previous = tuple(previous.tolist())
     return _continuous(c, previous, decide=decide).reshape(qs.shape)
+
+
+def _near_unit(q):
+    """Return whether every row of q has a squared norm within _NEAR_UNIT of 1."""
+    return bool(np.all(np.abs(np.einsum('...i,...i->...', q, q) - 1.0) <= _NEAR_UNIT))
 
 
 # make_continuous decides on the rows as given where their squared norms are within this
