@@ -18,6 +18,7 @@ import time
 
 import numpy as np
 from quat_tools import core
+from quat_tools.attitude_tool import _jobs            # an integer >= 1, for argparse
 from quat_tools.core._tracker import RPY_BLOCK
 from scipy.spatial.transform import Rotation
 
@@ -55,11 +56,16 @@ def calls(func, args, dt=None):
 def main(argv=None):
     """Run every case and print a table of times and ratios (JSON with --json)."""
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0].strip())
-    parser.add_argument('-n', type=int, default=10**6, help='batch size (default 1e6)')
-    parser.add_argument('--repeats', type=int, default=5)
+    parser.add_argument('-n', type=_jobs, default=10**6, help='batch size (default 1e6)')
+    parser.add_argument('--repeats', type=_jobs, default=5)
     parser.add_argument('--json', help='also write the results to this file')
     args = parser.parse_args(argv)
     n, reps = args.n, args.repeats
+    if args.json:
+        try:                          # before minutes of timing, not after
+            out = open(args.json, 'w')
+        except OSError as exc:
+            parser.error(f'--json: cannot write {args.json}: {exc.strerror}')
 
     rot_a = Rotation.random(n, random_state=1)
     rot_b = Rotation.random(n, random_state=2)
@@ -146,8 +152,8 @@ def main(argv=None):
               f"{r['baseline_s'] * scale:8.2f}{unit} {r['ratio']:7.3f}  {r['goal']} {met}"
               f"   [baseline: {r['baseline']}]")
     if args.json:
-        with open(args.json, 'w') as f:
-            json.dump(rows, f, indent=2)
+        with out:
+            json.dump(rows, out, indent=2)
 
 
 if __name__ == '__main__':
