@@ -149,15 +149,22 @@ def decode_vector3_stamped(raw):
     return stamp, frame, vec
 
 
+# sensor_msgs/Imu after its header: orientation (4), orientation_covariance (9),
+# angular_velocity (3), its covariance (9), linear_acceleration (3), its covariance (9)
+IMU_DOUBLES = 4 + 9 + 3 + 9 + 3 + 9
+
+
 def decode_imu(raw):
     """
     Return (stamp_ns, frame_id, (w, x, y, z), orientation_covariance[0], angular_velocity).
 
     Of a serialized sensor_msgs/Imu (orientation, its covariance, then angular velocity).
+    The whole message is read, every field an output may copy included (its motion: see
+    imu_values): a message cut short anywhere raises CdrError, never half accepted.
     """
     e = _endian(raw)
     stamp, frame, pos = _header(raw, e)
-    values, _ = _doubles(raw, e, pos, 4 + 9 + 3)
+    values, _ = _doubles(raw, e, pos, IMU_DOUBLES)
     x, y, z, w = values[:4]
     return stamp, frame, (w, x, y, z), values[4], values[13:16]
 
@@ -333,11 +340,6 @@ def encode_tf_message_rows(stamps_ns, frame_id, child_frame_id, q):
     out[:, -32:] = np.ascontiguousarray(q[:, [1, 2, 3, 0]], dtype='<f8').view(
         np.uint8).reshape(n, 32)
     return out
-
-
-# sensor_msgs/Imu after its header: orientation (4), orientation_covariance (9),
-# angular_velocity (3), its covariance (9), linear_acceleration (3), its covariance (9)
-IMU_DOUBLES = 4 + 9 + 3 + 9 + 3 + 9
 
 
 def encode_imu(stamp_ns, frame_id, values):
@@ -559,9 +561,10 @@ def decode_imu_rows(raws):
     Decode many serialized sensor_msgs/Imu at once (see _stamped_rows).
 
     Returns (fits, stamps_ns, orientations (N, 4) as (w, x, y, z),
-    orientation_covariance[0] (N,), angular velocities (N, 3)).
+    orientation_covariance[0] (N,), angular velocities (N, 3)). A record fits only when it
+    holds the whole message (as decode_imu reads it).
     """
-    fits, stamps, values, _ = _stamped_rows(raws, 4 + 9 + 3)
+    fits, stamps, values, _ = _stamped_rows(raws, IMU_DOUBLES)
     return fits, stamps, values[:, [3, 0, 1, 2]], values[:, 4], values[:, 13:16]
 
 
