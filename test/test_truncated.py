@@ -9,7 +9,7 @@ real ``attitude_tool process`` and through the live node over DDS.
 """
 
 from bag_factory import (imu, matrix, orientation_msg, ORIENTATION_MSGTYPES, quaternion,
-                         read_bag, SEC, STORE, vector, write_bag)
+                         read_bag, SEC, STORE, vector)
 from helpers import tool
 from hypothesis import given, HealthCheck, Phase, settings as hsettings
 from hypothesis import strategies as st
@@ -20,12 +20,13 @@ from quat_tools.engine import AttitudeEngine, Ignored, Queued, Rejected
 from quat_tools.parameters import Settings
 
 # every output on, a mounted NED sensor with a gyro bias: every field of every input read
-ALL_OUT = dict(publish_tf=True, publish_imu=True, publish_angular_velocity=True)
+ALL_OUT = {'publish_tf': True, 'publish_imu': True, 'publish_angular_velocity': True}
 FRAMED = dict(ALL_OUT, input_convention='ned_frd', mounting_rotation=[0.5, 0.5, -0.5, 0.5],
               gyro_bias=[0.01, -0.02, 0.0])
 NODE_PARAMS = {k: str(v).lower() if isinstance(v, bool) else str(v).replace(' ', '')
                for k, v in FRAMED.items()}
 PARAMS = [f'{k}:={v}' for k, v in NODE_PARAMS.items()]
+MS = 10**6
 CDR_REASONS = {'undecodable', 'oversized', 'wrong_size', 'wrong_layout'}
 
 # kind -> (topic, message type, orientation_type)
@@ -114,8 +115,28 @@ def test_every_truncation_is_rejected_one_by_one_and_in_a_block(kind):
     assert len(result.index) == len(cuts)
 
 
+@pytest.mark.parametrize('kind', list(KINDS))
+def test_a_block_of_messages_cut_alike_is_rejected(kind):
+    """All cut at the same byte (a driver's bug): the block's own layout is no message."""
+    topic = KINDS[kind][0]
+    whole = len(valid(kind, 0))
+    for cut in sorted({whole - 1, whole - 8, whole // 2, 30}):
+        single, batched = engine(kind), engine(kind)
+        for e in (single, batched):      # an attitude for vectors, a time reference for rates
+            first = attitude_first(kind) if topic == 'vector' else valid(kind, 0)
+            e.feed('orientation' if topic == 'vector' else topic, first, lambda: 0)
+        raws = [valid(kind, k)[:cut] for k in range(1, 61)]
+        raws += [valid(kind, k) for k in range(61, 100)]
+        result = batched.feed_many([topic] * len(raws), raws, [5 * SEC] * len(raws))
+        assert result.index.tolist() == list(range(60, 99)), (kind, cut)
+        assert batched.stats[topic].by_reason.total() == 60, (kind, cut)
+        for raw in raws:
+            outcome(single, topic, raw)
+        assert batched.stats == single.stats
+
+
 def truncation_bag(path, kind, storage):
-    """A bag of valid messages of kind, each followed by one cut at the next byte."""
+    """Write a bag of valid messages of kind, each followed by one cut at the next byte."""
     topic = KINDS[kind][0]
     records = []
     if topic == 'vector':
@@ -232,3 +253,99 @@ def test_the_live_node_with_every_output_keeps_running_through_truncated_imu(
     assert node.stop() == 0, node.log
     assert 'Traceback' not in node.log
     assert node.log.count('undecodable') >= 1
+
+
+def mixed_records(data, orientation_kind):
+    """Return valid messages of every input, in bag order, some mangled: (topic, ns, raw)."""
+    kinds = [orientation_kind, 'increment', 'Imu', 'Float64MultiArray', 'Vector3Stamped']
+    records = []
+    for k in range(40):
+        kind = kinds[k % len(kinds)]
+        raw = valid(kind, k)
+        if data.draw(st.integers(0, 3)) == 0:
+            raw = mangle(data, raw)
+        if raw:                         # an empty record stands for nothing
+            records.append((KINDS[kind][0], 2 * SEC + k * MS, raw))
+    return records
+
+
+@hsettings(max_examples=12, deadline=None, derandomize=True,
+           phases=[Phase.explicit, Phase.generate],
+           suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_process_of_mangled_bags_of_every_input_accounts_for_every_message(
+        tmp_path_factory, data):
+    """Through processing.process (the bag tool's path), every output drawn on or off."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from quat_tools.bag import processing
+    tmp = tmp_path_factory.mktemp('mangled')
+    kind = data.draw(st.sampled_from(list(ORIENTATION_MSGTYPES)))
+    records = mixed_records(data, kind)
+    storage = data.draw(st.sampled_from(['sqlite3', 'mcap']))
+    plugin = StoragePlugin.MCAP if storage == 'mcap' else StoragePlugin.SQLITE3
+    with Writer(tmp / 'in', version=9, storage_plugin=plugin) as writer:
+        conns = {}
+        for topic, bag_ns, raw in records:
+            if topic not in conns:
+                msgtype = (ORIENTATION_MSGTYPES[kind] if topic == 'orientation'
+                           else next(t for n, t, _ in KINDS.values() if n == topic))
+                conns[topic] = writer.add_connection(f'/{topic}', msgtype, typestore=STORE)
+            writer.write(conns[topic], bag_ns, raw)
+    config = dict(FRAMED, **{k: data.draw(st.booleans()) for k in ALL_OUT})
+    summary = processing.process(tmp / 'in', tmp / 'out', Settings(**config))
+    sent = {}
+    for topic, _, _ in records:
+        sent[f'/{topic}'] = sent.get(f'/{topic}', 0) + 1
+    assert dict(summary.read) == sent
+    out = read_bag(tmp / 'out')
+    rejected = {t: sum(r.values()) for t, r in summary.rejected.items()}
+    accepted = {t: n - rejected.get(t, 0) - summary.ignored.get(t, 0) for t, n in sent.items()}
+    attitudes = sum(accepted.get(f'/{t}', 0)
+                    for t in ('orientation', 'increment', 'imu', 'rotation_matrix'))
+    assert len(out.get('/attitude', [])) == attitudes
+    assert len(out.get('/attitude_imu', [])) == (attitudes if config['publish_imu'] else 0)
+    assert len(out.get('/vector_rotated', [])) == accepted.get('/vector', 0)
+    for _, m in out.get('/attitude_imu', []):
+        assert np.all(np.isfinite([m.angular_velocity.x, m.linear_acceleration.z]))
+
+
+@pytest.mark.ros
+def test_the_live_node_accounts_for_a_mangled_sample_of_every_input(start_node, make_client):
+    """A seeded sample of the fuzz over DDS: every output on, framed; received adds up."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    rng = np.random.default_rng(30)
+    node = start_node(NODE_PARAMS)
+    client = make_client(node.namespace, outputs=['attitude'])
+    diagnostics = []
+    client.node.create_subscription(DiagnosticArray, '/diagnostics', diagnostics.append, 10)
+    client.wait_for_node()
+    sent = {}
+    kinds = ['QuaternionStamped', 'increment', 'Imu', 'Float64MultiArray', 'Vector3Stamped']
+    for k in range(150):
+        kind = kinds[k % len(kinds)]
+        raw = bytearray(valid(kind, k))
+        if rng.integers(3) == 0:
+            raw = raw[:rng.integers(1, len(raw))]
+        if rng.integers(3) == 0:
+            raw[rng.integers(len(raw))] ^= int(rng.integers(1, 256))
+        topic = KINDS[kind][0]
+        client.pub[topic].publish(bytes(raw))
+        sent[topic] = sent.get(topic, 0) + 1
+
+    def values():
+        for msg in reversed(diagnostics):
+            for status in msg.status:
+                if node.namespace in status.name:
+                    return {kv.key: int(kv.value) for kv in status.values
+                            if kv.value.lstrip('-').isdigit()}
+        return {}
+
+    client.spin_until(lambda: all(values().get(f'{t} received') == n for t, n in sent.items()),
+                      timeout=30, what=f'diagnostics counting {sent}')
+    v = values()
+    for topic in sent:
+        assert v[f'{topic} received'] == sum(
+            v[f'{topic} {k}'] for k in ('accepted', 'rejected', 'ignored', 'queued'))
+    assert node.proc.poll() is None, node.log
+    assert node.stop() == 0, node.log
+    assert 'Traceback' not in node.log

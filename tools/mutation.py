@@ -30,6 +30,8 @@ CORE = ['test/test_streams.py', 'test/test_tracker.py', 'test/test_ties.py',
 ENGINE = ['test/test_engine_rules.py', 'test/test_batch.py', 'test/test_parameters.py']
 BAGS = ['test/test_bag_writer.py', 'test/test_attitude_tool.py']
 FRAMES = ['test/test_frames.py']
+CLOSED = ['test/test_closed_forms.py']
+TRUNCATED = ['test/test_truncated.py']
 RECORDINGS = ['test/test_orientation_types.py', 'test/test_bag_variants.py',
               'test/test_rpy_restart.py', 'test/test_tf_imu.py', 'test/test_many.py',
               'test/test_plot.py']
@@ -261,6 +263,42 @@ MUTATIONS = [
     ('batch_history_unbounded_by_count', 'quat_tools/batch.py',
      '                      count - history.max_samples - first)',
      '                      -first)', TIMED),
+    # issue 30's list: each gives a wrong answer on which both paths agree (closed forms)
+    ('capture_std_over_all_axes', 'quat_tools/frames.py',
+     'mean, std = rates.mean(axis=0), rates.std(axis=0)',
+     'mean, std = rates.mean(axis=0), rates.std()', CLOSED),
+    ('imu_covariance_rotated_transposed', 'quat_tools/frames.py',
+     'rotated = (m @ cov @ m.T)', 'rotated = (m.T @ cov @ m)', CLOSED),
+    ('imu_acceleration_covariance_not_rotated', 'quat_tools/frames.py',
+     'for at in (3, 15):', 'for at in (3,):', CLOSED),
+    ('imu_marker_rotated_away', 'quat_tools/frames.py',
+     'given = (motion[..., at] != -1.0)[..., None]',
+     'given = (motion[..., at] != -2.0)[..., None]', CLOSED),
+    ('tare_untared_on_the_right', 'quat_tools/frames.py',
+     'return core.multiply(core.conjugate(self.tare), q)',
+     'return core.multiply(q, core.conjugate(self.tare))', CLOSED),
+    ('base_rates_by_the_conjugate_in_arrays', 'quat_tools/frames.py',
+     'turn = core.conjugate(self.right) if self.body else self.left',
+     'turn = core.conjugate(self.right) if self.body else core.conjugate(self.left)',
+     CLOSED),
+    ('base_rates_by_the_conjugate_per_message', 'quat_tools/frames.py',
+     'return rotate_vector(self._rc if self.body else self._l, w)',
+     'return rotate_vector(self._rc if self.body else self._lc, w)', CLOSED),
+    ('imu_other_layouts_without_motion', 'quat_tools/outputs.py',
+     '            values[j] = conv.decode_imu_motion(picked[j])\n',
+     '            pass\n', CLOSED),
+    ('history_change_ignored', 'quat_tools/engine.py',
+     '(settings.vector_timing, settings.attitude_history) != (\n'
+     '                old.vector_timing, old.attitude_history)',
+     '(settings.vector_timing,) != (\n                old.vector_timing,)', CLOSED),
+    ('imu_decoded_in_part', 'quat_tools/conversions.py',
+     '    values, _ = _doubles(raw, e, pos, IMU_DOUBLES)\n    x, y, z, w = values[:4]',
+     '    values, _ = _doubles(raw, e, pos, 16)\n    x, y, z, w = values[:4]', TRUNCATED),
+    ('imu_rows_decoded_in_part', 'quat_tools/conversions.py',
+     'fits, stamps, values, _ = _stamped_rows(raws, IMU_DOUBLES)\n    return fits, stamps, '
+     'values[:, [3, 0, 1, 2]]',
+     'fits, stamps, values, _ = _stamped_rows(raws, 16)\n    return fits, stamps, '
+     'values[:, [3, 0, 1, 2]]', TRUNCATED),
 ]
 
 
