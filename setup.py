@@ -29,12 +29,14 @@ TEST_TOOLS = [
     'colcon-common-extensions',
     'mcap',          # an independent MCAP reader, to check the bags attitude_tool writes
     'mcap-ros2-support',     # and its independent ROS 2 message decoder
+    'imufusion',             # x-io Fusion: a peer filter, measured beside VQF (make bench)
 ]
 
 setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'test.*', 'bench', 'bench.*']),
+    package_data={package_name: ['data/*.npz', 'data/*.md', 'data/BROAD_LICENSE']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -48,6 +50,8 @@ setup(
         # bag_writer's bulk paths are written and tested against rosbags 0.11's storage
         # classes; with another rosbags they give way to Writer.write (slower, same bag)
         'bags': ['rosbags>=0.11,<0.12', 'tqdm', 'matplotlib'],
+        # imu_mode fused: VQF (C++ core), chosen by measurement on BROAD (BENCHMARKS.md)
+        'fusion': ['vqf>=2.1,<3'],
     },
     zip_safe=True,
     maintainer='quat_tools maintainers',

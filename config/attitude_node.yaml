@@ -11,7 +11,18 @@
     norm_tolerance: 0.01           # reject input quaternions with | |q| - 1 | above this
     matrix_tolerance: 1.0e-05      # reject matrices with max |R^T R - I| above this
     matrix_order: row_major        # or column_major (many camera drivers)
-    imu_mode: angular_velocity     # or orientation (Imu.orientation as absolute attitude)
+    imu_mode: angular_velocity     # or orientation (Imu.orientation), fused (gyro + accelerometer)
+    use_magnetometer: false
+    magnetic_declination: 0.0      # rad, east positive
+    fusion_tau_acc: 3.0            # s, inclination correction time constant
+    fusion_tau_mag: 9.0            # s, heading correction time constant
+    fusion_bias_clip: 0.015        # rad/s, largest gyro bias
+    fusion_rest_time: 0.3          # s still before rest
+    fusion_rest_gyro: 0.0349       # rad/s, rest detection
+    fusion_rest_acc: 0.5           # m/s^2, rest detection
+    fusion_acc_disturbance: 1.0    # m/s^2, counted disturbed
+    fusion_max_acc: 160.0          # m/s^2, larger is rejected
+    fusion_mag_rejection: true
     imu_max_dt: 1.0                # s; a longer gyro gap is rejected and restarts dt
     time_jump_threshold: 1.0       # s; a larger jump back in a topic's stamps resets
     rpy_restart_angle: 1.5707963267948966 # rad (90 deg); a larger step of the attitude restarts the RPY branch

@@ -247,6 +247,8 @@ class AttitudeNode(Node):
             except Rejected as rejection:
                 self._warn(rejection)
                 return
+            if out is None:
+                return                      # a magnetometer sample for the next imu one
             if out.time_jump:
                 self.get_logger().info(
                     f"'{topic}' jumped back in time by more than time_jump_threshold "
@@ -380,6 +382,10 @@ class AttitudeNode(Node):
                        for reason, n in sorted(s.by_reason.items())]
             if s.last_rejection:
                 values.append((f'{topic} last rejection', s.last_rejection))
+        fusion = self._engine.fusion
+        if fusion is not None:
+            values += [(f'fusion {key}', n) for key, n in fusion.counts.items()]
+            values.append(('fusion gyro bias (rad/s)', [round(b, 6) for b in fusion.bias]))
         values += [('gyro bias capture', self._capture_status),
                    ('tare', list(self._engine.tare_quaternion)),
                    ('time jumps', self._engine.time_jumps),

@@ -167,9 +167,11 @@ class _Plan:
         for k in range(lo, hi):
             t = self.times_ns[k]
             try:
-                self.out.one(k, feed(NAMES[self.codes[k]], self.raws[k], lambda: t))
+                out = feed(NAMES[self.codes[k]], self.raws[k], lambda: t)
             except Rejected:
-                pass
+                out = None
+            if out is not None:
+                self.out.one(k, out)
             if engine.released:                   # vectors this attitude released
                 for out in engine.take_released():
                     self.out.one(k, out)
@@ -213,8 +215,12 @@ class _Plan:
         """
         engine = self.engine
         ranges = [(r, i, int(np.searchsorted(r.at, end))) for r, i in zip(self.inputs, start)]
-        moving = [(r, i, k) for r, i, k in ranges if r.effect != 'vector' and k > i]
+        moving = [(r, i, k) for r, i, k in ranges
+                  if r.effect not in ('vector', 'magnetic') and k > i]
         vectors = [(r, i, k) for r, i, k in ranges if r.effect == 'vector' and k > i]
+        magnetic = [(r, i, k) for r, i, k in ranges if r.effect == 'magnetic' and k > i]
+        if len(moving) > 1 and any(r.effect == 'fused' for r, _, _ in moving):
+            return None      # the filter adopts each other attitude in turn: feed() does
         at = np.empty(0, dtype=np.int64)
         stamps = np.empty(0, dtype=np.int64)
         if moving:
@@ -231,12 +237,28 @@ class _Plan:
         attitudes = np.empty((0, 4))
         pieces = []
         if moving:
-            steps = [r.steps(i, k) for r, i, k in moving]
+            used = magnetic if engine.fusion is not None and engine.fusion.use_magnetometer \
+                else []
+            steps = [r.fused_steps(i, k, _magnetic_before(r.at[i:k], used))
+                     if r.effect == 'fused' else r.steps(i, k) for r, i, k in moving]
             rows, absolute, trusted = (np.concatenate(column)[order] for column in zip(*steps))
             attitudes, rpy = engine.tracker.extend(rows, absolute, trusted)
             for r, i, k in moving:
                 r.accept(i, k)
             pieces.append(_batch(at, stamps, attitudes, rpy))
+            if engine.fusion is not None and moving[0][0].effect != 'fused':
+                # the filter adopts the last of these attitudes, as feed() leaves it
+                engine.fusion.adopt(tuple(engine.frames.untared(attitudes[-1]).tolist()))
+        for r, i, k in magnetic:
+            if engine.fusion is None or not engine.fusion.use_magnetometer:
+                engine.ignored_run(r.name, k - i)       # not used: each one Ignored
+                continue
+            # the sample after the last fused row waits for the next one
+            after = at[-1] if len(at) else -1
+            later = np.flatnonzero(r.at[i:k] > after)
+            if len(later):
+                engine.fusion.magnetic(tuple(r.block.values[i + later[-1]].tolist()))
+            r.accept(i, k)
         if timed is not None:
             pieces += timed.apply(attitudes[stamps != 0])
         for r, i, k in vectors:
@@ -277,7 +299,7 @@ class _Rows:
             block = block._replace(values=values)
         self.block = block
         self.plain = block.plain
-        if self.effect == 'rate':
+        if self.effect in ('rate', 'fused'):
             t = block.times
             self.dt = np.empty(len(raws))
             self.dt[0] = np.nan                # against the time reference: see plain_until
@@ -289,7 +311,7 @@ class _Rows:
         """Return the first index in [i, n) of a message not plainly acceptable now (or n)."""
         if i >= n or not self.plain[i]:
             return i
-        if self.effect == 'rate':
+        if self.effect in ('rate', 'fused'):
             dt = self._dt_to_reference(i)
             if dt is None or not dt_fits(dt, self.engine.settings.imu_max_dt):
                 return i
@@ -337,9 +359,27 @@ class _Rows:
             return increments, np.zeros(m, dtype=bool), np.ones(m, dtype=bool)
         return values, np.full(m, self.effect == 'attitude'), np.zeros(m, dtype=bool)
 
+    def fused_steps(self, i, k, mags):
+        """
+        Return messages i..k-1 (all plain) of imu_mode fused as steps (see steps).
+
+        The filter runs over them (fusion.Fusion.update_rows) with mags (m, 3), the
+        magnetometer sample that came before each since the one before (zeros: none).
+        """
+        engine = self.engine
+        dts = self.dt[i:k].copy()
+        dts[0] = self._dt_to_reference(i)
+        values = self.block.values[i:k]
+        q = engine.fusion.update_rows(values[:, :3], values[:, 3:], dts, mags)
+        if not engine.frames.identity:
+            q = engine.frames.tared(q)
+        m = k - i
+        return q, np.ones(m, dtype=bool), np.ones(m, dtype=bool)
+
     def accept(self, i, k):
         """Count messages i..k-1 as accepted and applied, as feed() does."""
-        reference = int(self.block.times[k - 1]) if self.effect == 'rate' else None
+        reference = (int(self.block.times[k - 1]) if self.effect in ('rate', 'fused')
+                     else None)
         self.engine.accepted_run(self.name, self.block.stamps[i:k], reference)
 
 
@@ -466,6 +506,25 @@ class _AtStamps:
             list(zip(q_stamps[still].tolist(), map(tuple, q_values[still].tolist()),
                      q_arrived[still].tolist())))
         return pieces
+
+
+def _magnetic_before(at, magnetic):
+    """
+    Return (m, 3): for fused rows at run positions at, the magnetometer sample before each.
+
+    The latest one since the fused row before (since the span began, for the first);
+    zeros where none came.
+    """
+    out = np.zeros((len(at), 3))
+    if not magnetic:
+        return out
+    (r, i, k), = magnetic
+    pos, values = r.at[i:k], r.block.values[i:k]
+    latest = np.searchsorted(pos, at) - 1
+    previous = np.concatenate([[-1], at[:-1]])
+    new = (latest >= 0) & (pos[np.maximum(latest, 0)] > previous)
+    out[new] = values[latest[new]]
+    return out
 
 
 def _stamped_vectors(vectors):

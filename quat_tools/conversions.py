@@ -156,17 +156,34 @@ IMU_DOUBLES = 4 + 9 + 3 + 9 + 3 + 9
 
 def decode_imu(raw):
     """
-    Return (stamp_ns, frame_id, (w, x, y, z), orientation_covariance[0], angular_velocity).
+    Return (stamp_ns, frame_id, orientation, its covariance[0], gyro, accelerometer).
 
-    Of a serialized sensor_msgs/Imu (orientation, its covariance, then angular velocity).
-    The whole message is read, every field an output may copy included (its motion: see
-    imu_values): a message cut short anywhere raises CdrError, never half accepted.
+    Of a serialized sensor_msgs/Imu: the orientation (w, x, y, z), angular_velocity and
+    linear_acceleration (x, y, z). The whole message is read, every field an output may
+    copy included (its motion: see imu_values): a message cut short anywhere raises
+    CdrError, never half accepted.
     """
     e = _endian(raw)
     stamp, frame, pos = _header(raw, e)
     values, _ = _doubles(raw, e, pos, IMU_DOUBLES)
     x, y, z, w = values[:4]
-    return stamp, frame, (w, x, y, z), values[4], values[13:16]
+    return stamp, frame, (w, x, y, z), values[4], values[13:16], values[25:28]
+
+
+# sensor_msgs/MagneticField after its header: magnetic_field (3), its covariance (9)
+MAGNETIC_DOUBLES = 3 + 9
+
+
+def decode_magnetic_field(raw):
+    """
+    Return (stamp_ns, frame_id, (x, y, z) in tesla) of a serialized sensor_msgs/MagneticField.
+
+    The whole message is read (its covariance too): one cut short raises CdrError.
+    """
+    e = _endian(raw)
+    stamp, frame, pos = _header(raw, e)
+    values, _ = _doubles(raw, e, pos, MAGNETIC_DOUBLES)
+    return stamp, frame, values[:3]
 
 
 # The orientations of the pose types, as (doubles after the header, index of the
@@ -533,6 +550,14 @@ def encode_vector3_stamped_rows(stamps_ns, frame_id, v):
     return _stamped_records(stamps_ns, frame_id, np.asarray(v))
 
 
+def encode_magnetic_field_rows(stamps_ns, frame_id, field, covariance=None):
+    """Return rows (N, L) uint8 of sensor_msgs/MagneticField: field (N, 3) tesla."""
+    field = np.asarray(field, dtype=np.float64)
+    cov = np.zeros((len(field), 9)) if covariance is None else np.broadcast_to(
+        covariance, (len(field), 9))
+    return _stamped_records(stamps_ns, frame_id, np.concatenate([field, cov], axis=1))
+
+
 def encode_matrix_3x3_rows(m):
     """Return rows (N, L) uint8: encode_matrix_3x3 of each row of m (N, 9), row-major."""
     m = np.asarray(m, dtype='<f8')
@@ -561,11 +586,22 @@ def decode_imu_rows(raws):
     Decode many serialized sensor_msgs/Imu at once (see _stamped_rows).
 
     Returns (fits, stamps_ns, orientations (N, 4) as (w, x, y, z),
-    orientation_covariance[0] (N,), angular velocities (N, 3)). A record fits only when it
-    holds the whole message (as decode_imu reads it).
+    orientation_covariance[0] (N,), angular velocities (N, 3), linear accelerations
+    (N, 3)). A record fits only when it holds the whole message (as decode_imu reads it).
     """
     fits, stamps, values, _ = _stamped_rows(raws, IMU_DOUBLES)
-    return fits, stamps, values[:, [3, 0, 1, 2]], values[:, 4], values[:, 13:16]
+    return (fits, stamps, values[:, [3, 0, 1, 2]], values[:, 4], values[:, 13:16],
+            values[:, 25:28])
+
+
+def decode_magnetic_field_rows(raws):
+    """
+    Decode many serialized sensor_msgs/MagneticField at once (see _stamped_rows).
+
+    Returns (fits (N,) bool, stamps_ns (N,) int64, fields (N, 3) in tesla).
+    """
+    fits, stamps, values, _ = _stamped_rows(raws, MAGNETIC_DOUBLES)
+    return fits, stamps, values[:, :3]
 
 
 def decode_imu_motion_rows(raws):

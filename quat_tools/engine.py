@@ -33,6 +33,7 @@ import numpy as np
 from . import conversions as conv, core
 from .core._tracker import rotate_floats
 from .frames import Frames, GyroCapture, IDENTITY, tare_rotation
+from .fusion import Fusion
 from .inputs import Ignored, INPUTS, NAMES, Queued, Rejected
 from .parameters import Settings
 
@@ -41,6 +42,12 @@ __all__ = ['AttitudeEngine', 'Ignored', 'InputStats', 'Output', 'Queued', 'Rejec
 
 # vectors waiting for a later attitude (vector_timing stamp) at the most; more: rejected
 MAX_QUEUED = 1000
+
+
+def _fusion_settings(settings):
+    """Return the settings that make a new filter when they change (imu_mode, fusion_*)."""
+    return (settings.imu_mode, settings.use_magnetometer, settings.magnetic_declination) + \
+        tuple(v for k, v in sorted(settings.as_dict().items()) if k.startswith('fusion_'))
 
 
 @dataclass
@@ -105,6 +112,7 @@ class AttitudeEngine:
         self.capture = None             # a running gyro bias capture (GyroCapture)
         self.capture_result = None      # its result, for whoever started it to take
         self.history = None             # attitudes by stamp (vector_timing stamp)
+        self.fusion = None              # the filter of imu_mode fused (fusion.Fusion)
         self.pending = deque()          # vectors waiting: (stamp, value, arrival ns)
         self.released = []              # vector Outputs a later attitude released
         self.configure(settings or Settings())
@@ -131,6 +139,10 @@ class AttitudeEngine:
             self._drop_pending('reset', 'vector_timing or attitude_history changed')
             self.history = (core.AttitudeHistory(settings.attitude_history)
                             if settings.vector_timing == 'stamp' else None)
+        if old is None or _fusion_settings(settings) != _fusion_settings(old):
+            # a new filter (it levels afresh at its first sample), or none
+            self.fusion = Fusion(settings) if settings.imu_mode == 'fused' else None
+            self._imu_reference = None
 
     # -- state -----------------------------------------------------------------------
 
@@ -148,6 +160,8 @@ class AttitudeEngine:
         """
         self.tracker.reset(keep_turns=True)
         self._clear_time()
+        if self.fusion is not None:
+            self.fusion.reset()
         self._drop_pending('reset', 'the engine reset (a time jump or ~/reset)')
         if self.history is not None:
             self.history.clear()
@@ -221,6 +235,12 @@ class AttitudeEngine:
         if imu_reference is not None:
             self._imu_reference = imu_reference
 
+    def ignored_run(self, name, count):
+        """Count messages a batch found not for this node (Ignored) as feed() would."""
+        stats = self.stats[name]
+        stats.received += count
+        stats.ignored += count
+
     def timed_vectors_run(self, received, accepted_stamps, rejections, pending):
         """
         Count vectors a batch took at their stamps (vector_timing stamp) as feed() would.
@@ -257,8 +277,10 @@ class AttitudeEngine:
             Returns the clock in ns: the node clock live, the bag time offline. Used for
             rotation matrices (no header) and for the IMU dt of zero stamps.
 
-        Returns an Output; raises Rejected (undecodable bytes are ``undecodable``), or
-        its subclass Ignored for a message that is not for this node (counted apart).
+        Returns an Output, or None for an accepted message that gives none of its own (a
+        magnetometer sample: the next imu message uses it); raises Rejected (undecodable
+        bytes are ``undecodable``), or its subclass Ignored for a message that is not for
+        this node (counted apart).
 
         """
         source = INPUTS.get(name)
@@ -319,14 +341,22 @@ class AttitudeEngine:
             if self.history is not None and stamp:
                 return self._vector_at(name, stamp, value, jumped, now)
             return Output(name, stamp, tracker.attitude_tuple, tracker.rotate(value), jumped)
+        if effect == 'magnetic':
+            self.fusion.magnetic(value)
+            return None
         if effect == 'attitude':
             tracker.set_attitude(value, assume_unit=True)
+            self._adopt()
         elif effect == 'increment':
             tracker.apply_increment(value, assume_unit=True)
+            self._adopt()
         else:
-            self._integrate(name, value, t)
+            if effect == 'fused':
+                self._fuse(name, value, t)
+            else:
+                self._integrate(name, value, t)
             if self.capture is not None:          # accepted rates only, as received
-                self.capture_result = self.capture.add(t, received)
+                self.capture_result = self.capture.add(t, received[:3])
                 if self.capture_result is not None:
                     self.capture = None
         if self.history is not None and stamp:
@@ -417,6 +447,27 @@ class AttitudeEngine:
         stats.queued -= 1
         self._count(stats, rejection)
         return rejection
+
+    def _fuse(self, name, value, t):
+        """Update the filter with one gyro and accelerometer sample; set the attitude."""
+        ref = self._imu_reference
+        dt = None
+        if ref is not None:
+            dt = (t - ref) * 1e-9
+            problem = INPUTS[name].step_problem(value[:3], dt, self.settings.imu_max_dt)
+            if problem is not None:
+                if dt > 0.0:
+                    self._imu_reference = t  # a gap: the next sample integrates from here
+                raise Rejected(name, *problem)
+        q = self.fusion.update(value[:3], value[3:], dt)
+        self._imu_reference = t
+        self.tracker.set_attitude(q if self.frames.identity else self.frames.tared_one(q),
+                                  assume_unit=True)
+
+    def _adopt(self):
+        """Under imu_mode fused, make the attitude another input set the filter's."""
+        if self.fusion is not None:
+            self.fusion.adopt(tuple(self.frames.untared(self.tracker.attitude).tolist()))
 
     def _integrate(self, name, omega, t):
         """Integrate a rate from the IMU time reference to t (ns), or start the reference."""

@@ -19,7 +19,12 @@ left-multiply for the base frame):
 - a gyro rate w (after subtracting ``gyro_bias``, which is in the input's sensor frame)
   gives ``rotate(R*, w)`` in the body frame, ``rotate(L, w)`` in the base frame;
 - a body-frame vector v gives ``rotate(C_B*, v)`` (the convention only: a vector is in
-  the body frame already, not the sensor's).
+  the body frame already, not the sensor's);
+- for imu_mode fused (quat_tools.fusion), the gyro rate, the specific force and the
+  magnetic field of the sensor go into the body frame as measured vectors:
+  ``rotate(R*, w - bias)``, ``rotate(R*, a)``, ``rotate(R*, m)`` (the gyro is the sensor's
+  whatever increment_frame says), and the fused attitude, already the body in the ENU
+  base, takes the tare only: ``T q``.
 """
 
 import math
@@ -68,6 +73,7 @@ class Frames:
         self._rc = tuple(core.conjugate(self.right).tolist())
         self._cc = tuple(core.conjugate(self.c_body).tolist())
         self._b = tuple(self.bias.tolist())
+        self._t = tuple(self.tare.tolist())
 
     def attitude(self, q):
         """Return ``L q R`` of orientations q, (4,) or (N, 4)."""
@@ -88,6 +94,25 @@ class Frames:
     def vector(self, v):
         """Return body-frame vectors v, (3,) or (N, 3), in FLU."""
         return core.rotate(core.conjugate(self.c_body), v, assume_unit=True)
+
+    def measured(self, v):
+        """Return the sensor's measured vectors (force, field), (3,) or (N, 3), in {B}."""
+        return core.rotate(core.conjugate(self.right), v, assume_unit=True)
+
+    def fused(self, values):
+        """Return an Imu's (gyro, specific force) rows, (6,) or (N, 6), in the body frame."""
+        values = np.asarray(values, dtype=np.float64)
+        turn = core.conjugate(self.right)
+        return np.concatenate([core.rotate(turn, values[..., :3] - self.bias, assume_unit=True),
+                               core.rotate(turn, values[..., 3:], assume_unit=True)], axis=-1)
+
+    def tared(self, q):
+        """Return fused attitudes q, (4,) or (N, 4), under the tare: ``T q``."""
+        return core.multiply(self.tare, q)
+
+    def tared_one(self, q):
+        """Return one fused attitude (a tuple) under the tare, a tuple of floats."""
+        return hamilton(self._t, q)
 
     def imu_motion(self, motion):
         """
@@ -124,6 +149,12 @@ class Frames:
             b = self._b
             w = (value[0] - b[0], value[1] - b[1], value[2] - b[2])
             return rotate_vector(self._rc if self.body else self._l, w)
+        if effect == 'fused':
+            b = self._b
+            w = (value[0] - b[0], value[1] - b[1], value[2] - b[2])
+            return rotate_vector(self._rc, w) + rotate_vector(self._rc, value[3:])
+        if effect == 'magnetic':
+            return rotate_vector(self._rc, value)
         return rotate_vector(self._cc, value)
 
     def convert(self, effect, value):
@@ -134,6 +165,10 @@ class Frames:
             return self.increment(value)
         if effect == 'rate':
             return self.rate(value)
+        if effect == 'fused':
+            return self.fused(value)
+        if effect == 'magnetic':
+            return self.measured(value)
         return self.vector(value)
 
     def untared(self, q):

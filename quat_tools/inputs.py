@@ -91,6 +91,11 @@ def matrix_layout_fits(count, sizes, data_offset):
     return count == 9 and list(sizes) in ([], [3, 3]) and data_offset == 0
 
 
+def acceleration_fits(norm, max_acc):
+    """Return whether a specific force's norm (m/s^2; float or array) is fused: (0, max]."""
+    return (norm > 0.0) & (norm <= max_acc)
+
+
 def dt_fits(dt, max_dt):
     """Return whether a gyro step dt (s; float or array) is integrated: 0 < dt <= max_dt."""
     return (dt > 0.0) & (dt <= max_dt)
@@ -264,18 +269,20 @@ class RotationMatrix(Input):
 
 
 class Imu(Input):
-    """A sensor_msgs/Imu: its gyro rate, or its orientation (imu_mode)."""
+    """A sensor_msgs/Imu: its gyro rate, its orientation, or both fused (imu_mode)."""
 
     name = 'imu'
     msgtype = 'sensor_msgs/msg/Imu'
     description = ('angular_velocity integrated over the stamps (imu_mode angular_velocity),'
-                   ' or the orientation as an absolute attitude (imu_mode orientation)')
+                   ' the orientation as an absolute attitude (imu_mode orientation), or '
+                   'the gyro and accelerometer fused (imu_mode fused)')
 
     def effect(self, settings):
-        return 'rate' if settings.imu_mode == 'angular_velocity' else 'attitude'
+        return {'angular_velocity': 'rate', 'orientation': 'attitude',
+                'fused': 'fused'}[settings.imu_mode]
 
     def decode(self, raw, settings, tracker, now):
-        stamp, _, q, cov0, omega = conv.decode_imu(raw)
+        stamp, _, q, cov0, omega, acc = conv.decode_imu(raw)
         if settings.imu_mode == 'orientation':
             if not gives_orientation(cov0):
                 raise Rejected(self.name, 'no_orientation',
@@ -286,16 +293,35 @@ class Imu(Input):
             raise Rejected(self.name, 'non_finite',
                            f'angular velocity has non-finite entries: {list(omega)}')
         # the time of a rate: its stamp, or the clock for a zero stamp
-        return stamp, tuple(omega), (stamp if stamp else now())
+        t = stamp if stamp else now()
+        if settings.imu_mode == 'angular_velocity':
+            return stamp, tuple(omega), t
+        if not all(map(math.isfinite, acc)):
+            raise Rejected(self.name, 'non_finite',
+                           f'linear acceleration has non-finite entries: {list(acc)}')
+        x, y, z = acc
+        norm = math.sqrt(x * x + y * y + z * z) if max(map(abs, acc)) < 1e150 else math.inf
+        if not acceleration_fits(norm, settings.fusion_max_acc):
+            raise Rejected(self.name, 'bad_acceleration',
+                           f'|linear acceleration| = {norm:.6g} m/s^2 is not in (0, '
+                           f'fusion_max_acc = {settings.fusion_max_acc:g}]')
+        return stamp, tuple(omega) + tuple(acc), t
 
     def decode_rows(self, raws, times_ns, settings, tracker):
-        fits, stamps, q, cov0, omega = conv.decode_imu_rows(raws)
+        fits, stamps, q, cov0, omega, acc = conv.decode_imu_rows(raws)
         if settings.imu_mode == 'orientation':
             return Block(stamps, q, fits & gives_orientation(cov0) & tracker.accepts(q),
                          stamps)
         times = np.where(stamps != 0, stamps, times_ns)
         plain = fits & (np.abs(omega) < PLAIN_RATE).all(axis=1)
-        return Block(stamps, omega, plain, times)
+        if settings.imu_mode == 'angular_velocity':
+            return Block(stamps, omega, plain, times)
+        x, y, z = acc[:, 0], acc[:, 1], acc[:, 2]
+        with np.errstate(over='ignore', invalid='ignore'):
+            norms = np.sqrt(x * x + y * y + z * z)
+        plain &= (np.abs(acc) < 1e150).all(axis=1) & acceleration_fits(
+            norms, settings.fusion_max_acc)
+        return Block(stamps, np.concatenate([omega, acc], axis=1), plain, times)
 
     @staticmethod
     def step_problem(omega, dt, max_dt):
@@ -339,5 +365,48 @@ class Vector(Input):
         return Block(stamps, values, plain, stamps)
 
 
-INPUTS = {i.name: i for i in (Orientation(), RotationMatrix(), Increment(), Imu(), Vector())}
+class MagneticField(Input):
+    """A sensor_msgs/MagneticField: the heading of imu_mode fused (use_magnetometer)."""
+
+    name = 'magnetic_field'
+    msgtype = 'sensor_msgs/msg/MagneticField'
+    description = ('the magnetic field (tesla, the sensor frame of the imu input): the '
+                   'absolute heading of imu_mode fused with use_magnetometer; used by the '
+                   'next imu message, no output of its own')
+
+    def effect(self, settings):
+        return 'magnetic'
+
+    @staticmethod
+    def used(settings):
+        """Return whether magnetometer messages are used under these settings."""
+        return settings.imu_mode == 'fused' and settings.use_magnetometer
+
+    def decode(self, raw, settings, tracker, now):
+        stamp, _, field = conv.decode_magnetic_field(raw)
+        if not self.used(settings):
+            raise Ignored(self.name, 'not_used', 'the magnetometer is used by imu_mode fused '
+                          'with use_magnetometer true only')
+        if not all(map(math.isfinite, field)):
+            raise Rejected(self.name, 'non_finite',
+                           f'magnetic field has non-finite entries: {list(field)}')
+        if not any(field):
+            raise Rejected(self.name, 'zero_norm', 'magnetic field is zero')
+        if not math.isfinite(math.hypot(*field) * 1e6):
+            raise Rejected(self.name, 'overflow', f'|magnetic field| of {list(field)} '
+                           'overflows float64 in microtesla')
+        # microtesla: the filter's thresholds are relative, the numbers of order 50
+        return stamp, tuple(f * 1e6 for f in field), stamp
+
+    def decode_rows(self, raws, times_ns, settings, tracker):
+        fits, stamps, field = conv.decode_magnetic_field_rows(raws)
+        if not self.used(settings):          # all ignored, whatever they hold
+            return Block(stamps, field, fits, stamps)
+        plain = fits & (field != 0.0).any(axis=1) & (
+            np.abs(field) < PLAIN_VECTOR * 1e-6).all(axis=1)
+        return Block(stamps, field * 1e6, plain, stamps)
+
+
+INPUTS = {i.name: i for i in (Orientation(), RotationMatrix(), Increment(), Imu(), Vector(),
+                              MagneticField())}
 NAMES = tuple(INPUTS)

@@ -16,6 +16,7 @@ its QoS). Everything else is derived from this table:
 """
 
 from dataclasses import dataclass
+import importlib.util
 import math
 import re
 
@@ -68,6 +69,7 @@ class Parameter:
     size: int = None
     nonzero: bool = False       # a double_array that may not be all zeros
     read_only: bool = False
+    needs: tuple = ()           # (choice, module, pip extra): a choice's optional package
     comment: str = ''           # the note beside it in config/attitude_node.yaml
     offline_note: str = ''      # why attitude_tool does not take it (node-only ones)
 
@@ -98,6 +100,10 @@ class Parameter:
                 self._refuse(value, 'a string')
             if self.choices and value not in self.choices:
                 self._refuse(value, f'one of {list(self.choices)}')
+            for choice, module, extra in self.needs:
+                if value == choice and importlib.util.find_spec(module) is None:
+                    raise ParameterError(self.name, f'{self.name} {value} needs the {module} '
+                                         f"package: pip install 'quat_tools[{extra}]'")
             return value
         if self.kind == 'bool':
             if not isinstance(value, bool):
@@ -172,8 +178,57 @@ PARAMETERS = (
               'drivers)'),
     Parameter('imu_mode', 'angular_velocity', 'string',
               'angular_velocity: integrate the gyro; orientation: use Imu.orientation as an '
-              'absolute attitude', ENGINE, choices=('angular_velocity', 'orientation'),
-              comment='or orientation (Imu.orientation as absolute attitude)'),
+              'absolute attitude; fused: gyro and accelerometer (and magnetometer, '
+              'use_magnetometer) fused into an attitude that does not drift (VQF, the '
+              'fusion extra)', ENGINE, choices=('angular_velocity', 'orientation', 'fused'),
+              needs=(('fused', 'vqf', 'fusion'),),
+              comment='or orientation (Imu.orientation), fused (gyro + accelerometer)'),
+    Parameter('use_magnetometer', False, 'bool',
+              'imu_mode fused: take the absolute heading from the magnetic_field input '
+              '(ENU, yaw 0 = x axis east); false: the heading is relative (yaw 0 at start)',
+              ENGINE),
+    Parameter('magnetic_declination', 0.0, 'double',
+              'rad, east of true north positive: the angle from true to magnetic north; '
+              'the fused heading is turned by it so that yaw is about true east',
+              ENGINE, bounds=Range(-math.pi, math.pi), comment='rad, east positive'),
+    Parameter('fusion_tau_acc', 3.0, 'double',
+              's; imu_mode fused: time constant of the inclination correction by the '
+              'accelerometer (longer: less disturbed by accelerations, slower to correct)',
+              ENGINE, bounds=Range(0.0, 1000.0, low_open=True),
+              comment='s, inclination correction time constant'),
+    Parameter('fusion_tau_mag', 9.0, 'double',
+              's; imu_mode fused: time constant of the heading correction by the '
+              'magnetometer', ENGINE, bounds=Range(0.0, 1000.0, low_open=True),
+              comment='s, heading correction time constant'),
+    Parameter('fusion_bias_clip', 0.015, 'double',
+              'rad/s; imu_mode fused: the largest gyro bias estimated (per axis); a '
+              'rotation slower than this at rest cannot be told from a bias without a '
+              'magnetometer, so a slow turn above it is never taken for one', ENGINE,
+              bounds=Range(0.0, 1.0, low_open=True), comment='rad/s, largest gyro bias'),
+    Parameter('fusion_rest_time', 0.3, 'double',
+              's; imu_mode fused: how long gyro and accelerometer must be still before the '
+              'sensor counts as at rest (then the gyro bias is learnt)', ENGINE,
+              bounds=Range(0.0, 60.0, low_open=True), comment='s still before rest'),
+    Parameter('fusion_rest_gyro', 0.0349, 'double',
+              'rad/s; imu_mode fused: rest detection, the largest deviation of the gyro '
+              'from its 0.2 s low-pass', ENGINE, bounds=Range(0.0, 1.0, low_open=True),
+              comment='rad/s, rest detection'),
+    Parameter('fusion_rest_acc', 0.5, 'double',
+              'm/s^2; imu_mode fused: rest detection, the largest deviation of the '
+              'accelerometer from its 0.2 s low-pass', ENGINE,
+              bounds=Range(0.0, 100.0, low_open=True), comment='m/s^2, rest detection'),
+    Parameter('fusion_acc_disturbance', 1.0, 'double',
+              'm/s^2; imu_mode fused: an accelerometer sample whose norm differs from '
+              'standard gravity by more is counted as disturbed in diagnostics (the '
+              'low-pass of fusion_tau_acc weights such accelerations down)', ENGINE,
+              bounds=Range(0.0, 1000.0, low_open=True), comment='m/s^2, counted disturbed'),
+    Parameter('fusion_max_acc', 160.0, 'double',
+              'm/s^2; imu_mode fused: an Imu message whose acceleration norm is above '
+              'this (or zero) is rejected as bad_acceleration', ENGINE,
+              bounds=Range(0.0, 1e6, low_open=True), comment='m/s^2, larger is rejected'),
+    Parameter('fusion_mag_rejection', True, 'bool',
+              "imu_mode fused: detect magnetic disturbances (the field's norm or dip off "
+              'its reference) and hold the heading on the gyro meanwhile', ENGINE),
     Parameter('imu_max_dt', 1.0, 'double',
               'largest gyro integration step in s; a larger gap is rejected (and restarts '
               'dt)', ENGINE, bounds=Range(0.0, 3600.0, low_open=True),

@@ -93,7 +93,7 @@ def test_imu_decodes_orientation_covariance_and_rate():
     msg.orientation_covariance[0] = -1.0
     msg.angular_velocity.x, msg.angular_velocity.y, msg.angular_velocity.z = 0.1, -0.2, 0.3
     msg.linear_acceleration.z = 9.81
-    stamp, frame, qq, cov0, omega = conv.decode_imu(serialize_message(msg))
+    stamp, frame, qq, cov0, omega, _ = conv.decode_imu(serialize_message(msg))
     assert (stamp, frame, qq, cov0, omega) == (42, 'imu', tuple(q), -1.0, (0.1, -0.2, 0.3))
 
 

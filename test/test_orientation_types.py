@@ -220,7 +220,8 @@ def test_a_tf_bag_counts_the_messages_without_the_transform_as_ignored(tmp_path)
     bag = write_bag(tmp_path / 'tf', records, types={'/tf': 'tf2_msgs/msg/TFMessage'})
     run = tool('process', bag, tmp_path / 'out', '--orientation-topic', '/tf')
     assert run.returncode == 0, run.stderr
-    assert 'ignored 15 messages without the attitude transform: /tf 15' in run.stdout
+    assert 'ignored 15 messages not for this run' in run.stdout
+    assert 'without use_magnetometer): /tf 15' in run.stdout
     assert 'rejected 0 messages' in run.stdout
     assert len(read_bag(tmp_path / 'out')['/attitude']) == 5
 

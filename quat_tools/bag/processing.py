@@ -51,8 +51,9 @@ class Summary:
             for reason, n in sorted(reasons.items()):
                 out.append(f'  {topic}: {reason} {n}')
         if self.ignored:
-            out.append(f'ignored {sum(self.ignored.values())} messages without the '
-                       f'attitude transform: {counts(self.ignored)}')
+            out.append(f'ignored {sum(self.ignored.values())} messages not for this run '
+                       f'(a TFMessage without the attitude transform, a magnetometer '
+                       f'without use_magnetometer): {counts(self.ignored)}')
         out.append(f'time jumps (resets): {self.time_jumps}')
         return out
 

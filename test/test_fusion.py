@@ -1,0 +1,413 @@
+"""
+imu_mode fused: gyro, accelerometer and magnetometer fused into an attitude that does not drift.
+
+Synthetic sensors with known truth (scipy's Rotation as the oracle), the BROAD excerpt with
+its optical ground truth (the BROAD error definitions written out here), the rejections
+with their reasons, the frames, the magnetometer's timing and declination, and the
+per-message path against the batch path (what the node does against what process does).
+"""
+
+import math
+import re
+
+import numpy as np
+import pytest
+from quat_tools import conversions as conv, sample_data
+from quat_tools.engine import AttitudeEngine, Ignored, Rejected
+from quat_tools.fusion import STANDARD_GRAVITY
+from quat_tools.parameters import ParameterError, Settings
+from scipy.spatial.transform import Rotation
+
+G = STANDARD_GRAVITY
+FS = 100.0
+PERIOD_NS = 10_000_000
+T0 = 5_000_000_000
+FUSED = {'imu_mode': 'fused'}
+
+
+def imu_raw(stamp, gyro, acc):
+    values = [0.0, 0.0, 0.0, 1.0, -1.0] + [0.0] * 8 + list(gyro) + [0.0] * 9 + list(acc) + \
+        [0.0] * 9
+    return conv.encode_imu(stamp, 'imu_link', values)
+
+
+def mag_raw(stamp, field_tesla):
+    return bytes(conv.encode_magnetic_field_rows([stamp], 'imu_link', [field_tesla])[0])
+
+
+def static(r, seconds, bias=(0.0, 0.0, 0.0), noise=0.0, seed=0, start=T0):
+    """IMU messages of a sensor held still at rotation r: (stamps, raws)."""
+    rng = np.random.default_rng(seed)
+    n = int(seconds * FS) + 1
+    acc = r.inv().apply([0.0, 0.0, G])
+    stamps = [start + k * PERIOD_NS for k in range(n)]
+    raws = [imu_raw(t, np.add(bias, rng.normal(0.0, noise, 3)) if noise else bias,
+                    acc + (rng.normal(0.0, noise * 5, 3) if noise else 0.0))
+            for t in stamps]
+    return stamps, raws
+
+
+def feed_all(engine, names, raws, stamps):
+    """Feed one by one; return the attitudes of the outputs (None for mag, rejected)."""
+    out = []
+    for name, raw, t in zip(names, raws, stamps):
+        try:
+            o = engine.feed(name, raw, lambda t=t: t)
+        except Rejected:
+            o = None
+        out.append(None if o is None else o)
+    return out
+
+
+def rot(q):
+    w, x, y, z = q
+    return Rotation.from_quat([x, y, z, w])
+
+
+def inclination_deg(q, truth):
+    """Return the inclination error (BROAD's) of q against the truth, degrees."""
+    x, y, z, w = (truth.inv() * q).as_quat()
+    return math.degrees(2.0 * math.acos(min(1.0, math.sqrt(w * w + z * z))))
+
+
+# -- levelling, rest, slow turns -----------------------------------------------------------
+
+@pytest.mark.parametrize('rpy', [(math.pi, 0.0, 0.0), (0.5, 0.0, 0.0), (0.0, 0.3, 0.0),
+                                 (0.5, 0.3, 0.0), (-2.0, 1.2, 0.0)])
+def test_the_first_output_of_a_static_sensor_is_levelled_from_gravity(rpy):
+    truth = Rotation.from_euler('xyz', rpy)
+    stamps, raws = static(truth, 0.0)
+    (out,) = feed_all(AttitudeEngine(Settings(**FUSED)), ['imu'], raws, stamps)
+    assert inclination_deg(rot(out.attitude), truth) < 2.0
+    assert abs(rot(out.attitude).as_euler('xyz')[2]) < 1e-9     # 6D: yaw 0 at start
+    if rpy[1] == 0.0:                                             # so it is the truth
+        assert truth.inv() * rot(out.attitude) is not None
+        assert (truth.inv() * rot(out.attitude)).magnitude() < math.radians(2.0)
+
+
+def test_upside_down_starts_at_roll_180_not_at_the_identity():
+    stamps, raws = static(Rotation.from_euler('x', math.pi), 0.0)
+    (out,) = feed_all(AttitudeEngine(Settings(**FUSED)), ['imu'], raws, stamps)
+    roll, pitch, _ = out.rpy
+    assert abs(abs(roll) - math.pi) < math.radians(2.0) and abs(pitch) < math.radians(2.0)
+
+
+def test_sixty_seconds_at_rest_with_a_bias_of_0_01_rad_s_stay_within_half_a_degree():
+    stamps, raws = static(Rotation.identity(), 60.0, bias=(0.004, -0.006, 0.01), noise=0.003)
+    engine = AttitudeEngine(Settings(**FUSED))
+    outs = feed_all(engine, ['imu'] * len(raws), raws, stamps)
+    assert abs(math.degrees(outs[-1].rpy[2])) < 0.5
+    # and integrated alone, the gyro turns by 60 s times the bias (0.73 rad)
+    gyro = feed_all(AttitudeEngine(Settings()), ['imu'] * len(raws), raws, stamps)
+    assert rot(gyro[-1].attitude).magnitude() == pytest.approx(
+        60 * math.sqrt(0.004**2 + 0.006**2 + 0.01**2), rel=0.02)
+    assert engine.fusion.counts['rest'] > 0.9 * len(raws)
+    np.testing.assert_allclose(engine.fusion.bias, [0.004, -0.006, 0.01], atol=1e-3)
+
+
+def turning(rate, seconds, noise=0.003, seed=1):
+    """Return (stamps, raws) of a level sensor turning about z at a constant rate."""
+    rng = np.random.default_rng(seed)
+    n = int(seconds * FS) + 1
+    stamps = [T0 + k * PERIOD_NS for k in range(n)]
+    raws = [imu_raw(t, (rng.normal(0, noise), rng.normal(0, noise), rate + rng.normal(0, noise)),
+                    (rng.normal(0, 0.015), rng.normal(0, 0.015), G + rng.normal(0, 0.015)))
+            for t in stamps]
+    return stamps, raws
+
+
+def test_a_slow_constant_turn_is_not_taken_for_rest():
+    """0.02 rad/s for 60 s: 1.2 rad of yaw, within 2% (a bias would have stopped it)."""
+    stamps, raws = turning(0.02, 60.0)
+    engine = AttitudeEngine(Settings(**FUSED))
+    outs = feed_all(engine, ['imu'] * len(raws), raws, stamps)
+    assert outs[-1].rpy[2] == pytest.approx(1.2, rel=0.02)
+    assert engine.fusion.counts['rest'] == 0
+
+
+def test_a_turn_below_the_bias_clip_is_taken_for_a_bias_as_documented():
+    """The limit, pinned: 0.01 rad/s (below fusion_bias_clip 0.015) is learnt as a bias."""
+    stamps, raws = turning(0.01, 60.0)
+    outs = feed_all(AttitudeEngine(Settings(**FUSED)), ['imu'] * len(raws), raws, stamps)
+    assert outs[-1].rpy[2] < 0.3 * 0.6
+    clipped = AttitudeEngine(Settings(**FUSED, fusion_bias_clip=0.005))
+    outs = feed_all(clipped, ['imu'] * len(raws), raws, stamps)
+    assert outs[-1].rpy[2] == pytest.approx(0.6, rel=0.05)
+
+
+def test_several_turns_give_multi_turn_rpy_and_a_sign_continuous_stream():
+    stamps, raws = turning(2.0, 10.0)                       # 20 rad: more than 3 turns
+    outs = feed_all(AttitudeEngine(Settings(**FUSED)), ['imu'] * len(raws), raws, stamps)
+    q = np.array([o.attitude for o in outs])
+    assert np.all(np.abs(np.linalg.norm(q, axis=1) - 1.0) < 1e-12)
+    assert np.all((q[1:] * q[:-1]).sum(axis=1) > 0.0)
+    assert outs[-1].rpy[2] == pytest.approx(20.0, rel=0.01)
+
+
+# -- the BROAD excerpt against its ground truth --------------------------------------------
+
+def broad_errors(q, data):
+    """Return the RMSE (BROAD's: total, heading, inclination; deg) over the movement."""
+    ref = data['opt_quat']
+    ok = (data['movement'] == 1) & np.isfinite(ref).all(axis=1)
+    w1, x1, y1, z1 = np.asarray(q)[ok].T
+    w2, x2, y2, z2 = ref[ok].T * np.array([[1.0], [-1.0], [-1.0], [-1.0]])
+    ew = w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2
+    ez = w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2
+    total = 2.0 * np.arccos(np.clip(np.abs(ew), 0.0, 1.0))
+    heading = 2.0 * np.arctan(np.abs(ez / ew))
+    incl = 2.0 * np.arccos(np.clip(np.sqrt(ew * ew + ez * ez), 0.0, 1.0))
+    return tuple(math.degrees(math.sqrt(np.mean(e * e))) for e in (total, heading, incl))
+
+
+def excerpt_run(config, data, n=None):
+    n = n or len(data['imu_gyr'])
+    stamps, imu = sample_data.imu_rows(data)
+    _, mag = sample_data.magnetic_rows(data)
+    names, raws, times = [], [], []
+    for k in range(n):
+        names += ['imu', 'magnetic_field']
+        raws += [imu[k].tobytes(), mag[k].tobytes()]
+        times += [int(stamps[k])] * 2
+    return names, raws, times
+
+
+@pytest.fixture(scope='module')
+def excerpt():
+    return sample_data.load()
+
+
+@pytest.mark.parametrize('magnetometer', [False, True])
+def test_the_excerpt_is_as_accurate_as_vqf_itself(excerpt, magnetometer):
+    """No worse than the reference filter with its defaults, on BROAD's definitions."""
+    import vqf
+    config = dict(FUSED, use_magnetometer=magnetometer)
+    names, raws, times = excerpt_run(config, excerpt)
+    batch = AttitudeEngine(Settings(**config)).feed_many(names, raws, times)
+    assert len(batch.attitude) == len(excerpt['imu_gyr'])
+    ours = broad_errors(batch.attitude, excerpt)
+    ref = vqf.VQF(1.0 / float(excerpt['sampling_rate'])).updateBatch(
+        *(np.ascontiguousarray(excerpt[k]) for k in ('imu_gyr', 'imu_acc', 'imu_mag')))
+    theirs = broad_errors(ref['quat9D' if magnetometer else 'quat6D'], excerpt)
+    if magnetometer:
+        assert ours[0] <= theirs[0] * 1.02 and ours[0] < 2.0, (ours, theirs)
+    else:
+        assert ours[2] <= theirs[2] * 1.02 and ours[2] < 1.0, (ours, theirs)
+    # the gyro alone, for scale: the drift the fusion removes
+    gyro = AttitudeEngine(Settings()).feed_many(
+        [n for n in names if n == 'imu'], raws[::2], times[::2])
+    assert broad_errors(gyro.attitude, excerpt)[2] > 3 * ours[2]
+
+
+@pytest.mark.parametrize('config', [
+    FUSED, dict(FUSED, use_magnetometer=True, magnetic_declination=0.1),
+    dict(FUSED, use_magnetometer=True, mounting_rotation=[0.5, 0.5, -0.5, 0.5],
+         gyro_bias=[0.01, -0.02, 0.0], input_convention='ned_frd')])
+def test_feed_one_by_one_equals_feed_many(excerpt, config):
+    """The node's path and process's path: the same outputs to 1e-12, counts alike."""
+    names, raws, times = excerpt_run(config, excerpt, n=4000)
+    one, many = AttitudeEngine(Settings(**config)), AttitudeEngine(Settings(**config))
+    outs = []
+    for name, raw, t in zip(names, raws, times):
+        try:
+            o = one.feed(name, raw, lambda t=t: t)
+        except Ignored:
+            o = None
+        if o is not None:
+            outs.append(o)
+    batch = many.feed_many(names, raws, times)
+    assert len(outs) == len(batch.attitude) == 4000
+    np.testing.assert_allclose([o.attitude for o in outs], batch.attitude, rtol=0, atol=1e-12)
+    np.testing.assert_allclose([o.rpy for o in outs], batch.rpy, rtol=0, atol=1e-12)
+    assert one.stats == many.stats
+    assert one.fusion.counts == many.fusion.counts
+    np.testing.assert_allclose(one.fusion.bias, many.fusion.bias, rtol=0, atol=1e-15)
+    # in pieces of any length, with the same answer
+    pieces = AttitudeEngine(Settings(**config))
+    got = [pieces.feed_many(names[a:a + 333], raws[a:a + 333], times[a:a + 333]).attitude
+           for a in range(0, len(names), 333)]
+    np.testing.assert_allclose(np.concatenate(got), batch.attitude, rtol=0, atol=1e-12)
+
+
+# -- magnetometer: timing, declination, disturbances ---------------------------------------
+
+EARTH = np.array([0.0, 20e-6, -40e-6])          # ENU, tesla: north and down
+
+
+def with_magnetometer(truth_yaw, declination, seconds=30.0):
+    """Return a level sensor at yaw truth_yaw; the field's north declination east of true."""
+    r = Rotation.from_euler('z', truth_yaw)
+    field = Rotation.from_euler('z', -declination).apply(EARTH)   # magnetic north, in ENU
+    n = int(seconds * FS) + 1
+    names, raws, times = [], [], []
+    for k in range(n):
+        t = T0 + k * PERIOD_NS
+        m = r.inv().apply(field)
+        names += ['magnetic_field', 'imu']
+        raws += [mag_raw(t, m), imu_raw(t, (0.0, 0.0, 0.0), r.inv().apply([0.0, 0.0, G]))]
+        times += [t, t]
+    return names, raws, times
+
+
+@pytest.mark.parametrize('declination', [0.0, 0.2, -0.35])
+def test_the_heading_is_enu_about_true_north_with_the_declination(declination):
+    names, raws, times = with_magnetometer(0.8, declination)
+    engine = AttitudeEngine(Settings(**FUSED, use_magnetometer=True,
+                                     magnetic_declination=declination))
+    outs = [o for o in feed_all(engine, names, raws, times) if o is not None]
+    assert len(outs) == len(raws) // 2                  # one per imu message, none per field
+    assert outs[-1].rpy[2] == pytest.approx(0.8, abs=math.radians(1.0))
+    # without the declination, a sensor facing true east reads the magnetic heading:
+    # magnetic east lies the declination clockwise of it, so the yaw is +declination
+    names, raws, times = with_magnetometer(0.0, declination)
+    engine = AttitudeEngine(Settings(**FUSED, use_magnetometer=True))
+    outs = [o for o in feed_all(engine, names, raws, times) if o is not None]
+    assert outs[-1].rpy[2] == pytest.approx(declination, abs=math.radians(1.0))
+
+
+def spinning(rate, seconds, magnet=None):
+    """Return a level sensor turning about z at rate (rad/s), a magnet during (t0, t1) s."""
+    n = int(seconds * FS) + 1
+    names, raws, times, truth = [], [], [], []
+    for k in range(n):
+        t = T0 + k * PERIOD_NS
+        yaw = 0.3 + rate * k / FS
+        r = Rotation.from_euler('z', yaw)
+        m = r.inv().apply(EARTH)
+        if magnet is not None and magnet[0] <= k / FS < magnet[1]:
+            m = m + np.array([60e-6, 30e-6, 0.0])          # a magnet fixed to the sensor
+        names += ['magnetic_field', 'imu']
+        raws += [mag_raw(t, m), imu_raw(t, (0.0, 0.0, rate), r.inv().apply([0.0, 0.0, G]))]
+        times += [t, t]
+        truth.append(yaw)
+    return names, raws, times, np.array(truth)
+
+
+def test_a_magnet_nearby_is_counted_and_the_heading_held_on_the_gyro():
+    names, raws, times, truth = spinning(0.5, 60.0, magnet=(30.0, 45.0))
+    engine = AttitudeEngine(Settings(**FUSED, use_magnetometer=True))
+    outs = [o for o in feed_all(engine, names, raws, times) if o is not None]
+    error = np.degrees(np.array([o.rpy[2] for o in outs]) - truth)
+    assert 15 * FS <= engine.fusion.counts['magnetic disturbed'] < 25 * FS
+    assert np.abs(error).max() < 1.0
+    unprotected = AttitudeEngine(Settings(**FUSED, use_magnetometer=True,
+                                          fusion_mag_rejection=False))
+    outs = [o for o in feed_all(unprotected, names, raws, times) if o is not None]
+    assert np.abs(np.degrees(np.array([o.rpy[2] for o in outs]) - truth)).max() > 20.0
+    assert unprotected.fusion.counts['magnetic disturbed'] == 0     # nothing detected
+
+
+def test_magnetometer_messages_are_ignored_without_use_magnetometer():
+    names, raws, times = with_magnetometer(0.8, 0.0, seconds=1.0)
+    for config in (FUSED, {'use_magnetometer': True}):
+        engine = AttitudeEngine(Settings(**config))
+        feed_all(engine, names, raws, times)
+        stats = engine.stats['magnetic_field']
+        assert stats.ignored == stats.received == len(raws) // 2 and stats.accepted == 0
+        batched = AttitudeEngine(Settings(**config))
+        batched.feed_many(names, raws, times)
+        assert batched.stats == engine.stats
+
+
+@pytest.mark.parametrize('field', [(float('nan'), 0.0, 0.0), (0.0, 0.0, 0.0)])
+def test_bad_magnetometer_samples_are_rejected_with_their_reason(field):
+    engine = AttitudeEngine(Settings(**FUSED, use_magnetometer=True))
+    with pytest.raises(Rejected) as info:
+        engine.feed('magnetic_field', mag_raw(T0, field), lambda: T0)
+    assert info.value.reason == ('non_finite' if field[0] != 0.0 else 'zero_norm')
+
+
+# -- bad accelerometer samples -------------------------------------------------------------
+
+@pytest.mark.parametrize('acc, reason', [
+    ((float('nan'), 0.0, G), 'non_finite'), ((0.0, 0.0, 0.0), 'bad_acceleration'),
+    ((0.0, 0.0, 100 * G), 'bad_acceleration'), ((0.0, float('inf'), 0.0), 'non_finite'),
+    ((1e200, 0.0, 0.0), 'bad_acceleration')])
+def test_a_bad_acceleration_is_rejected_and_changes_nothing(acc, reason):
+    stamps, raws = static(Rotation.from_euler('xyz', [0.2, -0.1, 0.0]), 3.0, noise=0.01)
+    bad = imu_raw(stamps[150] + PERIOD_NS // 2, (0.1, 0.0, 0.0), acc)
+    clean, dirty = AttitudeEngine(Settings(**FUSED)), AttitudeEngine(Settings(**FUSED))
+    expected = feed_all(clean, ['imu'] * len(raws), raws, stamps)
+    feed_all(dirty, ['imu'] * 151, raws[:151], stamps[:151])
+    with pytest.raises(Rejected) as info:
+        dirty.feed('imu', bad, lambda: 0)
+    assert info.value.reason == reason
+    rest = feed_all(dirty, ['imu'] * (len(raws) - 151), raws[151:], stamps[151:])
+    assert [o.attitude for o in rest] == [o.attitude for o in expected[151:]]
+    # and in a block, the same
+    block = AttitudeEngine(Settings(**FUSED))
+    batch = block.feed_many(['imu'] * (len(raws) + 1), raws[:151] + [bad] + raws[151:],
+                            stamps[:151] + [0] + stamps[151:])
+    np.testing.assert_allclose(batch.attitude, [o.attitude for o in expected], atol=1e-12)
+    assert block.stats['imu'].by_reason == {reason: 1}
+
+
+@pytest.mark.parametrize('scale, accepted', [(1.0, True), (1.0 + 1e-12, False)])
+def test_fusion_max_acc_is_inclusive(scale, accepted):
+    """|a| exactly at fusion_max_acc is fused, just above it rejected: per message and rows."""
+    limit = 50.0
+    acc = (0.0, 0.0, limit * scale)
+    stamps = [T0 + k * PERIOD_NS for k in range(40)]
+    raws = [imu_raw(t, (0.0, 0.0, 0.0), (0.0, 0.0, G)) for t in stamps]
+    raws[20] = imu_raw(stamps[20], (0.0, 0.0, 0.0), acc)
+    config = dict(FUSED, fusion_max_acc=limit)
+    one, many = AttitudeEngine(Settings(**config)), AttitudeEngine(Settings(**config))
+    feed_all(one, ['imu'] * 40, raws, stamps)
+    many.feed_many(['imu'] * 40, raws, stamps)
+    for engine in (one, many):
+        assert engine.stats['imu'].accepted == (40 if accepted else 39)
+        assert engine.fusion.counts['acceleration disturbed'] == int(accepted)
+
+
+# -- the other inputs, resets, the parameters ------------------------------------------------
+
+def test_an_absolute_orientation_replaces_the_state_and_the_filter_goes_on_from_it():
+    stamps, raws = static(Rotation.identity(), 2.0)
+    engine = AttitudeEngine(Settings(**FUSED))
+    feed_all(engine, ['imu'] * len(raws), raws, stamps)
+    given = Rotation.from_euler('xyz', [0.0, 0.0, 1.3])          # a heading from elsewhere
+    x, y, z, w = given.as_quat()
+    raw = conv.encode_quaternion_stamped(stamps[-1] + 1, '', (w, x, y, z))
+    out = engine.feed('orientation', raw, lambda: 0)
+    assert out.rpy[2] == pytest.approx(1.3, abs=1e-12)
+    more = [T0 + 3 * 10**9 + k * PERIOD_NS for k in range(200)]
+    outs = feed_all(engine, ['imu'] * 200, [imu_raw(t, (0, 0, 0), (0, 0, G)) for t in more],
+                    more)
+    assert outs[-1].rpy[2] == pytest.approx(1.3, abs=1e-6)          # the heading kept
+
+
+def test_a_reset_levels_afresh():
+    stamps, raws = static(Rotation.from_euler('x', 0.4), 1.0)
+    engine = AttitudeEngine(Settings(**FUSED))
+    feed_all(engine, ['imu'] * len(raws), raws, stamps)
+    engine.reset()
+    later, tilted = static(Rotation.from_euler('y', -0.7), 0.0, start=stamps[-1] + PERIOD_NS)
+    (out,) = feed_all(engine, ['imu'], tilted, later)
+    assert out.rpy[1] == pytest.approx(-0.7, abs=1e-9) and abs(out.rpy[0]) < 1e-9
+
+
+def test_a_gap_is_rejected_and_the_next_sample_integrates_from_it():
+    stamps, raws = turning(1.0, 2.0, noise=0.0)
+    stamps = stamps[:100] + [t + 3 * 10**9 for t in stamps[100:]]   # a 3 s gap
+    raws = raws[:100] + [imu_raw(t, (0.0, 0.0, 1.0), (0.0, 0.0, G)) for t in stamps[100:]]
+    engine = AttitudeEngine(Settings(**FUSED))
+    outs = feed_all(engine, ['imu'] * len(raws), raws, stamps)
+    assert outs[100] is None and engine.stats['imu'].by_reason == {'bad_dt': 1}
+    assert outs[-1].rpy[2] == pytest.approx((99 + 100) * 0.01, abs=1e-3)
+
+
+def test_without_vqf_fused_is_refused_naming_the_extra(monkeypatch):
+    import importlib.util
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, 'find_spec',
+                        lambda name, *a: None if name == 'vqf' else real(name, *a))
+    message = "imu_mode fused needs the vqf package: pip install 'quat_tools[fusion]'"
+    with pytest.raises(ParameterError, match=re.escape(message)):
+        Settings(imu_mode='fused')
+    assert Settings(imu_mode='orientation').imu_mode == 'orientation'
+
+
+def test_the_default_mode_is_unchanged_by_the_fusion():
+    """angular_velocity stays the default; no filter exists unless asked for."""
+    engine = AttitudeEngine(Settings())
+    assert Settings().imu_mode == 'angular_velocity' and engine.fusion is None
