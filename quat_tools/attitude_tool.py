@@ -1,7 +1,7 @@
 """
 attitude_tool: attitude_node's job on recordings.
 
-Subcommands: info, process, export, resample, replay, plot.
+Subcommands: info, process, export, resample, replay, plot, compare.
 
 Expected failures (a missing or damaged bag, a refused parameter, a missing optional
 package) are one line on stderr and exit code 2; anything else is a bug and shows its
@@ -109,6 +109,9 @@ def build_parser():
     _add_input_options(p)
     p.add_argument('--storage', choices=STORAGES, help='output storage (default: as the input)')
     p.add_argument('--force', action='store_true', help='replace an existing OUT_BAG')
+    p.add_argument('--smooth', action='store_true',
+                   help='imu_mode fused: the best attitude the recording allows, forward '
+                   'and backward (not the live stream)')
     _add_output_options(p)
 
     r = sub.add_parser('replay', help='publish a bag onto live topics (like ros2 bag play)',
@@ -158,6 +161,33 @@ def build_parser():
     f.add_argument('--force', action='store_true', help='replace an existing FILE.png')
     _add_input_options(f)
     _add_output_options(f, progress=False)
+
+    c = sub.add_parser('compare', help='the error of an attitude stream against a reference',
+                       description='Compare the attitude topic of EST_BAG with a reference '
+                       'topic of REF_BAG (QuaternionStamped, PoseStamped, Odometry, '
+                       'TFMessage, ...), by header stamps: the reference by SLERP at each '
+                       "estimate's stamp; BROAD's total, heading and inclination errors "
+                       '(e = q_est * conj(q_ref)), RMSE and maximum in degrees.')
+    c.add_argument('est_bag', metavar='EST_BAG')
+    c.add_argument('ref_bag', metavar='REF_BAG')
+    c.add_argument('--topic', default='/attitude', help='the estimate (default /attitude)')
+    c.add_argument('--ref-topic', help="the reference (default: the estimate's topic)")
+    c.add_argument('--frames', nargs=2, metavar=('PARENT', 'CHILD'),
+                   default=('world', 'base_link'),
+                   help='the transform to read from a TFMessage topic (default world '
+                   'base_link)')
+    c.add_argument('--time-offset', type=float, default=0.0, metavar='S',
+                   help='seconds added to the reference stamps (default 0)')
+    c.add_argument('--max-gap', type=_positive, default=0.1, metavar='S',
+                   help='estimates in a gap of the reference longer than S are left out '
+                   '(default 0.1)')
+    c.add_argument('--align-heading', action='store_true',
+                   help='first remove the constant heading offset (for a relative heading)')
+    c.add_argument('--json', metavar='OUT.json', help='write the summary as JSON')
+    c.add_argument('-o', '--output', metavar='errors.csv', help='one row per compared stamp')
+    c.add_argument('--plot', metavar='errors.png', help='the errors over time')
+    c.add_argument('--force', action='store_true', help='replace existing outputs')
+    _add_output_options(c, progress=False)
     return parser
 
 
@@ -215,7 +245,7 @@ def _process(args, say):
         from .bag.processing import process
         summary = process(inputs[0], out, settings, topics=_topics(args),
                           storage=args.storage, force=args.force,
-                          progress=_progress_factory(args))
+                          progress=_progress_factory(args), smooth=args.smooth)
         for line in summary.lines():
             say(line)
         say(f'wrote {out}')
@@ -238,7 +268,7 @@ def _process(args, say):
     try:
         outcomes = many.process_many(pairs, settings, topics=_topics(args),
                                      storage=args.storage, force=args.force,
-                                     jobs=args.jobs, on_outcome=report)
+                                     jobs=args.jobs, on_outcome=report, smooth=args.smooth)
     finally:
         if created and not any(out.iterdir()):
             out.rmdir()                          # nothing succeeded: no output folder
@@ -279,6 +309,16 @@ def _run(argv):
                            wait_subscribers=args.wait_subscribers,
                            progress=_progress_factory(args), log=say)
             say(f'published {count} messages')
+        elif args.command == 'compare':
+            from .bag import compare
+            est = compare.read_attitudes(args.est_bag, args.topic, args.frames)
+            ref = compare.read_attitudes(args.ref_bag, args.ref_topic or args.topic,
+                                         args.frames)
+            result = compare.compare(est, ref, args.time_offset, args.max_gap,
+                                     args.align_heading)
+            compare.write_outputs(result, args.json, args.output, args.plot, args.force)
+            for line in compare.lines(result):
+                say(line)
         else:
             from .bag.plot import plot
             settings = _settings(args)

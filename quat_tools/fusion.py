@@ -52,6 +52,13 @@ def _qmul(a, b):
             aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
 
 
+def _qmul_rows(a, b):
+    """Return the Hamilton products of rows a b, (N, 4) each."""
+    aw, ax, ay, az = np.asarray(a).T
+    bw, bx, by, bz = np.asarray(b).T
+    return np.stack(_qmul((aw, ax, ay, az), (bw, bx, by, bz)), axis=-1)
+
+
 def _yaw_turn(angle):
     """Return the rotation by angle (rad) about the base z axis, (w, x, y, z) (MATH 2.6.2)."""
     return (math.cos(angle / 2.0), 0.0, 0.0, math.sin(angle / 2.0))
@@ -88,6 +95,8 @@ class Fusion:
         self._north_inv = (self._north[0], 0.0, 0.0, -self._north[3])
         self.counts = {'rest': 0, 'acceleration disturbed': 0, 'magnetic disturbed': 0,
                        'magnetic used': 0}
+        self._runs = None              # record(): what each filter run was given
+        self._replay = None            # replay(): the attitudes to give, in order
         self.reset()
 
     def reset(self):
@@ -101,6 +110,57 @@ class Fusion:
     def started(self):
         """Return whether the filter has its first sample and its period."""
         return self._period is not None
+
+    # -- offline, non-causal (attitude_tool process --smooth) ---------------------------
+
+    def record(self):
+        """Keep every sample given to the filter, by filter run (for smoothed())."""
+        self._runs = []
+
+    def smoothed(self):
+        """
+        Return the attitudes (N, 4) of every recorded sample, forward and backward.
+
+        VQF's offline variant (offlineVQF) on each run of the filter (from a start or a
+        reset to the next) with the same samples, period and parameters; the heading as
+        in the live filter (the magnetometer's, turned by the declination; or 0 at the
+        run's first sample).
+        """
+        vqf = _vqf()
+        out = []
+        for run in self._runs:
+            gyro, acc, mag = (np.ascontiguousarray(np.concatenate(run[key]))
+                              for key in ('gyro', 'acc', 'mag'))
+            result = vqf.offlineVQF(gyro, acc, mag if self.use_magnetometer else None,
+                                    run['period'] or _FIRST_PERIOD, self.params)
+            if self.use_magnetometer:
+                q = result['quat9D']
+                turn = np.broadcast_to(self._north, q.shape)
+            else:
+                q = result['quat6D']
+                w, x, y, z = q[0]
+                yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+                turn = np.broadcast_to(_yaw_turn(-yaw), q.shape)
+            out.append(_qmul_rows(turn, q))
+        return np.concatenate(out) if out else np.empty((0, 4))
+
+    def replay(self, attitudes):
+        """Give these attitudes (N, 4), in order, instead of filtering (see smoothed())."""
+        self._replay = np.asarray(attitudes, dtype=np.float64)
+        self._replayed = 0
+
+    def _replayed_rows(self, n):
+        k = self._replayed
+        self._replayed = k + n
+        return self._replay[k:k + n]
+
+    def _keep(self, gyro, acc, mag):
+        """Record rows given to the filter (gyro as scaled), in the current run."""
+        if self._runs is not None:
+            run = self._runs[-1]
+            run['gyro'].append(np.array(gyro, dtype=np.float64).reshape(-1, 3))
+            run['acc'].append(np.array(acc, dtype=np.float64).reshape(-1, 3))
+            run['mag'].append(np.array(mag, dtype=np.float64).reshape(-1, 3))
 
     # -- one message at a time ---------------------------------------------------------
 
@@ -124,6 +184,9 @@ class Fusion:
         scale = dt / self._period
         f = self._filter
         g = np.array((gyro[0] * scale, gyro[1] * scale, gyro[2] * scale))
+        self._keep(g, acc, mag or _ZERO3)
+        if self._replay is not None:
+            return tuple(self._replayed_rows(1)[0].tolist())
         if self.use_magnetometer:
             f.update(g, np.array(acc, dtype=np.float64), np.array(mag or _ZERO3))
         else:
@@ -181,6 +244,10 @@ class Fusion:
         scale = dts[k:] / self._period
         g = np.ascontiguousarray(gyro[k:] * scale[:, None])
         a = np.ascontiguousarray(acc[k:])
+        self._keep(g, a, mags[k:] if self.use_magnetometer else np.zeros((n - k, 3)))
+        if self._replay is not None:
+            out[k:] = self._replayed_rows(n - k)
+            return out
         if self.use_magnetometer:
             result = self._filter.updateBatch(g, a, np.ascontiguousarray(mags[k:]))
             q = result['quat9D']
@@ -216,6 +283,11 @@ class Fusion:
         self._period = None
         f = self._filter
         a = np.array(acc, dtype=np.float64)
+        if self._runs is not None:
+            self._runs.append({'gyro': [], 'acc': [], 'mag': [], 'period': None})
+        self._keep(_ZERO3, a, mag or _ZERO3)
+        if self._replay is not None:
+            return tuple(self._replayed_rows(1)[0].tolist())
         if self.use_magnetometer:
             f.update(_ZERO3.copy(), a, np.array(mag or _ZERO3))
         else:
@@ -234,6 +306,8 @@ class Fusion:
         self._filter = _vqf().VQF(period, **self.params)
         self._filter.state = state
         self._period = period
+        if self._runs is not None:
+            self._runs[-1]['period'] = period
 
     def _attitude(self):
         f = self._filter

@@ -411,3 +411,66 @@ def test_the_default_mode_is_unchanged_by_the_fusion():
     """angular_velocity stays the default; no filter exists unless asked for."""
     engine = AttitudeEngine(Settings())
     assert Settings().imu_mode == 'angular_velocity' and engine.fusion is None
+
+
+# -- process: the live stream and --smooth ---------------------------------------------------
+
+@pytest.fixture(scope='module')
+def excerpt_bag(tmp_path_factory, excerpt):
+    return sample_data.write_bag(tmp_path_factory.mktemp('broad') / 'bag', excerpt)
+
+
+def attitudes_of(path):
+    from bag_factory import read_bag
+    msgs = read_bag(path)['/attitude']
+    return (np.array([bag_ns for bag_ns, _ in msgs]),
+            np.array([[m.quaternion.w, m.quaternion.x, m.quaternion.y, m.quaternion.z]
+                      for _, m in msgs]))
+
+
+def test_smooth_is_better_than_the_live_stream_and_than_offline_vqf_itself(
+        tmp_path, excerpt, excerpt_bag):
+    import vqf
+    from helpers import tool
+    live = tool('process', excerpt_bag, tmp_path / 'live', '-p', 'imu_mode:=fused')
+    smooth = tool('process', excerpt_bag, tmp_path / 'smooth', '-p', 'imu_mode:=fused',
+                  '--smooth')
+    assert live.returncode == 0 and smooth.returncode == 0, smooth.stderr
+    assert 'fusion: rest' in smooth.stdout
+    t_live, q_live = attitudes_of(tmp_path / 'live')
+    t_smooth, q_smooth = attitudes_of(tmp_path / 'smooth')
+    assert np.array_equal(t_live, t_smooth) and len(t_live) == len(excerpt['imu_gyr'])
+    assert np.all((q_smooth[1:] * q_smooth[:-1]).sum(axis=1) > 0.0)
+    ours = broad_errors(q_smooth, excerpt)[2]
+    assert ours < broad_errors(q_live, excerpt)[2]
+    arrays = [np.ascontiguousarray(excerpt[k]) for k in ('imu_gyr', 'imu_acc', 'imu_mag')]
+    ref = vqf.offlineVQF(*arrays, 1.0 / float(excerpt['sampling_rate']))
+    assert ours <= broad_errors(ref['quat6D'], excerpt)[2] * 1.02
+    nine = tool('process', excerpt_bag, tmp_path / 'nine', '-p', 'imu_mode:=fused', '-p',
+                'use_magnetometer:=true', '--smooth')
+    assert nine.returncode == 0, nine.stderr
+    assert broad_errors(attitudes_of(tmp_path / 'nine')[1], excerpt)[0] <= \
+        broad_errors(ref['quat9D'], excerpt)[0] * 1.02
+
+
+def test_smooth_is_refused_where_it_cannot_be_what_it_says(tmp_path, excerpt_bag):
+    from helpers import tool
+    run = tool('process', excerpt_bag, tmp_path / 'out', '--smooth')
+    assert run.returncode == 2 and 'needs -p imu_mode:=fused' in run.stderr
+    assert len(run.stderr.strip().splitlines()) == 1
+    imu_stamps, imu = sample_data.imu_rows(sample_data.load())
+    mixed = tmp_path / 'both'
+    from rosbags.rosbag2 import Writer
+    from bag_factory import STORE
+    with Writer(mixed, version=9) as writer:
+        c_imu = writer.add_connection('/imu', 'sensor_msgs/msg/Imu', typestore=STORE)
+        c_or = writer.add_connection('/orientation', 'geometry_msgs/msg/QuaternionStamped',
+                                     typestore=STORE)
+        for k in range(300):
+            writer.write(c_imu, int(imu_stamps[k]), imu[k].tobytes())
+            if k == 150:
+                writer.write(c_or, int(imu_stamps[k]) + 1, conv.encode_quaternion_stamped(
+                    int(imu_stamps[k]) + 1, '', (1.0, 0.0, 0.0, 0.0)))
+    run = tool('process', mixed, tmp_path / 'out2', '-p', 'imu_mode:=fused', '--smooth')
+    assert run.returncode == 2 and "accepted attitudes from {'orientation': 1}" in run.stderr
+    assert not (tmp_path / 'out2').exists()

@@ -86,10 +86,11 @@ def plan(bags, out_dir):
     return [(bag, out) for out, bag in outs.items()]
 
 
-def _one(bag, out, settings, topics, storage, force):
+def _one(bag, out, settings, topics, storage, force, smooth=False):
     from .processing import process
     try:
-        summary = process(bag, out, settings, topics=topics, storage=storage, force=force)
+        summary = process(bag, out, settings, topics=topics, storage=storage, force=force,
+                          smooth=smooth)
     except BagError as exc:
         return Outcome(bag, out, error=str(exc))
     rejected = sum(sum(r.values()) for r in summary.rejected.values())
@@ -121,7 +122,7 @@ def _worker(tasks, results, args):
 
 
 def process_many(pairs, settings, *, topics=None, storage=None, force=False, jobs=None,
-                 on_outcome=None):
+                 on_outcome=None, smooth=False):
     """
     Process (bag, output) pairs in up to ``jobs`` worker processes; return the Outcomes.
 
@@ -129,7 +130,7 @@ def process_many(pairs, settings, *, topics=None, storage=None, force=False, job
     bags are processed here, one after the other.
     """
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(pairs)))
-    args = (settings, topics, storage, force)
+    args = (settings, topics, storage, force, smooth)
     outcomes = [None] * len(pairs)
     if jobs == 1:
         for k, (bag, out) in enumerate(pairs):

@@ -38,6 +38,7 @@ class Summary:
     rejected: dict = field(default_factory=dict)
     ignored: Counter = field(default_factory=Counter)
     time_jumps: int = 0
+    fusion: dict = field(default_factory=dict)        # imu_mode fused: the filter's counts
 
     def lines(self):
         """Return the summary as printable lines."""
@@ -55,10 +56,13 @@ class Summary:
                        f'(a TFMessage without the attitude transform, a magnetometer '
                        f'without use_magnetometer): {counts(self.ignored)}')
         out.append(f'time jumps (resets): {self.time_jumps}')
+        if self.fusion:
+            out.append('fusion: ' + ', '.join(f'{k} {n}' for k, n in self.fusion.items())
+                       + ' (imu samples)')
         return out
 
 
-def run(reader, topics, settings, on_batch, progress=None, required=()):
+def run(reader, topics, settings, on_batch, progress=None, required=(), prepare=None):
     """
     Feed every message of the mapped input topics, in bag order, to a new engine.
 
@@ -68,7 +72,8 @@ def run(reader, topics, settings, on_batch, progress=None, required=()):
     Blocks of consecutive messages go to ``AttitudeEngine.feed_many`` together (the
     same outcome as feeding them one by one); on_batch(batch, bag_ns, sources) is called
     for each block, with its messages' bag times (ndarray int64) and the messages
-    (outputs.Sources). Returns a Summary.
+    (outputs.Sources). ``prepare(engine)``, if given, is called before the first message.
+    Returns a Summary.
     """
     chosen = reading.input_connections(reader, topics, required)
     if not chosen:
@@ -76,6 +81,8 @@ def run(reader, topics, settings, on_batch, progress=None, required=()):
         raise BagError(reading.no_input_message(reader, topics))
     settings = reading.bag_settings(reader, chosen, topics, settings)
     engine = AttitudeEngine(settings)
+    if prepare is not None:
+        prepare(engine)
     summary = Summary()
     by_topic = {topic: name for name, topic in topics.items()}
     names = {conn.id: by_topic[conn.topic] for conn in chosen}
@@ -106,11 +113,13 @@ def run(reader, topics, settings, on_batch, progress=None, required=()):
         if stats.ignored:
             summary.ignored[topics[name]] = stats.ignored
     summary.time_jumps = engine.time_jumps
+    if engine.fusion is not None:
+        summary.fusion = dict(engine.fusion.counts)
     return summary
 
 
 def process(in_path, out_path, settings, *, topics=None, storage=None, force=False,
-            progress=None):
+            progress=None, smooth=False):
     """
     Process a bag like attitude_node would and write its outputs to a new bag.
 
@@ -129,6 +138,11 @@ def process(in_path, out_path, settings, *, topics=None, storage=None, force=Fal
         Replace an existing output.
     progress : callable, optional
         progress(total) returning an object with update(n) and close().
+    smooth : bool
+        imu_mode fused only: the attitudes of the imu messages from the filter's offline,
+        non-causal variant (forward and backward over the whole run: see
+        ``fusion.Fusion.smoothed``), not the live stream. A first pass reads the bag to
+        record what the filter is given; the second writes the outputs.
 
     Returns
     -------
@@ -138,6 +152,7 @@ def process(in_path, out_path, settings, *, topics=None, storage=None, force=Fal
     required = set((topics or {}).values())
     topics = {**DEFAULT_INPUT_TOPICS, **(topics or {})}
     _check_output(in_path, out_path, force)
+    prepare = _smoothing(in_path, topics, settings, required) if smooth else None
     reader = reading.open_reader(in_path)
     bar = None
     policy = OutputPolicy(settings)
@@ -157,13 +172,49 @@ def process(in_path, out_path, settings, *, topics=None, storage=None, force=Fal
                     for name in g.names:
                         written[OUTPUT_TOPICS[name]] += len(g.rows)
 
-            summary = run(reader, topics, settings, on_batch, bar, required)
+            summary = run(reader, topics, settings, on_batch, bar, required, prepare)
             summary.written = written
+            if smooth:
+                summary.fusion = prepare.counts
     finally:
         reader.close()
         if bar is not None:
             bar.close()
     return summary
+
+
+def _smoothing(in_path, topics, settings, required):
+    """
+    Read the bag once with a recording filter; return the prepare() that replays it smoothed.
+
+    Refused (BagError) unless imu_mode is fused and the imu is the only attitude input
+    accepted: the offline filter cannot take another input's attitude in the middle.
+    """
+    if settings.imu_mode != 'fused':
+        raise BagError('--smooth smooths the fused attitude: it needs -p imu_mode:=fused')
+    engines = []
+
+    def record(engine):
+        engine.fusion.record()
+        engines.append(engine)
+    reader = reading.open_reader(in_path)
+    try:
+        run(reader, topics, settings, lambda *args: None, None, required, record)
+    finally:
+        reader.close()
+    (engine,) = engines
+    others = {name: engine.stats[name].accepted for name in INPUTS
+              if name not in ('imu', 'magnetic_field', 'vector') and engine.stats[name].accepted}
+    if others:
+        raise BagError('--smooth fuses the imu (and magnetic_field) input alone; this bag '
+                       f'also has accepted attitudes from {others} (map them away or '
+                       'process without --smooth)')
+    attitudes = engine.fusion.smoothed()
+
+    def replay(new):
+        new.fusion.replay(attitudes)
+    replay.counts = dict(engine.fusion.counts)
+    return replay
 
 
 def _check_output(in_path, out_path, force):
