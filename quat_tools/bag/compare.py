@@ -69,8 +69,8 @@ def read_attitudes(path, topic, frames=('world', 'base_link')):
 
 
 def errors(q_est, q_ref):
+    """
     Return the error angles (rad; BROAD's), each (N,): total, heading, inclination.
-    Return the errors (rad; BROAD's), each (N,): total, heading, inclination.
 
     Both (N, 4), scalar-first; e = q_est * conj(q_ref) (MATH 2.6.1).
     """
