@@ -60,11 +60,11 @@ def truth_rows(data, frame_id='world', start_ns=START_NS):
 
 
 def write_bag(path, data=None, storage='sqlite3', magnetometer=True, truth=True,
-              imu_topic='/imu', start_ns=START_NS):
+              imu_topic='/imu', mag_topic='/magnetic_field', start_ns=START_NS):
     """
     Write the recording as a rosbag2 bag; return its path.
 
-    Topics: ``imu_topic`` (sensor_msgs/Imu), ``/magnetic_field`` (MagneticField, with
+    Topics: ``imu_topic`` (sensor_msgs/Imu), ``mag_topic`` (MagneticField, with
     magnetometer), ``/ground_truth`` (QuaternionStamped, with truth); each message at
     its stamp's bag time, IMU before magnetometer at equal times (a driver publishes the
     IMU message first).
@@ -76,7 +76,7 @@ def write_bag(path, data=None, storage='sqlite3', magnetometer=True, truth=True,
     data = load() if data is None else data
     topics = [(imu_topic, 'sensor_msgs/msg/Imu', imu_rows(data, start_ns=start_ns))]
     if magnetometer:
-        topics.append(('/magnetic_field', 'sensor_msgs/msg/MagneticField',
+        topics.append((mag_topic, 'sensor_msgs/msg/MagneticField',
                        magnetic_rows(data, start_ns=start_ns)))
     if truth:
         topics.append(('/ground_truth', 'geometry_msgs/msg/QuaternionStamped',

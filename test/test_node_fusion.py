@@ -1,0 +1,97 @@
+"""
+imu_mode fused live: the BROAD excerpt replayed into attitude_node over real DDS.
+
+Without the magnetometer the node's stream is the one ``attitude_tool process`` writes (to
+1e-12, same count, same stamps): one topic, in order. With it, which magnetometer sample
+an imu message meets depends on the order the two topics arrive in (DDS does not order
+topics among each other; offline it is the bag's order), so there the two agree to what
+that order can change, and the node's diagnostics count the filter's view.
+"""
+
+import subprocess
+
+from bag_factory import read_bag
+from diagnostic_msgs.msg import DiagnosticArray
+import numpy as np
+import pytest
+from quat_tools import sample_data
+from ros_harness import BIN, ros_env, unique_namespace
+
+pytestmark = pytest.mark.ros
+TOOL = str(BIN / 'attitude_tool')
+SECONDS = 12.0
+
+
+def stamp_ns(msg):
+    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+
+
+def q_of(msg):
+    q = msg.quaternion
+    return [q.w, q.x, q.y, q.z]
+
+
+@pytest.fixture(scope='module')
+def short_bag(tmp_path_factory):
+    data = sample_data.load()
+    n = int(SECONDS * float(data['sampling_rate']))
+    cut = {k: (v[:n] if getattr(v, 'ndim', 0) else v) for k, v in data.items()}
+    folder = tmp_path_factory.mktemp('fusion')
+    return folder, cut
+
+
+def replay_into_node(start_node, make_client, bag, ns, params):
+    node = start_node(params, namespace=ns)
+    client = make_client(ns, inputs=[], outputs=['attitude'])
+    diagnostics = []
+    client.node.create_subscription(DiagnosticArray, '/diagnostics', diagnostics.append, 10)
+    client.wait_for_node()
+    proc = subprocess.Popen([TOOL, 'replay', str(bag), '--rate', '0', '--wait-subscribers',
+                             '30'], env=ros_env(), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    client.spin_until(lambda: proc.poll() is not None, 120, 'the replay to finish')
+    _, err = proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    return node, client, diagnostics
+
+
+@pytest.mark.parametrize('magnetometer', [False, True])
+def test_the_fused_stream_live_is_the_one_process_writes(short_bag, start_node, make_client,
+                                                         magnetometer):
+    folder, data = short_bag
+    ns = unique_namespace('fused')
+    bag = sample_data.write_bag(folder / f'bag_{ns[1:]}', data, truth=False,
+                                imu_topic=f'{ns}/imu', mag_topic=f'{ns}/magnetic_field')
+    params = ['-p', 'imu_mode:=fused', '-p', f'use_magnetometer:={str(magnetometer).lower()}']
+    run = subprocess.run([TOOL, 'process', str(bag), str(folder / f'out_{ns[1:]}'),
+                          '--imu-topic', f'{ns}/imu', '--magnetic-field-topic',
+                          f'{ns}/magnetic_field', *params], capture_output=True, text=True,
+                         timeout=300, env=ros_env())
+    assert run.returncode == 0, run.stderr
+    offline = [m for _, m in read_bag(folder / f'out_{ns[1:]}')['/attitude']]
+    assert len(offline) == len(data['imu_gyr'])
+    node, client, diagnostics = replay_into_node(
+        start_node, make_client, bag, ns,
+        {'imu_mode': 'fused', 'use_magnetometer': str(magnetometer).lower()})
+    live = client.wait_for('attitude', len(offline), timeout=60)
+    assert [stamp_ns(m) for m in live] == [stamp_ns(m) for m in offline]
+    q_live = np.array([q_of(m) for m in live])
+    q_offline = np.array([q_of(m) for m in offline])
+    if not magnetometer:
+        np.testing.assert_allclose(q_live, q_offline, rtol=0, atol=1e-12)
+    else:                 # the same heading but where the arrival order differed
+        angle = 2 * np.arccos(np.minimum(np.abs((q_live * q_offline).sum(axis=1)), 1.0))
+        assert np.degrees(angle).max() < 0.5
+    def values():
+        for msg in reversed(diagnostics):
+            for status in msg.status:
+                if ns in status.name:
+                    return {kv.key: kv.value for kv in status.values}
+        return {}
+    client.spin_until(lambda: values().get('imu accepted') == str(len(offline)), 10,
+                      'diagnostics counting every imu message')
+    values = values()
+    assert int(values['fusion rest']) > 0
+    assert (int(values['fusion magnetic used']) > 0) == magnetometer
+    assert int(values['magnetic_field ignored']) == (0 if magnetometer else len(offline))
+    assert node.stop() == 0, node.log
