@@ -82,6 +82,7 @@ def test_the_fused_stream_live_is_the_one_process_writes(short_bag, start_node, 
     else:                 # the same heading but where the arrival order differed
         angle = 2 * np.arccos(np.minimum(np.abs((q_live * q_offline).sum(axis=1)), 1.0))
         assert np.degrees(angle).max() < 0.5
+
     def values():
         for msg in reversed(diagnostics):
             for status in msg.status:
