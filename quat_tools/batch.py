@@ -221,6 +221,11 @@ class _Plan:
         magnetic = [(r, i, k) for r, i, k in ranges if r.effect == 'magnetic' and k > i]
         if len(moving) > 1 and any(r.effect == 'fused' for r, _, _ in moving):
             return None      # the filter adopts each other attitude in turn: feed() does
+        fused = [(r, i, k) for r, i, k in moving if r.effect == 'fused']
+        plan = _magnetic_plan(engine, fused, magnetic)
+        if plan is None:
+            return None      # two magnetometer samples between imu samples: feed() does
+        mags, early, late = (None, [], []) if plan is _UNUSED else plan
         at = np.empty(0, dtype=np.int64)
         stamps = np.empty(0, dtype=np.int64)
         if moving:
@@ -236,11 +241,11 @@ class _Plan:
         before = engine.tracker.attitude
         attitudes = np.empty((0, 4))
         pieces = []
+        for field in early:                  # those before the first imu sample
+            engine.fusion.magnetic(field)
         if moving:
-            used = magnetic if engine.fusion is not None and engine.fusion.use_magnetometer \
-                else []
-            steps = [r.fused_steps(i, k, _magnetic_before(r.at[i:k], used))
-                     if r.effect == 'fused' else r.steps(i, k) for r, i, k in moving]
+            steps = [r.fused_steps(i, k, mags) if r.effect == 'fused' else r.steps(i, k)
+                     for r, i, k in moving]
             rows, absolute, trusted = (np.concatenate(column)[order] for column in zip(*steps))
             attitudes, rpy = engine.tracker.extend(rows, absolute, trusted)
             for r, i, k in moving:
@@ -250,14 +255,11 @@ class _Plan:
                 # the filter adopts the last of these attitudes, as feed() leaves it
                 engine.fusion.adopt(tuple(engine.frames.untared(attitudes[-1]).tolist()))
         for r, i, k in magnetic:
-            if engine.fusion is None or not engine.fusion.use_magnetometer:
-                engine.ignored_run(r.name, k - i)       # not used: each one Ignored
+            if plan is _UNUSED:                         # not used: each one Ignored
+                engine.ignored_run(r.name, k - i)
                 continue
-            # the sample after the last fused row waits for the next one
-            after = at[-1] if len(at) else -1
-            later = np.flatnonzero(r.at[i:k] > after)
-            if len(later):
-                engine.fusion.magnetic(tuple(r.block.values[i + later[-1]].tolist()))
+            for field in late:                          # a span without imu samples
+                engine.fusion.magnetic(field)
             r.accept(i, k)
         if timed is not None:
             pieces += timed.apply(attitudes[stamps != 0])
@@ -508,23 +510,35 @@ class _AtStamps:
         return pieces
 
 
-def _magnetic_before(at, magnetic):
-    """
-    Return (m, 3): for fused rows at run positions at, the magnetometer sample before each.
+_UNUSED = ()
 
-    The latest one since the fused row before (since the span began, for the first);
-    zeros where none came.
+
+def _magnetic_plan(engine, fused, magnetic):
     """
-    out = np.zeros((len(at), 3))
-    if not magnetic:
-        return out
+    Return how a span's magnetometer samples meet its imu samples, as feed() applies them.
+
+    Each is taken when it comes (fusion.Fusion.magnetic): right after the fused row before
+    it, which updateBatch does with that row's field. Returns (mags (m, 3) of the fused
+    rows, the fields before the first fused row, the fields of a span without one);
+    _UNUSED where there are none or the magnetometer is not used (they are ignored); None
+    where two come between the same two rows (feed() takes both).
+    """
+    if not magnetic or engine.fusion is None or not engine.fusion.use_magnetometer:
+        return _UNUSED
     (r, i, k), = magnetic
     pos, values = r.at[i:k], r.block.values[i:k]
-    latest = np.searchsorted(pos, at) - 1
-    previous = np.concatenate([[-1], at[:-1]])
-    new = (latest >= 0) & (pos[np.maximum(latest, 0)] > previous)
-    out[new] = values[latest[new]]
-    return out
+    if not fused:
+        return None, [], [tuple(v) for v in values.tolist()]
+    (f, fi, fk), = fused
+    at = f.at[fi:fk]
+    row = np.searchsorted(at, pos) - 1             # the fused row each one follows
+    first = row < 0
+    taken = row[~first]
+    if len(taken) != len(np.unique(taken)):
+        return None
+    mags = np.zeros((len(at), 3))
+    mags[taken] = values[~first]
+    return mags, [tuple(v) for v in values[first].tolist()], []
 
 
 def _stamped_vectors(vectors):

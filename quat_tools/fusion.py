@@ -21,6 +21,10 @@ What this module adds to VQF:
   start or a reset);
 - the first sample levels the attitude from gravity at once (VQF's first correction is
   the whole inclination), and without a magnetometer its heading is made 0;
+- a magnetometer sample corrects the heading when it arrives (VQF's ``updateMag``: in
+  step with the imu sample of its time when it comes right after it, as drivers publish
+  them), and each imu output is VQF's 6D attitude turned by the heading correction
+  (``delta``) known then: VQF's 9D attitude but for the field of that very sample;
 - ``adopt``: an attitude from another input (an orientation, a matrix, an increment)
   becomes the filter's state, which then goes on correcting it;
 - counts of what the filter saw (samples at rest, accelerations away from gravity,
@@ -50,13 +54,6 @@ def _qmul(a, b):
     bw, bx, by, bz = b
     return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
             aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
-
-
-def _qmul_rows(a, b):
-    """Return the Hamilton products of rows a b, (N, 4) each."""
-    aw, ax, ay, az = np.asarray(a).T
-    bw, bx, by, bz = np.asarray(b).T
-    return np.stack(_qmul((aw, ax, ay, az), (bw, bx, by, bz)), axis=-1)
 
 
 def _yaw_turn(angle):
@@ -90,9 +87,8 @@ class Fusion:
             'restThAcc': settings.fusion_rest_acc,
             'magDistRejectionEnabled': settings.fusion_mag_rejection,
         }
-        # the heading turn applied to VQF's 9D attitude, and its inverse
-        self._north = _yaw_turn(-self.declination if self.use_magnetometer else 0.0)
-        self._north_inv = (self._north[0], 0.0, 0.0, -self._north[3])
+        # the heading turn of the magnetometer's attitude to true east: delta - declination
+        self._turn = -self.declination if self.use_magnetometer else 0.0
         self.counts = {'rest': 0, 'acceleration disturbed': 0, 'magnetic disturbed': 0,
                        'magnetic used': 0}
         self._runs = None              # record(): what each filter run was given
@@ -103,13 +99,119 @@ class Fusion:
         """Forget the attitude, the bias and the period: the next sample levels afresh."""
         self._filter = None
         self._period = None
-        self._mag = None               # a magnetometer sample waiting for the next update
+        self._mag = None               # a magnetometer sample from before the first imu one
         self.bias = (0.0, 0.0, 0.0)    # the gyro bias estimate (body frame, rad/s)
 
     @property
     def started(self):
         """Return whether the filter has its first sample and its period."""
         return self._period is not None
+
+    # -- one message at a time ---------------------------------------------------------
+
+    def magnetic(self, field):
+        """Take a magnetometer sample (body frame, any unit): the heading is corrected now."""
+        if not self.use_magnetometer:
+            return
+        if self._filter is None:
+            self._mag = tuple(field)               # for the first imu sample
+            return
+        self._filter.updateMag(np.array(field, dtype=np.float64))
+        if self._runs is not None:
+            self._runs[-1]['mag'][-1][-1] = field  # after the last sample recorded
+        self._count_mag(1, int(self._rejecting and self._filter.getMagDistDetected()))
+
+    def update(self, gyro, acc, dt):
+        """
+        Return the attitude (w, x, y, z) after one sample, a tuple of floats.
+
+        gyro (rad/s) and acc (m/s^2, the specific force) in the body frame; dt (s) since
+        the sample before, None for the first after a start or reset (its rate is not
+        integrated).
+        """
+        if self._filter is None or dt is None:
+            return self._first(acc)
+        if self._period is None:
+            self._rebuild(dt)
+        scale = dt / self._period
+        f = self._filter
+        g = np.array((gyro[0] * scale, gyro[1] * scale, gyro[2] * scale))
+        self._keep(g, acc)
+        if self._replay is not None:
+            return tuple(self._replayed_rows(1)[0].tolist())
+        f.update(g, np.array(acc, dtype=np.float64))
+        self._count(f.getRestDetected(), self._disturbed(*acc))
+        b = f.getBiasEstimate()[0]
+        self.bias = (float(b[0]) / scale, float(b[1]) / scale, float(b[2]) / scale)
+        return self._attitude()
+
+    def adopt(self, q):
+        """Make q (w, x, y, z; the body in the ENU base) the filter's attitude."""
+        if self._filter is None:
+            return
+        state = self._filter.state
+        # the output is Rz(delta + turn) accQuat gyrQuat: with the correction and delta
+        # cleared, it is Rz(turn) gyrQuat
+        state['gyrQuat'] = np.array(_qmul(_yaw_turn(-self._turn), q), dtype=np.float64)
+        state['accQuat'] = np.array([1.0, 0.0, 0.0, 0.0])
+        state['delta'] = 0.0
+        self._filter.state = state
+
+    # -- rows --------------------------------------------------------------------------
+
+    def update_rows(self, gyro, acc, dts, mags=None):
+        """
+        Return the attitudes (N, 4) after each of N samples, as update() one by one.
+
+        gyro, acc (N, 3) in the body frame; dts (N,) s (the first may be NaN: no rate
+        before it); mags (N, 3): the magnetometer sample that came right after each row,
+        before the next (zeros: none), as magnetic() would take it then; or None.
+        """
+        gyro, acc = np.asarray(gyro, dtype=np.float64), np.asarray(acc, dtype=np.float64)
+        dts = np.asarray(dts, dtype=np.float64)
+        n = len(gyro)
+        if mags is None or not self.use_magnetometer:
+            mags = np.zeros((n, 3))
+        mags = np.asarray(mags, dtype=np.float64)
+        out = np.empty((n, 4))
+        k = 0
+        # the rows that start or rebuild the filter go one at a time
+        while k < n and (self._filter is None or self._period is None
+                         or not math.isfinite(dts[k])):
+            dt = float(dts[k]) if math.isfinite(dts[k]) else None
+            out[k] = self.update(tuple(gyro[k].tolist()), tuple(acc[k].tolist()), dt)
+            if mags[k].any():
+                self.magnetic(tuple(mags[k].tolist()))
+            k += 1
+        if k == n:
+            return out
+        scale = dts[k:] / self._period
+        g = np.ascontiguousarray(gyro[k:] * scale[:, None])
+        a = np.ascontiguousarray(acc[k:])
+        m = np.ascontiguousarray(mags[k:])
+        self._keep(g, a, m)
+        if self._replay is not None:
+            out[k:] = self._replayed_rows(n - k)
+            return out
+        f = self._filter
+        before = f.getDelta()
+        if self.use_magnetometer:
+            result = f.updateBatch(g, a, m)
+            given = m.any(axis=1)
+            self._count_mag(int(given.sum()), int((result['magDistDetected'] & given).sum())
+                            if self._rejecting else 0)
+            delta = np.concatenate([[before], result['delta'][:-1]])    # before each mag
+            out[k:] = _turned_rows(result['quat6D'], delta + self._turn)
+        else:
+            result = f.updateBatch(g, a)
+            out[k:] = result['quat6D']
+        norms = np.sqrt(a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1] + a[:, 2] * a[:, 2])
+        self._count(int(result['restDetected'].sum()),
+                    int((np.abs(norms - STANDARD_GRAVITY) > self.disturbance).sum()))
+        b = result['bias'][-1]
+        last = float(scale[-1])
+        self.bias = (float(b[0]) / last, float(b[1]) / last, float(b[2]) / last)
+        return out
 
     # -- offline, non-causal (attitude_tool process --smooth) ---------------------------
 
@@ -122,9 +224,9 @@ class Fusion:
         Return the attitudes (N, 4) of every recorded sample, forward and backward.
 
         VQF's offline variant (offlineVQF) on each run of the filter (from a start or a
-        reset to the next) with the same samples, period and parameters; the heading as
-        in the live filter (the magnetometer's, turned by the declination; or 0 at the
-        run's first sample).
+        reset to the next) with the same samples (each with the magnetometer sample that
+        followed it), period and parameters; the heading as in the live filter (the
+        magnetometer's, turned by the declination; or 0 at the run's first sample).
         """
         vqf = _vqf()
         out = []
@@ -134,14 +236,13 @@ class Fusion:
             result = vqf.offlineVQF(gyro, acc, mag if self.use_magnetometer else None,
                                     run['period'] or _FIRST_PERIOD, self.params)
             if self.use_magnetometer:
-                q = result['quat9D']
-                turn = np.broadcast_to(self._north, q.shape)
+                q = _turned_rows(result['quat9D'], np.full(len(gyro), self._turn))
             else:
                 q = result['quat6D']
                 w, x, y, z = q[0]
                 yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-                turn = np.broadcast_to(_yaw_turn(-yaw), q.shape)
-            out.append(_qmul_rows(turn, q))
+                q = _turned_rows(q, np.full(len(q), -yaw))
+            out.append(q)
         return np.concatenate(out) if out else np.empty((0, 4))
 
     def replay(self, attitudes):
@@ -149,155 +250,46 @@ class Fusion:
         self._replay = np.asarray(attitudes, dtype=np.float64)
         self._replayed = 0
 
+    # -- internals ---------------------------------------------------------------------
+
     def _replayed_rows(self, n):
         k = self._replayed
         self._replayed = k + n
         return self._replay[k:k + n]
 
-    def _keep(self, gyro, acc, mag):
+    def _keep(self, gyro, acc, mag=None):
         """Record rows given to the filter (gyro as scaled), in the current run."""
         if self._runs is not None:
+            gyro = np.array(gyro, dtype=np.float64).reshape(-1, 3)
             run = self._runs[-1]
-            run['gyro'].append(np.array(gyro, dtype=np.float64).reshape(-1, 3))
+            run['gyro'].append(gyro)
             run['acc'].append(np.array(acc, dtype=np.float64).reshape(-1, 3))
-            run['mag'].append(np.array(mag, dtype=np.float64).reshape(-1, 3))
+            run['mag'].append(np.zeros_like(gyro) if mag is None
+                              else np.array(mag, dtype=np.float64).reshape(-1, 3))
 
-    # -- one message at a time ---------------------------------------------------------
-
-    def magnetic(self, field):
-        """Take a magnetometer sample (body frame, any unit): the next update uses it."""
-        self._mag = tuple(field)
-
-    def update(self, gyro, acc, dt):
-        """
-        Return the attitude (w, x, y, z) after one sample, a tuple of floats.
-
-        gyro (rad/s) and acc (m/s^2, the specific force) in the body frame; dt (s) since
-        the sample before, None for the first after a start or reset (its rate is not
-        integrated).
-        """
-        mag = self._take_mag()
-        if self._filter is None or dt is None:
-            return self._first(acc, mag)
-        if self._period is None:
-            self._rebuild(dt)
-        scale = dt / self._period
-        f = self._filter
-        g = np.array((gyro[0] * scale, gyro[1] * scale, gyro[2] * scale))
-        self._keep(g, acc, mag or _ZERO3)
-        if self._replay is not None:
-            return tuple(self._replayed_rows(1)[0].tolist())
-        if self.use_magnetometer:
-            f.update(g, np.array(acc, dtype=np.float64), np.array(mag or _ZERO3))
-        else:
-            f.update(g, np.array(acc, dtype=np.float64))
-        self._count(f.getRestDetected(), self._disturbed(*acc), mag is not None,
-                    self._rejecting and f.getMagDistDetected())
-        b = f.getBiasEstimate()[0]
-        self.bias = (float(b[0]) / scale, float(b[1]) / scale, float(b[2]) / scale)
-        return self._attitude()
-
-    def adopt(self, q):
-        """Make q (w, x, y, z; the body in the ENU base) the filter's attitude."""
-        if self._filter is None:
-            return
-        state = self._filter.state
-        # quat9D = Rz(delta) accQuat gyrQuat and quat6D = accQuat gyrQuat: with the
-        # correction and delta cleared, both are gyrQuat
-        state['gyrQuat'] = np.array(_qmul(self._north_inv, q), dtype=np.float64)
-        state['accQuat'] = np.array([1.0, 0.0, 0.0, 0.0])
-        state['delta'] = 0.0
-        self._filter.state = state
-
-    # -- rows --------------------------------------------------------------------------
-
-    def update_rows(self, gyro, acc, dts, mags=None):
-        """
-        Return the attitudes (N, 4) after each of N samples, as update() one by one.
-
-        gyro, acc (N, 3) in the body frame; dts (N,) s (the first may be NaN: no rate
-        before it); mags (N, 3) the magnetometer sample that came before each row since
-        the row before (zeros: none), or None. A waiting sample (magnetic) goes with the
-        first row unless the rows give that row one.
-        """
-        gyro, acc = np.asarray(gyro, dtype=np.float64), np.asarray(acc, dtype=np.float64)
-        dts = np.asarray(dts, dtype=np.float64)
-        n = len(gyro)
-        if mags is None:
-            mags = np.zeros((n, 3))
-        mags = np.array(mags, dtype=np.float64)
-        if n and self._mag is not None and not mags[0].any():
-            mags[0] = self._mag
-        self._mag = None
-        out = np.empty((n, 4))
-        k = 0
-        # the rows that start or rebuild the filter go one at a time
-        while k < n and (self._filter is None or self._period is None
-                         or not math.isfinite(dts[k])):
-            if mags[k].any():
-                self._mag = tuple(mags[k].tolist())
-            dt = float(dts[k]) if math.isfinite(dts[k]) else None
-            out[k] = self.update(tuple(gyro[k].tolist()), tuple(acc[k].tolist()), dt)
-            k += 1
-        if k == n:
-            return out
-        scale = dts[k:] / self._period
-        g = np.ascontiguousarray(gyro[k:] * scale[:, None])
-        a = np.ascontiguousarray(acc[k:])
-        self._keep(g, a, mags[k:] if self.use_magnetometer else np.zeros((n - k, 3)))
-        if self._replay is not None:
-            out[k:] = self._replayed_rows(n - k)
-            return out
-        if self.use_magnetometer:
-            result = self._filter.updateBatch(g, a, np.ascontiguousarray(mags[k:]))
-            q = result['quat9D']
-            disturbed = result['magDistDetected'] & self._rejecting
-        else:
-            result = self._filter.updateBatch(g, a)
-            q = result['quat6D']
-            disturbed = np.zeros(n - k, dtype=bool)
-        norms = np.sqrt(a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1] + a[:, 2] * a[:, 2])
-        self._count(int(result['restDetected'].sum()),
-                    int((np.abs(norms - STANDARD_GRAVITY) > self.disturbance).sum()),
-                    int(mags[k:].any(axis=1).sum()) if self.use_magnetometer else 0,
-                    int(disturbed.sum()))
-        b = result['bias'][-1]
-        last = float(scale[-1])
-        self.bias = (float(b[0]) / last, float(b[1]) / last, float(b[2]) / last)
-        if self.use_magnetometer:
-            w, z = self._north[0], self._north[3]
-            q = np.column_stack([w * q[:, 0] - z * q[:, 3], w * q[:, 1] - z * q[:, 2],
-                                 w * q[:, 2] + z * q[:, 1], w * q[:, 3] + z * q[:, 0]])
-        out[k:] = q
-        return out
-
-    # -- internals ---------------------------------------------------------------------
-
-    def _take_mag(self):
-        mag, self._mag = self._mag, None
-        return mag if self.use_magnetometer else None
-
-    def _first(self, acc, mag):
+    def _first(self, acc):
         """Start a filter on its first sample: level from gravity (and the magnetometer)."""
         self._filter = _vqf().VQF(_FIRST_PERIOD, **self.params)
         self._period = None
         f = self._filter
         a = np.array(acc, dtype=np.float64)
+        mag, self._mag = self._mag, None
         if self._runs is not None:
             self._runs.append({'gyro': [], 'acc': [], 'mag': [], 'period': None})
-        self._keep(_ZERO3, a, mag or _ZERO3)
+        self._keep(_ZERO3, a, mag)
         if self._replay is not None:
             return tuple(self._replayed_rows(1)[0].tolist())
-        if self.use_magnetometer:
-            f.update(_ZERO3.copy(), a, np.array(mag or _ZERO3))
+        if mag is not None:
+            f.update(_ZERO3.copy(), a, np.array(mag, dtype=np.float64))
+            self._count_mag(1, int(self._rejecting and f.getMagDistDetected()))
         else:
             f.update(_ZERO3.copy(), a)
+        if not self.use_magnetometer:
             q = tuple(f.getQuat6D().tolist())
             yaw = math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]),
                              1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
             self.adopt(_qmul(_yaw_turn(-yaw), q))      # the relative heading starts at 0
-        self._count(False, self._disturbed(*acc), mag is not None,
-                    self._rejecting and f.getMagDistDetected())
+        self._count(False, self._disturbed(*acc))
         return self._attitude()
 
     def _rebuild(self, period):
@@ -311,16 +303,33 @@ class Fusion:
 
     def _attitude(self):
         f = self._filter
+        q = f.getQuat6D().tolist()
         if not self.use_magnetometer:
-            return tuple(f.getQuat6D().tolist())
-        return _qmul(self._north, f.getQuat9D().tolist())
+            return tuple(q)
+        return _turned(q, f.getDelta() + self._turn)
 
     def _disturbed(self, x, y, z):
         return abs(math.sqrt(x * x + y * y + z * z) - STANDARD_GRAVITY) > self.disturbance
 
-    def _count(self, rest, disturbed, mag_used, mag_disturbed):
+    def _count(self, rest, disturbed):
         c = self.counts
         c['rest'] += int(rest)
         c['acceleration disturbed'] += int(disturbed)
-        c['magnetic used'] += int(mag_used)
-        c['magnetic disturbed'] += int(mag_disturbed)
+
+    def _count_mag(self, used, disturbed):
+        self.counts['magnetic used'] += used
+        self.counts['magnetic disturbed'] += disturbed
+
+
+def _turned(q, angle):
+    """Return Rz(angle) q of one quaternion (w, x, y, z), a tuple (VQF's quatApplyDelta)."""
+    c, s = math.cos(angle / 2.0), math.sin(angle / 2.0)
+    w, x, y, z = q
+    return (c * w - s * z, c * x - s * y, c * y + s * x, c * z + s * w)
+
+
+def _turned_rows(q, angles):
+    """Return Rz(angles[k]) q[k] of rows (N, 4), as _turned does each."""
+    c, s = np.cos(angles / 2.0), np.sin(angles / 2.0)
+    w, x, y, z = np.asarray(q).T
+    return np.stack([c * w - s * z, c * x - s * y, c * y + s * x, c * z + s * w], axis=-1)
