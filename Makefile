@@ -46,6 +46,7 @@ bench: $(STAMP)
 	$(PY) bench/bench_core.py
 	ROS_DOMAIN_ID=74 $(PY) bench/bench_node.py
 	$(PY) bench/bench_bags.py
+	ROS_DOMAIN_ID=77 $(PY) bench/bench_fusion.py
 
 soak: $(STAMP)
 	ROS_DOMAIN_ID=75 $(PY) bench/soak.py --seconds 60

@@ -6,11 +6,18 @@ body four turns about a tilted axis: body-frame increments at 200 Hz, an absolut
 orientation of random sign every second, a rotation matrix exactly at 180 and 540
 degrees, a body-frame vector at 10 Hz, and now and then a malformed message. It prints
 a live summary twice a second, then stops the node with SIGINT and checks its result
-against the truth composed here with the core.
+against the truth composed here with the core. Then the fused attitude of the built-in
+BROAD recording (gyro, accelerometer, magnetometer and optical ground truth), through
+``attitude_tool process`` and ``compare``, against the gyro alone.
 """
 
+import json
 import os
+from pathlib import Path
+import shutil
 import subprocess
+import sys
+import tempfile
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -22,7 +29,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float64MultiArray
 
-from . import conversions as conv, core, processes
+from . import conversions as conv, core, processes, sample_data
 
 NAMESPACE = '/quat_tools_demo'
 BODY_FRAME = 'demo_body'            # the demo's own frame on /tf (absolute, shared)
@@ -185,7 +192,49 @@ def main():
     print(f'\nattitude_node stopped with SIGINT, exit code {code}; its log said:')
     for line in log.strip().splitlines()[:8]:
         print('  ' + line)
-    return 0 if ok and code == 0 else 1
+    fused_ok = fused_recording()
+    return 0 if ok and code == 0 and fused_ok else 1
+
+
+def fused_recording():
+    """
+    Fuse the built-in BROAD recording offline and score it against its ground truth.
+
+    The real console script, as a user runs it: process (gyro alone, fused without and
+    with the magnetometer) and compare against /ground_truth. Returns whether the fused
+    attitude is within 2 degrees and the gyro alone far worse.
+    """
+    tool = str(Path(sys.executable).parent / 'attitude_tool')
+    work = Path(tempfile.mkdtemp(prefix='quat_tools_demo_'))
+    print(f'\nthe fused attitude of a recording with optical ground truth: {sample_data.CREDIT}'
+          ', 90 s (40 s at rest, then slow rotations), 285.7 Hz')
+    try:
+        bag = sample_data.write_bag(work / 'broad')
+        results = {}
+        runs = (('gyro alone (imu_mode angular_velocity)', []),
+                ('fused, no magnetometer (heading relative)', ['-p', 'imu_mode:=fused']),
+                ('fused with the magnetometer', ['-p', 'imu_mode:=fused', '-p',
+                                                 'use_magnetometer:=true']))
+        for k, (what, params) in enumerate(runs):
+            out = work / f'out{k}'
+            subprocess.run([tool, 'process', str(bag), str(out), '--quiet', *params],
+                           check=True, env=processes.loopback_env())
+            align = ['--align-heading'] if k < 2 else []
+            subprocess.run([tool, 'compare', str(out), str(bag), '--ref-topic',
+                            '/ground_truth', '--json', str(work / f'{k}.json'), '--quiet',
+                            *align], check=True, env=processes.loopback_env())
+            results[what] = json.loads((work / f'{k}.json').read_text())
+        print(f"  {'':44} {'inclination':>12} {'heading':>9} {'total':>7}  (RMSE, deg)")
+        for what, r in results.items():
+            print(f"  {what:44} {r['inclination_rmse_deg']:12.2f} {r['heading_rmse_deg']:9.2f}"
+                  f" {r['total_rmse_deg']:7.2f}")
+        print('  as a user runs it: attitude_tool process BAG OUT -p imu_mode:=fused, then '
+              'attitude_tool compare OUT BAG --ref-topic /ground_truth')
+        gyro, six, nine = results.values()
+        return (nine['total_rmse_deg'] < 2.0 and six['inclination_rmse_deg'] < 1.0
+                and gyro['inclination_rmse_deg'] > 3 * six['inclination_rmse_deg'])
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
 
 
 def report(demo, expected):

@@ -100,7 +100,17 @@ class Fusion:
         self._filter = None
         self._period = None
         self._mag = None               # a magnetometer sample from before the first imu one
-        self.bias = (0.0, 0.0, 0.0)    # the gyro bias estimate (body frame, rad/s)
+        self._scale = 1.0              # dt / period of the last sample
+        self._g, self._a = np.zeros(3), np.zeros(3)     # the filter's input buffers
+
+    @property
+    def bias(self):
+        """Return the gyro bias estimate (body frame, rad/s) after the last sample."""
+        if self._filter is None:
+            return (0.0, 0.0, 0.0)
+        b = self._filter.getBiasEstimate()[0]
+        s = self._scale
+        return (float(b[0]) / s, float(b[1]) / s, float(b[2]) / s)
 
     @property
     def started(self):
@@ -135,14 +145,15 @@ class Fusion:
             self._rebuild(dt)
         scale = dt / self._period
         f = self._filter
-        g = np.array((gyro[0] * scale, gyro[1] * scale, gyro[2] * scale))
+        g, a = self._g, self._a
+        g[0], g[1], g[2] = gyro[0] * scale, gyro[1] * scale, gyro[2] * scale
+        a[0], a[1], a[2] = acc
         self._keep(g, acc)
         if self._replay is not None:
             return tuple(self._replayed_rows(1)[0].tolist())
-        f.update(g, np.array(acc, dtype=np.float64))
+        f.update(g, a)
+        self._scale = scale
         self._count(f.getRestDetected(), self._disturbed(*acc))
-        b = f.getBiasEstimate()[0]
-        self.bias = (float(b[0]) / scale, float(b[1]) / scale, float(b[2]) / scale)
         return self._attitude()
 
     def adopt(self, q):
@@ -208,9 +219,7 @@ class Fusion:
         norms = np.sqrt(a[:, 0] * a[:, 0] + a[:, 1] * a[:, 1] + a[:, 2] * a[:, 2])
         self._count(int(result['restDetected'].sum()),
                     int((np.abs(norms - STANDARD_GRAVITY) > self.disturbance).sum()))
-        b = result['bias'][-1]
-        last = float(scale[-1])
-        self.bias = (float(b[0]) / last, float(b[1]) / last, float(b[2]) / last)
+        self._scale = float(scale[-1])
         return out
 
     # -- offline, non-causal (attitude_tool process --smooth) ---------------------------
