@@ -39,7 +39,8 @@ class Batch(NamedTuple):
     ``stamps[k]`` is the output's stamp. ``is_vector[k]`` tells a rotated vector
     (``vector[k]``, rotated by ``attitude[k]``; ``rpy[k]`` is NaN) from a new attitude
     (``attitude[k]`` and ``rpy[k]``; ``vector[k]`` is NaN). ``jumped[k]``: the engine
-    reset for a time jump before that output's message (Output.time_jump).
+    reset for a time jump before that output's message (Output.time_jump). ``rate_bias[k]``
+    the fused filter's gyro bias estimate then (Output.rate_bias; NaN where none).
     """
 
     index: np.ndarray
@@ -49,15 +50,17 @@ class Batch(NamedTuple):
     vector: np.ndarray
     is_vector: np.ndarray
     jumped: np.ndarray
+    rate_bias: np.ndarray
 
 
-def _batch(index, stamps, attitude, rpy=None, vector=None):
+def _batch(index, stamps, attitude, rpy=None, vector=None, rate_bias=None):
     n = len(index)
     nan = np.full((n, 3), np.nan)
     return Batch(np.asarray(index, dtype=np.int64), np.asarray(stamps, dtype=np.int64),
                  np.asarray(attitude, dtype=np.float64).reshape(n, 4),
                  nan if rpy is None else rpy, nan if vector is None else vector,
-                 np.full(n, vector is not None), np.zeros(n, dtype=bool))
+                 np.full(n, vector is not None), np.zeros(n, dtype=bool),
+                 nan if rate_bias is None else rate_bias)
 
 
 def _join(pieces, order=False):
@@ -84,10 +87,10 @@ class _Outputs:
         """Add the Output of message index, fed by engine.feed()."""
         if out.vector is None:
             self.loose.append((index, out.stamp_ns, out.attitude, out.rpy, _NAN3,
-                               out.time_jump))
+                               out.time_jump, out.rate_bias or _NAN3))
         else:
             self.loose.append((index, out.stamp_ns, out.attitude, _NAN3, out.vector,
-                               out.time_jump))
+                               out.time_jump, _NAN3))
 
     def add(self, batch):
         """Add a Batch."""
@@ -101,7 +104,7 @@ class _Outputs:
 
     def _close(self):
         if self.loose:
-            index, stamps, att, rpy, vec, jumped = zip(*self.loose)
+            index, stamps, att, rpy, vec, jumped, bias = zip(*self.loose)
             m = len(index)
             self.pieces.append(Batch(
                 np.array(index, dtype=np.int64), np.array(stamps, dtype=np.int64),
@@ -109,7 +112,8 @@ class _Outputs:
                 np.array(rpy, dtype=np.float64).reshape(m, 3),
                 np.array(vec, dtype=np.float64).reshape(m, 3),
                 np.array([v is not _NAN3 for v in vec], dtype=bool),
-                np.array(jumped, dtype=bool)))
+                np.array(jumped, dtype=bool),
+                np.array(bias, dtype=np.float64).reshape(m, 3)))
             self.loose = []
 
 
@@ -250,7 +254,10 @@ class _Plan:
             attitudes, rpy = engine.tracker.extend(rows, absolute, trusted)
             for r, i, k in moving:
                 r.accept(i, k)
-            pieces.append(_batch(at, stamps, attitudes, rpy))
+            bias = None
+            if fused and engine.settings.publish_imu:   # then the only moving input
+                bias = engine.fusion.row_bias
+            pieces.append(_batch(at, stamps, attitudes, rpy, rate_bias=bias))
             if engine.fusion is not None and moving[0][0].effect != 'fused':
                 # the filter adopts the last of these attitudes, as feed() leaves it
                 engine.fusion.adopt(tuple(engine.frames.untared(attitudes[-1]).tolist()))

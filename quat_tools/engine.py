@@ -80,7 +80,9 @@ class Output(NamedTuple):
     vector, ndarray (3,), and ``attitude`` the attitude that rotated it; ``rpy`` and
     ``matrix`` are None. ``time_jump``: the engine reset before this message.
     ``source``: the serialized input message, for an attitude from an ``imu`` message (the
-    Imu output copies its motion), else None.
+    Imu output copies its motion), else None. ``rate_bias``: under imu_mode fused, the
+    filter's gyro bias estimate then (body frame, rad/s; the Imu output's angular velocity
+    is less it), else None.
     """
 
     topic: str
@@ -91,6 +93,7 @@ class Output(NamedTuple):
     rpy: tuple = None
     matrix: tuple = None
     source: bytes = None
+    rate_bias: tuple = None
 
 
 class AttitudeEngine:
@@ -363,8 +366,9 @@ class AttitudeEngine:
             self.history.add(stamp, tracker.attitude_tuple)
             if self.pending:
                 self._release(stamp)
+        bias = self.fusion.bias if effect == 'fused' and self.settings.publish_imu else None
         return Output(name, stamp, tracker.attitude_tuple, None, jumped, tracker.rpy_tuple,
-                      tracker.matrix_entries, raw if name == 'imu' else None)
+                      tracker.matrix_entries, raw if name == 'imu' else None, bias)
 
     # -- vectors at their own stamps (vector_timing stamp) ------------------------------
 

@@ -185,12 +185,14 @@ class Fusion:
             mags = np.zeros((n, 3))
         mags = np.asarray(mags, dtype=np.float64)
         out = np.empty((n, 4))
+        self.row_bias = np.zeros((n, 3))     # the bias estimate after each row
         k = 0
         # the rows that start or rebuild the filter go one at a time
         while k < n and (self._filter is None or self._period is None
                          or not math.isfinite(dts[k])):
             dt = float(dts[k]) if math.isfinite(dts[k]) else None
             out[k] = self.update(tuple(gyro[k].tolist()), tuple(acc[k].tolist()), dt)
+            self.row_bias[k] = self.bias
             if mags[k].any():
                 self.magnetic(tuple(mags[k].tolist()))
             k += 1
@@ -203,6 +205,7 @@ class Fusion:
         self._keep(g, a, m)
         if self._replay is not None:
             out[k:] = self._replayed_rows(n - k)
+            self.row_bias[k:] = self.bias
             return out
         f = self._filter
         before = f.getDelta()
@@ -220,6 +223,8 @@ class Fusion:
         self._count(int(result['restDetected'].sum()),
                     int((np.abs(norms - STANDARD_GRAVITY) > self.disturbance).sum()))
         self._scale = float(scale[-1])
+        if self._replay is None:
+            self.row_bias[k:] = result['bias'] / scale[:, None]
         return out
 
     # -- offline, non-causal (attitude_tool process --smooth) ---------------------------

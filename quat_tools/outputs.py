@@ -64,12 +64,15 @@ def _imu(o, policy):
     w, x, y, z = o.attitude
     head = (x, y, z, w) + policy.covariance_values
     if o.topic == 'imu' and o.source is not None:
-        if policy.frames.identity:
+        if policy.frames.identity and o.rate_bias is None:
             motion = conv.imu_motion_bytes(o.source)     # as received, byte for byte
             if motion is not None:
                 return conv.encode_imu_with_motion(o.stamp_ns, policy.body_frame, head,
                                                    motion)
-        motion = tuple(policy.frames.imu_motion(conv.decode_imu_motion(o.source)).tolist())
+        motion = policy.frames.imu_motion(conv.decode_imu_motion(o.source))
+        if o.rate_bias is not None:                      # the fused filter's estimate too
+            motion[0:3] -= o.rate_bias
+        motion = tuple(motion.tolist())
     else:
         motion = policy.no_motion_values
     return conv.encode_imu(o.stamp_ns, policy.body_frame, head + motion)
@@ -85,6 +88,9 @@ def _imu_rows(b, rows, policy, sources):
         for j in np.flatnonzero(~fits):          # another layout: one by one
             values[j] = conv.decode_imu_motion(picked[j])
         motion[from_imu] = policy.frames.imu_motion(values)
+        bias = b.rate_bias[rows]
+        fused = np.isfinite(bias[:, 0])
+        motion[fused, 0:3] -= bias[fused]         # the fused filter's estimate too
     values = conv.imu_values(b.attitude[rows], policy.orientation_covariance, motion)
     return conv.encode_imu_rows(b.stamps[rows], policy.body_frame, values)
 

@@ -474,3 +474,47 @@ def test_smooth_is_refused_where_it_cannot_be_what_it_says(tmp_path, excerpt_bag
     run = tool('process', mixed, tmp_path / 'out2', '-p', 'imu_mode:=fused', '--smooth')
     assert run.returncode == 2 and "accepted attitudes from {'orientation': 1}" in run.stderr
     assert not (tmp_path / 'out2').exists()
+
+
+def test_the_imu_output_carries_the_rate_less_the_learnt_bias_on_both_paths(tmp_path):
+    """attitude_imu: the gyro rate less gyro_bias and the filter's estimate, raw acceleration."""
+    from bag_factory import read_bag, STORE
+    from quat_tools.bag import processing
+    from quat_tools.outputs import OutputPolicy
+    from rosbags.rosbag2 import Writer
+    bias = (0.004, -0.006, 0.01)
+    stamps, raws = static(Rotation.from_euler('x', 0.3), 20.0, bias=bias, noise=0.002)
+    config = Settings(**FUSED, publish_imu=True, gyro_bias=[0.001, 0.0, 0.0],
+                      mounting_rotation=[0.5, 0.5, -0.5, 0.5])
+    engine, policy = AttitudeEngine(config), OutputPolicy(config)
+    live = []
+    for raw, t in zip(raws, stamps):
+        out = engine.feed('imu', raw, lambda t=t: t)
+        assert out.rate_bias is not None
+        for name, data in policy.messages(out, lambda t=t: t):
+            if name == 'attitude_imu':
+                live.append(STORE.deserialize_cdr(data, 'sensor_msgs/msg/Imu'))
+    with Writer(tmp_path / 'in', version=9) as writer:
+        conn = writer.add_connection('/imu', 'sensor_msgs/msg/Imu', typestore=STORE)
+        for raw, t in zip(raws, stamps):
+            writer.write(conn, t, raw)
+    processing.process(tmp_path / 'in', tmp_path / 'out', config)
+    offline = [m for _, m in read_bag(tmp_path / 'out')['/attitude_imu']]
+    assert len(live) == len(offline) == len(raws)
+
+    def rates(msgs):
+        return np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]
+                         for m in msgs])
+    np.testing.assert_allclose(rates(live), rates(offline), rtol=0, atol=1e-12)
+    # the sensor's rate in the body frame, less both biases: about zero after the rest
+    to_body = rot((0.5, 0.5, -0.5, 0.5))
+    raw_body = to_body.apply(np.subtract(bias, [0.001, 0.0, 0.0]))
+    assert np.abs(rates(live)[-200:].mean(axis=0)).max() < 5e-4 < np.abs(raw_body).max()
+    # the last one exactly: R_BS (w - gyro_bias) - the filter's estimate then
+    gyro = np.array(conv.decode_imu(raws[-1])[4])
+    np.testing.assert_allclose(rates(live)[-1], to_body.apply(gyro - [0.001, 0.0, 0.0])
+                               - np.array(out.rate_bias), rtol=0, atol=1e-15)
+    assert np.abs(out.rate_bias - raw_body).max() < 5e-4
+    acc = np.array([[m.linear_acceleration.x, m.linear_acceleration.y,
+                     m.linear_acceleration.z] for m in live])
+    assert np.abs(np.linalg.norm(acc, axis=1) - G).max() < 0.1        # raw, with gravity
