@@ -518,3 +518,36 @@ def test_the_imu_output_carries_the_rate_less_the_learnt_bias_on_both_paths(tmp_
     acc = np.array([[m.linear_acceleration.x, m.linear_acceleration.y,
                      m.linear_acceleration.z] for m in live])
     assert np.abs(np.linalg.norm(acc, axis=1) - G).max() < 0.1        # raw, with gravity
+
+
+@pytest.mark.parametrize('offset, counted', [(1.0, False), (1.0 + 1e-9, True)])
+def test_an_acceleration_exactly_fusion_acc_disturbance_from_gravity_is_not_counted(
+        offset, counted):
+    """The count's boundary (strictly more than the threshold), per message and in rows."""
+    stamps = [T0 + k * PERIOD_NS for k in range(40)]
+    raws = [imu_raw(t, (0.0, 0.0, 0.0), (0.0, 0.0, G)) for t in stamps]
+    raws[25] = imu_raw(stamps[25], (0.0, 0.0, 0.0), (0.0, 0.0, G + offset))
+    for path in ('feed', 'feed_many'):
+        engine = AttitudeEngine(Settings(**FUSED, fusion_acc_disturbance=1.0))
+        if path == 'feed':
+            feed_all(engine, ['imu'] * 40, raws, stamps)
+        else:
+            engine.feed_many(['imu'] * 40, raws, stamps)
+        assert engine.fusion.counts['acceleration disturbed'] == int(counted), path
+
+
+def test_each_rate_is_integrated_over_its_own_dt_whatever_the_jitter():
+    """Stamps 5 to 15 ms apart (and a dropped message): yaw = rate times the time elapsed."""
+    rng = np.random.default_rng(12)
+    dts = rng.integers(5_000_000, 15_000_001, size=400)
+    dts[200] = 40_000_000                                       # a message lost
+    stamps = (T0 + np.concatenate([[0], np.cumsum(dts)])).tolist()
+    raws = [imu_raw(t, (0.0, 0.0, 1.0), (0.0, 0.0, G)) for t in stamps]
+    elapsed = (stamps[-1] - stamps[0]) * 1e-9
+    for path in ('feed', 'feed_many'):
+        engine = AttitudeEngine(Settings(**FUSED))
+        if path == 'feed':
+            yaw = feed_all(engine, ['imu'] * len(raws), raws, stamps)[-1].rpy[2]
+        else:
+            yaw = engine.feed_many(['imu'] * len(raws), raws, stamps).rpy[-1, 2]
+        assert yaw == pytest.approx(elapsed, abs=1e-9), path

@@ -32,6 +32,8 @@ BAGS = ['test/test_bag_writer.py', 'test/test_attitude_tool.py']
 FRAMES = ['test/test_frames.py']
 CLOSED = ['test/test_closed_forms.py']
 TRUNCATED = ['test/test_truncated.py']
+FUSION = ['test/test_fusion.py']
+COMPARE = ['test/test_compare.py']
 RECORDINGS = ['test/test_orientation_types.py', 'test/test_bag_variants.py',
               'test/test_rpy_restart.py', 'test/test_tf_imu.py', 'test/test_many.py',
               'test/test_plot.py']
@@ -299,6 +301,44 @@ MUTATIONS = [
      'values[:, [3, 0, 1, 2]]',
      'fits, stamps, values, _ = _stamped_rows(raws, 16)\n    return fits, stamps, '
      'values[:, [3, 0, 1, 2]]', TRUNCATED),
+    # imu_mode fused (issue 25), and compare
+    ('fused_max_acc_exclusive', 'quat_tools/inputs.py', 'return (norm > 0.0) & (norm <= max_acc)',
+     'return (norm > 0.0) & (norm < max_acc)', FUSION),
+    ('fused_zero_acc_taken', 'quat_tools/inputs.py', 'return (norm > 0.0) & (norm <= max_acc)',
+     'return (norm >= 0.0) & (norm <= max_acc)', FUSION),
+    ('fused_disturbance_inclusive_per_message', 'quat_tools/fusion.py',
+     '- STANDARD_GRAVITY) > self.disturbance\n',
+     '- STANDARD_GRAVITY) >= self.disturbance\n', FUSION),
+    ('fused_disturbance_inclusive_in_rows', 'quat_tools/fusion.py',
+     'int((np.abs(norms - STANDARD_GRAVITY) > self.disturbance).sum())',
+     'int((np.abs(norms - STANDARD_GRAVITY) >= self.disturbance).sum())', FUSION),
+    ('fused_declination_reversed', 'quat_tools/fusion.py',
+     'self._turn = -self.declination if self.use_magnetometer else 0.0',
+     'self._turn = self.declination if self.use_magnetometer else 0.0', FUSION),
+    ('fused_rows_turned_by_the_delta_after', 'quat_tools/fusion.py',
+     "delta = np.concatenate([[before], result['delta'][:-1]])",
+     "delta = result['delta'] + 0.0 * before", FUSION),
+    ('fused_no_yaw_zero_at_start', 'quat_tools/fusion.py',
+     '            self.adopt(_qmul(_yaw_turn(-yaw), q))',
+     '            self.adopt(_qmul(_yaw_turn(0.0 * yaw), q))', FUSION),
+    ('fused_rates_unscaled', 'quat_tools/fusion.py',
+     'g[0], g[1], g[2] = gyro[0] * scale, gyro[1] * scale, gyro[2] * scale',
+     'g[0], g[1], g[2] = gyro[0], gyro[1], gyro[2]', FUSION),
+    ('fused_rows_unscaled', 'quat_tools/fusion.py',
+     'g = np.ascontiguousarray(gyro[k:] * scale[:, None])',
+     'g = np.ascontiguousarray(gyro[k:] * 1.0)', FUSION),
+    ('fused_imu_output_keeps_the_bias', 'quat_tools/outputs.py',
+     '            motion[0:3] -= o.rate_bias\n', '            motion[0:3] -= 0.0\n', FUSION),
+    ('fused_orientation_not_adopted', 'quat_tools/engine.py',
+     '            tracker.set_attitude(value, assume_unit=True)\n            self._adopt()',
+     '            tracker.set_attitude(value, assume_unit=True)', FUSION),
+    ('compare_inclination_with_x', 'quat_tools/bag/compare.py',
+     'inclination = 2.0 * np.arccos(np.minimum(np.sqrt(ew * ew + ez * ez), 1.0))',
+     'inclination = 2.0 * np.arccos(np.minimum(np.sqrt(ew * ew + e[:, 1] ** 2), 1.0))',
+     COMPARE),
+    ('compare_error_in_the_body_frame', 'quat_tools/bag/compare.py',
+     '    e = core.multiply(q_est, core.conjugate(q_ref))\n    ew, ez',
+     '    e = core.multiply(core.conjugate(q_ref), q_est)\n    ew, ez', COMPARE),
 ]
 
 
