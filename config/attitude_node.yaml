@@ -35,6 +35,7 @@
     bias_capture_duration: 2.0     # s of samples ~/capture_gyro_bias averages
     bias_capture_max_std: 0.02     # rad/s; a capture that moved more fails
     tare_mode: yaw                 # or full
+    tare_window: 0.0               # s averaged by ~/tare; 0: one sample
     publish_rpy: true
     publish_matrix: true
     publish_tf: false

@@ -257,6 +257,11 @@ class AttitudeNode(Node):
             publish(out)
             if self._engine.capture_result is not None:
                 self._finish_capture(*self._engine.take_capture_result())
+            if self._engine.tare_result is not None:
+                tare, q, count = self._engine.tare_result
+                self._engine.tare_result = None
+                self.get_logger().info(f'~/tare: tared by the mean of {count} attitudes: '
+                                       f'T = {tare.tolist()}; the attitude is now {q.tolist()}')
             if self._engine.released:          # vectors this attitude released
                 for vector in self._engine.take_released():
                     publish(vector)
@@ -306,11 +311,18 @@ class AttitudeNode(Node):
 
     def _on_tare(self, request, response):
         mode = self._settings.tare_mode
-        tare, q = self._engine.tare(mode)
+        window = self._settings.tare_window
         zeroed = 'the yaw (roll and pitch kept)' if mode == 'yaw' else 'the whole attitude'
         response.success = True
-        response.message = (f'tared {zeroed}: from the next output on, every output is '
-                            f'T q with T = {tare.tolist()}; the attitude is now {q.tolist()}')
+        if window > 0.0:
+            self._engine.tare(mode, window)
+            response.message = (f'tare started: {zeroed} of the mean attitude of the next '
+                                f'{window:g} s (tare_window), applied then')
+        else:
+            tare, q = self._engine.tare(mode)
+            response.message = (f'tared {zeroed}: from the next output on, every output is '
+                                f'T q with T = {tare.tolist()}; the attitude is now '
+                                f'{q.tolist()}')
         self.get_logger().info(f'~/tare: {response.message}')
         return response
 

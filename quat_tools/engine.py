@@ -113,6 +113,8 @@ class AttitudeEngine:
         self.tracker = None
         self.tare_quaternion = IDENTITY
         self.capture = None             # a running gyro bias capture (GyroCapture)
+        self.tare_window = None         # a running windowed ~/tare: (mode, ns, samples)
+        self.tare_result = None         # its result, (T, attitude), for whoever started it
         self.capture_result = None      # its result, for whoever started it to take
         self.history = None             # attitudes by stamp (vector_timing stamp)
         self.fusion = None              # the filter of imu_mode fused (fusion.Fusion)
@@ -166,26 +168,47 @@ class AttitudeEngine:
         if self.fusion is not None:
             self.fusion.reset()
         self._drop_pending('reset', 'the engine reset (a time jump or ~/reset)')
+        self.tare_window = None
         if self.history is not None:
             self.history.clear()
         if self.tare_quaternion != IDENTITY:
             self._set_tare(IDENTITY)
         return self.tracker.attitude
 
-    def tare(self, mode):
+    def tare(self, mode, window_s=0.0):
         """
         Tare the outputs: from now on every output is ``T q``.
 
         q is the attitude without a tare; T is chosen so that the output now has zero yaw
-        (``yaw``) or is the identity (``full``).
+        (``yaw``) or is the identity (``full``): of the attitude now, or with window_s > 0
+        of the mean (core.mean) of the attitudes of the next window_s seconds (by their
+        stamps; then this returns None, and ``tare_result`` holds the result when the
+        window is complete, the tare applied at that output).
 
         The RPY chain restarts at the tared attitude; returns (T, the new attitude).
         """
+        if window_s > 0.0:
+            self.tare_window = (mode, int(window_s * 1e9), [])
+            self.tare_result = None
+            return None
+        return self._tare_with(self.frames.untared(self.tracker.attitude), mode)
+
+    def _tare_with(self, reference, mode):
+        """Tare so that the untared attitude reference comes out level (yaw) or as I."""
         untared = self.frames.untared(self.tracker.attitude)
-        tare = tare_rotation(untared, mode)
+        tare = tare_rotation(reference, mode)
         self._set_tare(tuple(tare.tolist()))
         self.tracker.reset(core.multiply(tare, untared))
         return tare, self.tracker.attitude
+
+    def _collect_tare(self, stamp):
+        """Add the attitude now to a windowed tare; tare once its stamps span the window."""
+        mode, span, samples = self.tare_window
+        samples.append((stamp, self.frames.untared(self.tracker.attitude)))
+        if samples[-1][0] - samples[0][0] >= span:
+            self.tare_window = None
+            reference = core.mean(np.array([q for _, q in samples]))
+            self.tare_result = self._tare_with(reference, mode) + (len(samples),)
 
     def start_capture(self, duration_s, max_std):
         """Start collecting gyro rates for a bias (see frames.GyroCapture)."""
@@ -362,6 +385,8 @@ class AttitudeEngine:
                 self.capture_result = self.capture.add(t, received[:3])
                 if self.capture_result is not None:
                     self.capture = None
+        if self.tare_window is not None and stamp:
+            self._collect_tare(stamp)
         if self.history is not None and stamp:
             self.history.add(stamp, tracker.attitude_tuple)
             if self.pending:

@@ -282,6 +282,10 @@ PARAMETERS = (
     Parameter('tare_mode', 'yaw', 'string',
               'what ~/tare zeroes: yaw (roll and pitch kept) or full (the whole attitude)',
               SERVICES, choices=('yaw', 'full'), comment='or full'),
+    Parameter('tare_window', 0.0, 'double',
+              's of attitudes (by their stamps) that ~/tare averages (core.mean) before it '
+              'tares; 0: the attitude of the moment', SERVICES,
+              bounds=Range(0.0, 3600.0), comment='s averaged by ~/tare; 0: one sample'),
     Parameter('publish_rpy', True, 'bool', 'publish continuous roll, pitch, yaw on rpy',
               OUTPUTS),
     Parameter('publish_matrix', True, 'bool', 'publish R on attitude_matrix', OUTPUTS),

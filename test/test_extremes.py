@@ -469,6 +469,7 @@ ENTRY_POINTS = {
     'history.at': lambda a: core.AttitudeHistory(1.0).at(a),
     'history.samples': lambda a: core.AttitudeHistory(1.0).samples(a),
     'left_matrix': core.left_matrix, 'right_matrix': core.right_matrix,
+    'mean': core.mean, 'mean_weights': lambda a: core.mean([I4, I4, I4, I4], weights=a),
     # settings: a typed error for anything but what they take
     'tracker.increment_frame': lambda a: core.AttitudeTracker(a).increment_frame,
     'tracker.norm_tolerance': lambda a: core.AttitudeTracker(norm_tolerance=a).attitude,

@@ -26,6 +26,7 @@ from ._convert import (from_axis_angle, from_matrix, from_rpy, is_rotation, rota
 from ._errors import (InvalidInputError, InvalidQuaternionError, InvalidRotationError,
                       QuatToolsError)
 from ._interp import angular_velocity, AttitudeHistory, ExtrapolationError, interpolate, slerp
+from ._mean import mean
 from ._streams import compose, continuous_rpy, make_continuous, unwrap
 from ._tracker import AttitudeTracker
 
@@ -34,6 +35,6 @@ __all__ = [
     'InvalidQuaternionError', 'InvalidRotationError', 'QuatToolsError', 'angular_velocity',
     'canonical', 'compose', 'conjugate', 'continuous_rpy', 'from_axis_angle', 'from_matrix',
     'from_rpy', 'interpolate', 'inverse', 'is_rotation', 'left_matrix', 'make_continuous',
-    'multiply', 'norm', 'normalize', 'right_matrix', 'rotate', 'slerp', 'to_axis_angle',
+    'mean', 'multiply', 'norm', 'normalize', 'right_matrix', 'rotate', 'slerp', 'to_axis_angle',
     'to_matrix', 'to_rpy', 'unwrap',
 ]
