@@ -43,6 +43,9 @@
     tf_max_rate: 0.0               # Hz; 0: every attitude output
     publish_angular_velocity: false
     publish_imu: false
+    imu_remove_gravity: false
+    publish_acceleration_world: false
+    gravity: 9.80665               # m/s^2, standard gravity
     orientation_stddev: 0.01       # rad; attitude_imu's orientation covariance diag(stddev^2)
     qos_reliability: reliable      # or best_effort (read-only)
     qos_history: keep_all          # or keep_last (read-only)

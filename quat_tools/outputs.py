@@ -64,7 +64,7 @@ def _imu(o, policy):
     w, x, y, z = o.attitude
     head = (x, y, z, w) + policy.covariance_values
     if o.topic == 'imu' and o.source is not None:
-        if policy.frames.identity and o.rate_bias is None:
+        if policy.frames.identity and o.rate_bias is None and not policy.remove_gravity:
             motion = conv.imu_motion_bytes(o.source)     # as received, byte for byte
             if motion is not None:
                 return conv.encode_imu_with_motion(o.stamp_ns, policy.body_frame, head,
@@ -72,6 +72,9 @@ def _imu(o, policy):
         motion = policy.frames.imu_motion(conv.decode_imu_motion(o.source))
         if o.rate_bias is not None:                      # the fused filter's estimate too
             motion[0:3] -= o.rate_bias
+        if policy.remove_gravity:
+            motion[12:15] -= core.rotate(core.conjugate(o.attitude), policy.gravity,
+                                         assume_unit=True)
         motion = tuple(motion.tolist())
     else:
         motion = policy.no_motion_values
@@ -91,8 +94,37 @@ def _imu_rows(b, rows, policy, sources):
         bias = b.rate_bias[rows]
         fused = np.isfinite(bias[:, 0])
         motion[fused, 0:3] -= bias[fused]         # the fused filter's estimate too
+        if policy.remove_gravity:
+            q = b.attitude[rows][from_imu]
+            motion[from_imu, 12:15] -= core.rotate(core.conjugate(q), policy.gravity,
+                                                   assume_unit=True)
     values = conv.imu_values(b.attitude[rows], policy.orientation_covariance, motion)
     return conv.encode_imu_rows(b.stamps[rows], policy.body_frame, values)
+
+
+def _world(o, policy):
+    return conv.encode_vector3_stamped(o.stamp_ns, policy.frame, world_acceleration(
+        o.attitude, conv.decode_imu_motion(o.source)[12:15], policy))
+
+
+def _world_rows(b, rows, policy, sources):
+    picked = [sources.raws[k] for k in b.index[rows].tolist()]
+    fits, values = conv.decode_imu_motion_rows(picked)
+    for j in np.flatnonzero(~fits):          # another layout: one by one
+        values[j] = conv.decode_imu_motion(picked[j])
+    return conv.encode_vector3_stamped_rows(b.stamps[rows], policy.frame, world_acceleration(
+        b.attitude[rows], values[:, 12:15], policy))
+
+
+def world_acceleration(q, acc, policy):
+    """
+    Return the acceleration in the base frame less gravity: ``R(q) f - g`` (m/s^2).
+
+    q (4,) or (N, 4) the attitude output; acc the Imu's specific force as received (the
+    sensor frame of input_convention, (3,) or (N, 3)), taken into the body frame first.
+    """
+    body = policy.frames.measured(acc)
+    return core.rotate(q, body, assume_unit=True) - policy.gravity
 
 
 OUTPUTS = (
@@ -127,6 +159,11 @@ OUTPUTS = (
                                                         p.rates.current),
                lambda b, rows, p, s: conv.encode_vector3_stamped_rows(
                    b.stamps[rows], p.body_frame, p.rates.block)),
+    OutputKind('acceleration_world', 'acceleration_world', 'geometry_msgs/msg/Vector3Stamped',
+               'attitude', 'publish_acceleration_world',
+               "the imu's specific force in the base frame less gravity (m/s^2), frame_id "
+               'base_frame; with every attitude output of an imu message', _world,
+               _world_rows),
     OutputKind('vector_rotated', 'vector_rotated', 'geometry_msgs/msg/Vector3Stamped',
                'vector', '', 'the rotated vector, the input stamp, frame_id base_frame',
                lambda o, p: conv.encode_vector3_stamped(o.stamp_ns, p.frame, o.vector),
@@ -268,6 +305,8 @@ class OutputPolicy:
         self.no_motion_values = tuple(no_motion.tolist())
         self.covariance_values = tuple(self.orientation_covariance.tolist())
         self.frames = Frames(settings)
+        self.remove_gravity = settings.imu_remove_gravity
+        self.gravity = np.array([0.0, 0.0, settings.gravity])
         self.gate = gate or TfGate()
         self.rates = rates or RateState()
         on = [o for o in OUTPUTS if not o.switch or getattr(settings, o.switch)]
@@ -298,6 +337,8 @@ class OutputPolicy:
             if o.name == 'angular_velocity' and not self.rates.step(out.stamp_ns,
                                                                     out.attitude):
                 continue
+            if o.name == 'acceleration_world' and (out.topic != 'imu' or out.source is None):
+                continue
             pairs.append((o.name, o.encode(out, self)))
         return pairs
 
@@ -319,7 +360,7 @@ class OutputPolicy:
             rows = np.flatnonzero(mask)
             if not (len(rows) and kinds):
                 continue
-            gated = ('tf', 'angular_velocity')
+            gated = ('tf', 'angular_velocity', 'acceleration_world')
             plain = tuple(o for o in kinds if o.name not in gated)
             if plain:
                 groups.append(OutputGroup(tuple(o.name for o in plain), rows, tuple(
@@ -329,6 +370,9 @@ class OutputPolicy:
                     continue
                 if o.name == 'tf':
                     taken = rows[self._admitted(batch, rows, times_ns)]
+                elif o.name == 'acceleration_world':
+                    taken = rows[np.array([sources.names[k] == 'imu' for k in
+                                           batch.index[rows].tolist()], dtype=bool)]
                 else:
                     taken = rows[self.rates.rows(batch.stamps[rows], batch.attitude[rows],
                                                  batch.jumped[rows])]

@@ -307,6 +307,17 @@ PARAMETERS = (
               'publish attitude_imu (sensor_msgs/Imu): frame_id body_frame, the orientation '
               'and its covariance; the motion of an imu input, else not provided (-1)',
               OUTPUTS),
+    Parameter('imu_remove_gravity', False, 'bool',
+              "attitude_imu's linear_acceleration with gravity taken off (by the attitude); "
+              'false: as REP 145, the specific force with gravity', OUTPUTS),
+    Parameter('publish_acceleration_world', False, 'bool',
+              'publish acceleration_world (Vector3Stamped, base frame, m/s^2): the '
+              "imu's specific force turned into the base frame by the attitude, less "
+              'gravity; with every attitude output of an imu message', OUTPUTS),
+    Parameter('gravity', 9.80665, 'double',
+              'm/s^2 along the base z axis: what imu_remove_gravity and acceleration_world '
+              'take off (standard gravity)', OUTPUTS, bounds=Range(0.0, 100.0),
+              comment='m/s^2, standard gravity'),
     Parameter('orientation_stddev', 0.01, 'double',
               "rad; attitude_imu's orientation covariance is diag(stddev^2)", OUTPUTS,
               bounds=Range(0.0, math.pi, low_open=True),
