@@ -46,7 +46,9 @@
     imu_remove_gravity: false
     publish_acceleration_world: false
     gravity: 9.80665               # m/s^2, standard gravity
-    orientation_stddev: 0.01       # rad; attitude_imu's orientation covariance diag(stddev^2)
+    orientation_stddev: 0.01       # rad, of absolute inputs without a covariance
+    gyro_noise_density: 0.0002     # rad/s/sqrt(Hz), gyro white noise
+    gyro_bias_stddev: 0.005        # rad/s, unknown gyro bias
     qos_reliability: reliable      # or best_effort (read-only)
     qos_history: keep_all          # or keep_last (read-only)
     qos_depth: 1000                # (read-only)

@@ -29,6 +29,7 @@ from .inputs import dt_fits, INPUTS, NAMES, PLAIN_VECTOR, Rejected
 MIN_BATCH = 16
 _CODES = {name: k for k, name in enumerate(NAMES)}
 _NAN3 = (np.nan, np.nan, np.nan)
+_NAN9 = (np.nan,) * 9
 
 
 class Batch(NamedTuple):
@@ -40,7 +41,8 @@ class Batch(NamedTuple):
     (``vector[k]``, rotated by ``attitude[k]``; ``rpy[k]`` is NaN) from a new attitude
     (``attitude[k]`` and ``rpy[k]``; ``vector[k]`` is NaN). ``jumped[k]``: the engine
     reset for a time jump before that output's message (Output.time_jump). ``rate_bias[k]``
-    the fused filter's gyro bias estimate then (Output.rate_bias; NaN where none).
+    the fused filter's gyro bias estimate then (Output.rate_bias; NaN where none);
+    ``covariance[k]`` the attitude's covariance (Output.covariance; NaN where none).
     """
 
     index: np.ndarray
@@ -51,16 +53,18 @@ class Batch(NamedTuple):
     is_vector: np.ndarray
     jumped: np.ndarray
     rate_bias: np.ndarray
+    covariance: np.ndarray
 
 
-def _batch(index, stamps, attitude, rpy=None, vector=None, rate_bias=None):
+def _batch(index, stamps, attitude, rpy=None, vector=None, rate_bias=None, covariance=None):
     n = len(index)
     nan = np.full((n, 3), np.nan)
     return Batch(np.asarray(index, dtype=np.int64), np.asarray(stamps, dtype=np.int64),
                  np.asarray(attitude, dtype=np.float64).reshape(n, 4),
                  nan if rpy is None else rpy, nan if vector is None else vector,
                  np.full(n, vector is not None), np.zeros(n, dtype=bool),
-                 nan if rate_bias is None else rate_bias)
+                 nan if rate_bias is None else rate_bias,
+                 np.full((n, 9), np.nan) if covariance is None else covariance)
 
 
 def _join(pieces, order=False):
@@ -87,10 +91,11 @@ class _Outputs:
         """Add the Output of message index, fed by engine.feed()."""
         if out.vector is None:
             self.loose.append((index, out.stamp_ns, out.attitude, out.rpy, _NAN3,
-                               out.time_jump, out.rate_bias or _NAN3))
+                               out.time_jump, out.rate_bias or _NAN3,
+                               out.covariance or _NAN9))
         else:
             self.loose.append((index, out.stamp_ns, out.attitude, _NAN3, out.vector,
-                               out.time_jump, _NAN3))
+                               out.time_jump, _NAN3, _NAN9))
 
     def add(self, batch):
         """Add a Batch."""
@@ -104,7 +109,7 @@ class _Outputs:
 
     def _close(self):
         if self.loose:
-            index, stamps, att, rpy, vec, jumped, bias = zip(*self.loose)
+            index, stamps, att, rpy, vec, jumped, bias, cov = zip(*self.loose)
             m = len(index)
             self.pieces.append(Batch(
                 np.array(index, dtype=np.int64), np.array(stamps, dtype=np.int64),
@@ -113,7 +118,8 @@ class _Outputs:
                 np.array(vec, dtype=np.float64).reshape(m, 3),
                 np.array([v is not _NAN3 for v in vec], dtype=bool),
                 np.array(jumped, dtype=bool),
-                np.array(bias, dtype=np.float64).reshape(m, 3)))
+                np.array(bias, dtype=np.float64).reshape(m, 3),
+                np.array(cov, dtype=np.float64).reshape(m, 9)))
             self.loose = []
 
 
@@ -250,14 +256,19 @@ class _Plan:
         if moving:
             steps = [r.fused_steps(i, k, mags) if r.effect == 'fused' else r.steps(i, k)
                      for r, i, k in moving]
+            if engine.covariance is not None:             # publish_imu (before accept())
+                kinds, dts, covs = (np.concatenate(column)[order] for column in zip(
+                    *[r.covariance_steps(i, k) for r, i, k in moving]))
             rows, absolute, trusted = (np.concatenate(column)[order] for column in zip(*steps))
             attitudes, rpy = engine.tracker.extend(rows, absolute, trusted)
             for r, i, k in moving:
                 r.accept(i, k)
-            bias = None
-            if fused and engine.settings.publish_imu:   # then the only moving input
-                bias = engine.fusion.row_bias
-            pieces.append(_batch(at, stamps, attitudes, rpy, rate_bias=bias))
+            bias = cov = None
+            if engine.covariance is not None:
+                if fused:                                 # then the only moving input
+                    bias = engine.fusion.row_bias
+                cov = engine.covariance.rows(kinds, dts, covs, attitudes)
+            pieces.append(_batch(at, stamps, attitudes, rpy, rate_bias=bias, covariance=cov))
             if engine.fusion is not None and moving[0][0].effect != 'fused':
                 # the filter adopts the last of these attitudes, as feed() leaves it
                 engine.fusion.adopt(tuple(engine.frames.untared(attitudes[-1]).tolist()))
@@ -297,6 +308,7 @@ class _Rows:
 
     def __init__(self, engine, name, at, raws, times_ns):
         self.engine, self.name, self.at = engine, name, at
+        self.raws = raws
         settings = engine.settings
         source = INPUTS[name]
         self.effect = source.effect(settings)
@@ -367,6 +379,26 @@ class _Rows:
             increments = core.AttitudeTracker.rate_increments(values, dts)
             return increments, np.zeros(m, dtype=bool), np.ones(m, dtype=bool)
         return values, np.full(m, self.effect == 'attitude'), np.zeros(m, dtype=bool)
+
+    def covariance_steps(self, i, k):
+        """
+        Return messages i..k-1 (all plain) as Covariance.rows takes them: (kinds, dts, covs).
+
+        kinds: 0 absolute, 1 increment, 2 rate, 3 fused; dts (m,) s of the rates and fused
+        samples; covs (m, 3, 3) the absolute attitudes' covariances in the output's base.
+        """
+        m = k - i
+        engine = self.engine
+        code = {'attitude': 0, 'increment': 1, 'rate': 2, 'fused': 3}[self.effect]
+        dts = np.zeros(m)
+        covs = np.zeros((m, 3, 3))
+        if code >= 2:
+            dts = self.dt[i:k].copy()
+            dts[0] = self._dt_to_reference(i)
+        elif code == 0:
+            given = INPUTS[self.name].covariance_rows(self.raws[i:k], engine.settings)
+            covs = engine.frames.base_covariance(given, engine.covariance.default)
+        return np.full(m, code), dts, covs
 
     def fused_steps(self, i, k, mags):
         """

@@ -174,6 +174,20 @@ def decode_imu(raw):
 MAGNETIC_DOUBLES = 3 + 9
 
 
+def decode_imu_orientation_covariance(raw):
+    """Return the orientation_covariance (9 floats) of a serialized sensor_msgs/Imu."""
+    e = _endian(raw)
+    _, _, pos = _header(raw, e)
+    values, _ = _doubles(raw, e, pos, IMU_DOUBLES)
+    return values[4:13]
+
+
+def decode_imu_orientation_covariance_rows(raws):
+    """Return (fits, orientation_covariance (N, 9)) of serialized sensor_msgs/Imu."""
+    fits, _, values, _ = _stamped_rows(raws, IMU_DOUBLES)
+    return fits, values[:, 4:13]
+
+
 def decode_magnetic_field(raw):
     """
     Return (stamp_ns, frame_id, (x, y, z) in tesla) of a serialized sensor_msgs/MagneticField.
@@ -215,6 +229,24 @@ def decode_orientation(raw, msgtype):
     values, _ = _doubles(raw, e, pos, count)
     x, y, z, w = values[at:at + 4]
     return stamp, frame, child_frame, (w, x, y, z)
+
+
+def decode_pose_covariance(raw, msgtype):
+    """
+    Return the 3x3 rotation block (9 floats, row-major) of a pose's 6x6 covariance, or None.
+
+    Of a serialized PoseWithCovarianceStamped or Odometry (the pose's covariance: x, y, z,
+    then rotation about X, Y, Z); None for the other types of POSE_LAYOUTS.
+    """
+    count, at, child = POSE_LAYOUTS[msgtype]
+    if count < 7 + 36:
+        return None
+    e = _endian(raw)
+    _, _, pos = _header(raw, e)
+    if child:
+        _, pos = _string(raw, e, _align(pos, 4))
+    values, _ = _doubles(raw, e, pos, count)
+    return tuple(values[7 + 6 * r + c] for r in (3, 4, 5) for c in (3, 4, 5))
 
 
 def decode_tf_message(raw):
@@ -579,6 +611,16 @@ def decode_orientation_rows(raws, msgtype):
     count, at, child = POSE_LAYOUTS[msgtype]
     fits, stamps, values, _ = _stamped_rows(raws, count, child)
     return fits, stamps, values[:, [at + 3, at, at + 1, at + 2]]
+
+
+def decode_pose_covariance_rows(raws, msgtype):
+    """Return (fits, rotation blocks (N, 9)) of poses as decode_pose_covariance, or None."""
+    count, at, child = POSE_LAYOUTS[msgtype]
+    if count < 7 + 36:
+        return None
+    fits, _, values, _ = _stamped_rows(raws, count, child)
+    take = [7 + 6 * r + c for r in (3, 4, 5) for c in (3, 4, 5)]
+    return fits, values[:, take]
 
 
 def decode_imu_rows(raws):

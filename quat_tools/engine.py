@@ -32,6 +32,7 @@ import numpy as np
 
 from . import conversions as conv, core
 from .core._tracker import rotate_floats
+from .covariance import Covariance
 from .frames import Frames, GyroCapture, IDENTITY, tare_rotation
 from .fusion import Fusion
 from .inputs import Ignored, INPUTS, NAMES, Queued, Rejected
@@ -42,6 +43,12 @@ __all__ = ['AttitudeEngine', 'Ignored', 'InputStats', 'Output', 'Queued', 'Rejec
 
 # vectors waiting for a later attitude (vector_timing stamp) at the most; more: rejected
 MAX_QUEUED = 1000
+
+
+def _covariance_settings(settings):
+    """Return the settings that restart the covariance when they change."""
+    return (settings.publish_imu, settings.gyro_noise_density, settings.gyro_bias_stddev,
+            settings.orientation_stddev, settings.use_magnetometer)
 
 
 def _fusion_settings(settings):
@@ -82,7 +89,8 @@ class Output(NamedTuple):
     ``source``: the serialized input message, for an attitude from an ``imu`` message (the
     Imu output copies its motion), else None. ``rate_bias``: under imu_mode fused, the
     filter's gyro bias estimate then (body frame, rad/s; the Imu output's angular velocity
-    is less it), else None.
+    is less it), else None. ``covariance``: with publish_imu, the attitude's covariance
+    then (9 floats, quat_tools.covariance), else None.
     """
 
     topic: str
@@ -94,6 +102,7 @@ class Output(NamedTuple):
     matrix: tuple = None
     source: bytes = None
     rate_bias: tuple = None
+    covariance: tuple = None
 
 
 class AttitudeEngine:
@@ -118,6 +127,7 @@ class AttitudeEngine:
         self.capture_result = None      # its result, for whoever started it to take
         self.history = None             # attitudes by stamp (vector_timing stamp)
         self.fusion = None              # the filter of imu_mode fused (fusion.Fusion)
+        self.covariance = None          # the attitude's covariance, with publish_imu
         self.pending = deque()          # vectors waiting: (stamp, value, arrival ns)
         self.released = []              # vector Outputs a later attitude released
         self.configure(settings or Settings())
@@ -144,6 +154,8 @@ class AttitudeEngine:
             self._drop_pending('reset', 'vector_timing or attitude_history changed')
             self.history = (core.AttitudeHistory(settings.attitude_history)
                             if settings.vector_timing == 'stamp' else None)
+        if old is None or _covariance_settings(settings) != _covariance_settings(old):
+            self.covariance = Covariance(settings) if settings.publish_imu else None
         if old is None or _fusion_settings(settings) != _fusion_settings(old):
             # a new filter (it levels afresh at its first sample), or none
             self.fusion = Fusion(settings) if settings.imu_mode == 'fused' else None
@@ -167,6 +179,8 @@ class AttitudeEngine:
         self._clear_time()
         if self.fusion is not None:
             self.fusion.reset()
+        if self.covariance is not None:
+            self.covariance.reset()
         self._drop_pending('reset', 'the engine reset (a time jump or ~/reset)')
         self.tare_window = None
         if self.history is not None:
@@ -370,9 +384,13 @@ class AttitudeEngine:
         if effect == 'magnetic':
             self.fusion.magnetic(value)
             return None
+        cov = self.covariance
         if effect == 'attitude':
             tracker.set_attitude(value, assume_unit=True)
             self._adopt()
+            if cov is not None:
+                cov.absolute(self.frames.base_covariance(
+                    INPUTS[name].covariance(raw, self.settings), cov.default))
         elif effect == 'increment':
             tracker.apply_increment(value, assume_unit=True)
             self._adopt()
@@ -391,9 +409,10 @@ class AttitudeEngine:
             self.history.add(stamp, tracker.attitude_tuple)
             if self.pending:
                 self._release(stamp)
-        bias = self.fusion.bias if effect == 'fused' and self.settings.publish_imu else None
+        bias = self.fusion.bias if effect == 'fused' and cov is not None else None
         return Output(name, stamp, tracker.attitude_tuple, None, jumped, tracker.rpy_tuple,
-                      tracker.matrix_entries, raw if name == 'imu' else None, bias)
+                      tracker.matrix_entries, raw if name == 'imu' else None, bias,
+                      cov.value() if cov is not None else None)
 
     # -- vectors at their own stamps (vector_timing stamp) ------------------------------
 
@@ -490,6 +509,8 @@ class AttitudeEngine:
                 raise Rejected(name, *problem)
         q = self.fusion.update(value[:3], value[3:], dt)
         self._imu_reference = t
+        if self.covariance is not None:
+            self.covariance.fused(dt)
         self.tracker.set_attitude(q if self.frames.identity else self.frames.tared_one(q),
                                   assume_unit=True)
 
@@ -512,6 +533,8 @@ class AttitudeEngine:
             raise Rejected(name, *problem)
         self.tracker.integrate_angular_velocity(omega, dt)
         self._imu_reference = t
+        if self.covariance is not None:
+            self.covariance.rate(self.tracker.attitude_tuple, dt)
 
     @staticmethod
     def _count(stats, rejection):

@@ -106,6 +106,23 @@ class Frames:
         return np.concatenate([core.rotate(turn, values[..., :3] - self.bias, assume_unit=True),
                                core.rotate(turn, values[..., 3:], assume_unit=True)], axis=-1)
 
+    def base_covariance(self, c, default):
+        """
+        Return an absolute input's covariance (9 values, or None: default 3x3) as L C L^T.
+
+        L is the base conversion and tare (``left``): an error about the input's fixed
+        axes is one about the output's turned by L; the mounting, on the body's side,
+        does not turn it. Works for (9,) and for rows (N, 9), NaN rows taking default.
+        """
+        m = core.to_matrix(self.left, assume_unit=True)
+        if c is None:
+            c = default
+        c = np.asarray(c, dtype=np.float64)
+        if c.ndim == 2 and c.shape[-1] == 9:
+            c = np.where(np.isnan(c[:, :1]), default.ravel(), c).reshape(-1, 3, 3)
+        c = c.reshape(c.shape[:-1] + (3, 3)) if c.shape[-1] == 9 else c
+        return m @ c @ m.T
+
     def tared(self, q):
         """Return fused attitudes q, (4,) or (N, 4), under the tare: ``T q``."""
         return core.multiply(self.tare, q)

@@ -91,6 +91,20 @@ def matrix_layout_fits(count, sizes, data_offset):
     return count == 9 and list(sizes) in ([], [3, 3]) and data_offset == 0
 
 
+def known_covariance(c):
+    """Return a covariance (9 floats) unless it is None, zero or not finite (unknown)."""
+    if c is None or not any(c) or not all(map(math.isfinite, c)):
+        return None
+    return c
+
+
+def known_rows(c):
+    """Return covariance rows (N, 9) with the unknown ones (zero, not finite) NaN."""
+    unknown = ~(c != 0.0).any(axis=1) | ~np.isfinite(c).all(axis=1)
+    c[unknown] = np.nan
+    return c
+
+
 def acceleration_fits(norm, max_acc):
     """Return whether a specific force's norm (m/s^2; float or array) is fused: (0, max]."""
     return (norm > 0.0) & (norm <= max_acc)
@@ -137,6 +151,19 @@ class Input:
     def decode_rows(self, raws, times_ns, settings, tracker):
         """Decode a block of serialized messages; return a Block (see there)."""
         raise NotImplementedError
+
+    def covariance(self, raw, settings):
+        """
+        Return the covariance an accepted absolute attitude carries (9 floats), or None.
+
+        About the fixed axes of the input's base, rad^2 (quat_tools.covariance); None where
+        the message carries none, or a zero one (REP 145: unknown).
+        """
+        return None
+
+    def covariance_rows(self, raws, settings):
+        """Return covariance() of each message, (N, 9), NaN where None."""
+        return np.full((len(raws), 9), np.nan)
 
 
 class Increment(Input):
@@ -214,6 +241,26 @@ class Orientation(Input):
                           f'among the {len(transforms)} of the message')
         stamp, _, _, q = mine[-1]
         return stamp, q
+
+    def covariance(self, raw, settings):
+        msgtype = ORIENTATION_TYPES[settings.orientation_type]
+        if msgtype == TF_MESSAGE:
+            return None
+        return known_covariance(conv.decode_pose_covariance(raw, msgtype))
+
+    def covariance_rows(self, raws, settings):
+        msgtype = ORIENTATION_TYPES[settings.orientation_type]
+        out = np.full((len(raws), 9), np.nan)
+        decoded = (None if msgtype == TF_MESSAGE
+                   else conv.decode_pose_covariance_rows(raws, msgtype))
+        if decoded is not None:
+            fits, values = decoded
+            out[fits] = values[fits]
+            for j in np.flatnonzero(~fits):       # another layout: one by one
+                c = self.covariance(raws[j], settings)
+                if c is not None:
+                    out[j] = c
+        return known_rows(out)
 
     def decode_rows(self, raws, times_ns, settings, tracker):
         msgtype = ORIENTATION_TYPES[settings.orientation_type]
@@ -322,6 +369,22 @@ class Imu(Input):
         plain &= (np.abs(acc) < 1e150).all(axis=1) & acceleration_fits(
             norms, settings.fusion_max_acc)
         return Block(stamps, np.concatenate([omega, acc], axis=1), plain, times)
+
+    def covariance(self, raw, settings):
+        if settings.imu_mode != 'orientation':
+            return None
+        return known_covariance(conv.decode_imu_orientation_covariance(raw))
+
+    def covariance_rows(self, raws, settings):
+        out = np.full((len(raws), 9), np.nan)
+        if settings.imu_mode == 'orientation':
+            fits, values = conv.decode_imu_orientation_covariance_rows(raws)
+            out[fits] = values[fits]
+            for j in np.flatnonzero(~fits):
+                c = self.covariance(raws[j], settings)
+                if c is not None:
+                    out[j] = c
+        return known_rows(out)
 
     @staticmethod
     def step_problem(omega, dt, max_dt):

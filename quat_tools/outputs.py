@@ -62,7 +62,7 @@ def _tf_rows(b, rows, policy, sources):
 
 def _imu(o, policy):
     w, x, y, z = o.attitude
-    head = (x, y, z, w) + policy.covariance_values
+    head = (x, y, z, w) + (o.covariance or policy.covariance_values)
     if o.topic == 'imu' and o.source is not None:
         if policy.frames.identity and o.rate_bias is None and not policy.remove_gravity:
             motion = conv.imu_motion_bytes(o.source)     # as received, byte for byte
@@ -98,7 +98,9 @@ def _imu_rows(b, rows, policy, sources):
             q = b.attitude[rows][from_imu]
             motion[from_imu, 12:15] -= core.rotate(core.conjugate(q), policy.gravity,
                                                    assume_unit=True)
-    values = conv.imu_values(b.attitude[rows], policy.orientation_covariance, motion)
+    cov = b.covariance[rows]
+    cov = np.where(np.isfinite(cov[:, :1]), cov, policy.orientation_covariance)
+    values = conv.imu_values(b.attitude[rows], cov, motion)
     return conv.encode_imu_rows(b.stamps[rows], policy.body_frame, values)
 
 

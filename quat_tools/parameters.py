@@ -319,9 +319,18 @@ PARAMETERS = (
               'take off (standard gravity)', OUTPUTS, bounds=Range(0.0, 100.0),
               comment='m/s^2, standard gravity'),
     Parameter('orientation_stddev', 0.01, 'double',
-              "rad; attitude_imu's orientation covariance is diag(stddev^2)", OUTPUTS,
+              'rad; the orientation error of an absolute input that carries no covariance '
+              "of its own (attitude_imu's covariance after it: diag(stddev^2))", OUTPUTS,
               bounds=Range(0.0, math.pi, low_open=True),
-              comment="rad; attitude_imu's orientation covariance diag(stddev^2)"),
+              comment='rad, of absolute inputs without a covariance'),
+    Parameter('gyro_noise_density', 2e-4, 'double',
+              "rad/s/sqrt(Hz); the gyro's white noise: attitude_imu's covariance grows by "
+              'its square times the time integrated', OUTPUTS, bounds=Range(0.0, 1.0),
+              comment='rad/s/sqrt(Hz), gyro white noise'),
+    Parameter('gyro_bias_stddev', 0.005, 'double',
+              "rad/s; the gyro's unknown constant bias (each axis, 1 sigma) after gyro_bias: "
+              "attitude_imu's covariance grows by its square times the time squared",
+              OUTPUTS, bounds=Range(0.0, 10.0), comment='rad/s, unknown gyro bias'),
     Parameter('qos_reliability', 'reliable', 'string', 'reliability of inputs and outputs',
               NODE, choices=('reliable', 'best_effort'), read_only=True,
               comment='or best_effort (read-only)'),

@@ -120,19 +120,28 @@ def test_tf_max_rate_in_bag_time(tmp_path, bags, rate):
 
 
 def test_attitude_imu_fields(tmp_path, bags):
-    got, _ = process(bags, tmp_path, 'sqlite3', '-p', 'orientation_stddev:=0.05')
+    # with no gyro noise nor bias the covariance stays what the last orientation set
+    got, _ = process(bags, tmp_path, 'sqlite3', '-p', 'orientation_stddev:=0.05', '-p',
+                     'gyro_noise_density:=0.0', '-p', 'gyro_bias_stddev:=0.0')
     source = {(m.header.stamp.sec, m.header.stamp.nanosec): m
               for topic, t, m in recording() if topic == '/imu'}
     imus, attitude = got['/attitude_imu'], got['/attitude']
     assert len(imus) == len(attitude)
     copied = absent = 0
+    fixed, last = False, None
     for (t, m), (t_att, att) in zip(imus, attitude):
         assert t == t_att and m.header == att.header.__class__(stamp=att.header.stamp,
                                                                frame_id='base_link')
         assert q_of(m.orientation) == q_of(att.quaternion)
-        np.testing.assert_array_equal(m.orientation_covariance,
-                                      np.diag([0.05 ** 2] * 3).ravel())
         key = (m.header.stamp.sec, m.header.stamp.nanosec)
+        stamp = key[0] * 10**9 + key[1]
+        if last is not None and stamp < last - 10**9:
+            fixed = False                            # a time jump: a reset, relative again
+        last = stamp
+        fixed |= key not in source                   # an orientation sets the covariance
+        variance = (0.05 ** 2 if fixed else 0.0) + 1e-12
+        np.testing.assert_array_equal(m.orientation_covariance,
+                                      np.diag([variance] * 3).ravel())
         if key in source:                                 # from an imu message: copied
             s = source[key]
             for f in ('angular_velocity', 'linear_acceleration'):
@@ -234,7 +243,11 @@ def test_per_message_equals_the_batch_path(tmp_path, rate):
     assert len(live['/attitude_imu']) == len(offline['/attitude_imu'])
     for a, b in zip(live['/attitude_imu'], offline['/attitude_imu']):
         np.testing.assert_allclose(q_of(a.orientation), q_of(b.orientation), atol=1e-12)
+        # the propagated covariance: sums in another order (cumulative sums in rows)
+        np.testing.assert_allclose(a.orientation_covariance, b.orientation_covariance,
+                                   rtol=1e-12, atol=1e-18)
         a.orientation = b.orientation
+        a.orientation_covariance = b.orientation_covariance
         assert bytes(STORE.serialize_cdr(a, a.__msgtype__)) == \
             bytes(STORE.serialize_cdr(b, b.__msgtype__))
 

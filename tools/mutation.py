@@ -34,6 +34,7 @@ CLOSED = ['test/test_closed_forms.py']
 TRUNCATED = ['test/test_truncated.py']
 FUSION = ['test/test_fusion.py']
 COMPARE = ['test/test_compare.py']
+COVARIANCE = ['test/test_covariance.py', 'test/test_tf_imu.py']
 RECORDINGS = ['test/test_orientation_types.py', 'test/test_bag_variants.py',
               'test/test_rpy_restart.py', 'test/test_tf_imu.py', 'test/test_many.py',
               'test/test_plot.py']
@@ -332,6 +333,20 @@ MUTATIONS = [
     ('fused_orientation_not_adopted', 'quat_tools/engine.py',
      '            tracker.set_attitude(value, assume_unit=True)\n            self._adopt()',
      '            tracker.set_attitude(value, assume_unit=True)', FUSION),
+    # the covariance (issue 26)
+    ('covariance_bias_term_transposed', 'quat_tools/covariance.py',
+     '+ self.bias * (self.a @ self.a.T)', '+ self.bias * (self.a.T @ self.a)', COVARIANCE),
+    ('covariance_rows_bias_term_transposed', 'quat_tools/covariance.py',
+     "'kij,klj->kil', a, a)", "'kji,kjl->kil', a, a)", COVARIANCE),
+    ('covariance_input_rotated_transposed', 'quat_tools/frames.py',
+     '        return m @ c @ m.T\n', '        return m.T @ c @ m\n', COVARIANCE),
+    ('covariance_without_noise_growth', 'quat_tools/covariance.py',
+     'p = self.base + (self.noise * self.time + FLOOR) * _EYE',
+     'p = self.base + (0.0 * self.time + FLOOR) * _EYE', COVARIANCE),
+    ('covariance_increment_resets', 'quat_tools/engine.py',
+     '            tracker.apply_increment(value, assume_unit=True)\n            self._adopt()',
+     '            tracker.apply_increment(value, assume_unit=True)\n            self._adopt()\n'
+     '            if cov is not None:\n                cov.reset()', COVARIANCE),
     ('compare_inclination_with_x', 'quat_tools/bag/compare.py',
      'inclination = 2.0 * np.arccos(np.minimum(np.sqrt(ew * ew + ez * ez), 1.0))',
      'inclination = 2.0 * np.arccos(np.minimum(np.sqrt(ew * ew + e[:, 1] ** 2), 1.0))',

@@ -1,0 +1,143 @@
+"""
+The attitude's covariance, propagated: what attitude_imu's orientation_covariance says.
+
+Free of ROS. The covariance is that of the rotation error about the base frame's fixed axes
+(REP 145's orientation_covariance: row-major 3x3, rad^2, x y z of the base), with
+``q_true = exp(e) q`` and ``P = E[e e^T]``. ``Covariance`` keeps its state and both forms
+side by side: one message (``absolute``, ``rate``, ``fused``, ``value``) and rows
+(``rows``), which give the same numbers.
+
+- An absolute attitude (an orientation, a matrix, an Imu orientation) sets ``P`` to its
+  own covariance, rotated into the output's base as ``L C L^T`` (L: the input convention's
+  base and the tare; the mounting, a rotation of the body, leaves an error about the
+  fixed axes as it is): PoseWithCovarianceStamped's and Odometry's rotation block, Imu's
+  orientation_covariance, else (or where the message's is zero, REP 145: unknown)
+  ``orientation_stddev^2 I``.
+- Gyro integration from there adds white rate noise (``gyro_noise_density`` N,
+  rad/s/sqrt(Hz)) and an unknown constant bias (``gyro_bias_stddev`` S, rad/s, the same on
+  each axis): after t seconds ``P = C + N^2 t I + S^2 A A^T`` with ``A = sum R_k dt_k`` (R_k
+  the attitude after step k: a bias b in the body gives the error ``A b``); for a body
+  that does not turn, ``A A^T = t^2 I``: ``N^2 t + S^2 t^2`` on each axis. Before any
+  absolute input (at start, after a reset) C is zero: the integrated attitude is relative
+  to where it started.
+- An increment carries no uncertainty of its own: P is kept.
+- imu_mode fused: the filter's steady state as measured on BROAD (BENCHMARKS.md):
+  inclination (about the horizontal axes) ``FUSED_INCLINATION`` = 1 degree; heading with
+  the magnetometer ``FUSED_HEADING`` = 3 degrees; without it the heading is relative and
+  grows as the gyro's from the filter's start (or the last absolute input).
+- Every value has ``FLOOR`` on the diagonal, so that it is positive definite and never
+  zero (REP 145: zero means unknown).
+"""
+
+import math
+
+import numpy as np
+
+from . import core
+
+FLOOR = 1e-12                                # rad^2
+FUSED_INCLINATION = math.radians(1.0)        # rad, 1 sigma
+FUSED_HEADING = math.radians(3.0)            # rad, 1 sigma, with the magnetometer
+_EYE = np.eye(3)
+
+
+class Covariance:
+    """
+    The covariance of one attitude stream (see the module docstring).
+
+    Parameters
+    ----------
+    settings : quat_tools.parameters.Settings
+        gyro_noise_density, gyro_bias_stddev, orientation_stddev and, for imu_mode fused,
+        use_magnetometer are read.
+
+    """
+
+    def __init__(self, settings):
+        self.noise = settings.gyro_noise_density ** 2
+        self.bias = settings.gyro_bias_stddev ** 2
+        self.default = np.eye(3) * settings.orientation_stddev ** 2
+        self.heading = None if not settings.use_magnetometer else FUSED_HEADING ** 2
+        self.reset()
+
+    def reset(self, base=None):
+        """Start afresh from base (3x3, rad^2; None: zero, a relative attitude)."""
+        self.base = np.zeros((3, 3)) if base is None else np.array(base, dtype=np.float64)
+        self.time = 0.0                     # s integrated since
+        self.a = np.zeros((3, 3))           # sum of R dt since
+        self.fused_now = False
+
+    # -- one message at a time ---------------------------------------------------------
+
+    def absolute(self, c):
+        """Take an absolute attitude of covariance c (3x3, in the output's base)."""
+        self.reset(c)
+
+    def rate(self, q, dt):
+        """Take a gyro step of dt seconds that ended at attitude q (w, x, y, z)."""
+        self.time += dt
+        self.a += core.to_matrix(q, assume_unit=True) * dt
+        self.fused_now = False
+
+    def fused(self, dt):
+        """Take a sample of imu_mode fused, dt s after the one before (None: the first)."""
+        if dt is not None:
+            self.time += dt
+        self.fused_now = True
+
+    def value(self):
+        """Return the covariance now, 9 floats row-major."""
+        if self.fused_now:
+            return tuple(_fused(self.base[2, 2], self.time, self).tolist())
+        p = self.base + (self.noise * self.time + FLOOR) * _EYE + self.bias * (self.a @ self.a.T)
+        return tuple(p.ravel().tolist())
+
+    # -- rows --------------------------------------------------------------------------
+
+    def rows(self, kind, dts, covs, attitudes):
+        """
+        Return the covariance after each of N rows, (N, 9), as the methods one by one.
+
+        kind (N,) codes: 0 an absolute attitude (its covariance in covs (N, 3, 3)), 1 an
+        increment, 2 a gyro step of dts[k] s, 3 a fused sample of dts[k] s (NaN: the first);
+        attitudes (N, 4) the attitude after each row.
+        """
+        n = len(kind)
+        absolute = kind == 0
+        step = np.where((kind == 2) | (kind == 3), np.nan_to_num(dts, nan=0.0), 0.0)
+        r = core.to_matrix(attitudes, assume_unit=True) * np.where(kind == 2, step, 0.0)[
+            :, None, None]
+        # segments start at each absolute row; before the first, the state now goes on
+        start = np.maximum.accumulate(np.where(absolute, np.arange(n), -1))
+        time_c = np.cumsum(step)
+        a_c = np.cumsum(r, axis=0)
+        inside = start >= 0
+        at = np.maximum(start, 0)
+        # the sums from the segment's start (its absolute row adds nothing: dt 0, R 0)
+        time = np.where(inside, time_c - time_c[at] + step[at], self.time + time_c)
+        a = np.where(inside[:, None, None], a_c - a_c[at] + r[at], self.a + a_c)
+        base = np.where(inside[:, None, None], covs[at], self.base)
+        p = base + (self.noise * time + FLOOR)[:, None, None] * _EYE + self.bias * np.einsum(
+            'kij,klj->kil', a, a)
+        # the fused model from a fused row on, through the increments after it
+        last = np.maximum.accumulate(np.where(kind != 1, np.arange(n), -1))
+        fused = np.where(last >= 0, kind[np.maximum(last, 0)] == 3, self.fused_now)
+        if fused.any():
+            p[fused] = _fused(base[fused, 2, 2], time[fused], self).reshape(-1, 3, 3)
+        # the state after the last row
+        self.time, self.a, self.base = float(time[-1]), a[-1].copy(), base[-1].copy()
+        self.fused_now = bool(fused[-1])
+        return p.reshape(n, 9)
+
+
+def _fused(heading_base, time, cov):
+    """Return the fused model's covariance(s) (..., 9): diag(incl^2, incl^2, heading^2)."""
+    heading_base, time = np.asarray(heading_base), np.asarray(time)
+    if cov.heading is not None:
+        heading = np.broadcast_to(cov.heading, time.shape)
+    else:
+        heading = heading_base + cov.noise * time + cov.bias * time * time
+    out = np.zeros(time.shape + (9,))
+    out[..., 0] = out[..., 4] = FUSED_INCLINATION ** 2 + FLOOR
+    out[..., 8] = heading + FLOOR
+    return out
