@@ -18,6 +18,9 @@ Speed: an IMU bag (the trials, or the excerpt, repeated to --n messages), side b
 best of --repeat: rosbags alone reading and deserializing it, ``process`` gyro-only and
 ``process`` fused (goals: fused at least the read-only rate, and at least 0.5x gyro-only).
 
+The covariance's cost (``attitude_imu`` on): process and the node's per-message work,
+each side by side with the engine's covariance and without it.
+
 Then the live node over DDS (loopback): the highest rate of a ladder at which every Imu
 message published gives its attitude, angular_velocity against fused (goal: fused at least
 0.8x). Run with ``make bench``; ``--quick`` for a short run.
@@ -239,6 +242,66 @@ def speed(n, repeat):
         shutil.rmtree(work, ignore_errors=True)
 
 
+def covariance_cost(n, repeat):
+    """
+    The covariance's cost, side by side with it off (issue 26's goals: process <= 15%).
+
+    process with publish_imu on an IMU bag, and the node's per-message work in process
+    (feed + OutputPolicy.messages), each with the engine's Covariance and without it (the
+    engine's covariance set to None: the Imu output then carries orientation_stddev).
+    """
+    from quat_tools.outputs import OutputPolicy
+    work = Path(tempfile.mkdtemp(prefix='quat_tools_cov_'))
+    try:
+        bag = work / 'imu'
+        imu_bag(bag, n)
+        settings = Settings(publish_imu=True)
+        best = {}
+        for _ in range(repeat):
+            for on in (True, False):
+                def prepare(engine, on=on):
+                    if not on:
+                        engine.covariance = None
+                start = time.perf_counter()
+                reader = processing.reading.open_reader(bag)
+                try:
+                    policy = OutputPolicy(settings)
+                    names = [o.name for o in processing.OUTPUTS if o.name in policy.names]
+                    with processing.output_bag(work / 'out', 'sqlite3', names) as sink:
+
+                        def on_batch(batch, bag_ns, sources):
+                            at = bag_ns[batch.index]
+                            groups = policy.rows(batch, at, sources)
+                            sink.add([processing.Rows(g.names, at[g.rows], g.parts, rank)
+                                      for g, rank in zip(groups, processing._ranks(groups))])
+                        processing.run(reader, processing.DEFAULT_INPUT_TOPICS, settings,
+                                       on_batch, prepare=prepare)
+                finally:
+                    reader.close()
+                best[('process', on)] = min(best.get(('process', on), math.inf),
+                                            time.perf_counter() - start)
+                shutil.rmtree(work / 'out')
+                data = sample_data.load()
+                stamps, rows = sample_data.imu_rows(data)
+                raws = [r.tobytes() for r in rows[:5000]]
+                engine, policy = AttitudeEngine(settings), OutputPolicy(settings)
+                prepare(engine)
+                start = time.perf_counter()
+                for raw, t in zip(raws, stamps[:5000].tolist()):
+                    policy.messages(engine.feed('imu', raw, lambda: t))
+                best[('node', on)] = min(best.get(('node', on), math.inf),
+                                         (time.perf_counter() - start) / len(raws))
+        for what in ('process', 'node'):
+            on, off = best[(what, True)], best[(what, False)]
+            unit = f'{n / on:.0f} msg/s against {n / off:.0f}' if what == 'process' else \
+                f'{on * 1e6:.1f} us/msg against {off * 1e6:.1f}'
+            goal = 15 if what == 'process' else 10
+            print(f'covariance, {what} (publish_imu): {unit} without it: costs '
+                  f'{(on / off - 1) * 100:.1f}% (goal <= {goal}%)', flush=True)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
 # -- the live node ----------------------------------------------------------------------
 
 def run_driver(namespace, count, rate):
@@ -362,6 +425,7 @@ def main(argv=None):
         parser.error('-n and --repeat must be >= 1')
     accuracy(args.quick)
     speed(args.n if not args.quick else 50_000, 1 if args.quick else args.repeat)
+    covariance_cost(args.n if not args.quick else 50_000, 1 if args.quick else args.repeat)
     node_rates((1000, 2000) if args.quick else (1000, 2000, 3000, 4000, 5000),
                3.0 if args.quick else 5.0)
     return 0

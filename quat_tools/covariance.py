@@ -64,10 +64,15 @@ class Covariance:
         """Start afresh from base (3x3, rad^2; None: zero, a relative attitude)."""
         self.base = np.zeros((3, 3)) if base is None else np.array(base, dtype=np.float64)
         self.time = 0.0                     # s integrated since
-        self.a = np.zeros((3, 3))           # sum of R dt since
+        self._a = [0.0] * 9                 # sum of R dt since, row-major (floats)
         self.fused_now = False
 
-    # -- one message at a time ---------------------------------------------------------
+    @property
+    def a(self):
+        """Return the sum of R dt since the last absolute attitude, (3, 3)."""
+        return np.array(self._a).reshape(3, 3)
+
+    # -- one message at a time (Python floats: a message costs microseconds) ------------
 
     def absolute(self, c):
         """Take an absolute attitude of covariance c (3x3, in the output's base)."""
@@ -76,7 +81,20 @@ class Covariance:
     def rate(self, q, dt):
         """Take a gyro step of dt seconds that ended at attitude q (w, x, y, z)."""
         self.time += dt
-        self.a += core.to_matrix(q, assume_unit=True) * dt
+        w, x, y, z = q
+        a = self._a
+        # R(q) (MATH 2.6.3) times dt, added entry by entry
+        xx, yy, zz = x * x, y * y, z * z
+        xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
+        a[0] += (1.0 - 2.0 * (yy + zz)) * dt
+        a[1] += 2.0 * (xy - wz) * dt
+        a[2] += 2.0 * (xz + wy) * dt
+        a[3] += 2.0 * (xy + wz) * dt
+        a[4] += (1.0 - 2.0 * (xx + zz)) * dt
+        a[5] += 2.0 * (yz - wx) * dt
+        a[6] += 2.0 * (xz - wy) * dt
+        a[7] += 2.0 * (yz + wx) * dt
+        a[8] += (1.0 - 2.0 * (xx + yy)) * dt
         self.fused_now = False
 
     def fused(self, dt):
@@ -89,8 +107,17 @@ class Covariance:
         """Return the covariance now, 9 floats row-major."""
         if self.fused_now:
             return tuple(_fused(self.base[2, 2], self.time, self).tolist())
-        p = self.base + (self.noise * self.time + FLOOR) * _EYE + self.bias * (self.a @ self.a.T)
-        return tuple(p.ravel().tolist())
+        a0, a1, a2, a3, a4, a5, a6, a7, a8 = self._a
+        s = self.bias
+        # S^2 A A^T, symmetric
+        p01 = s * (a0 * a3 + a1 * a4 + a2 * a5)
+        p02 = s * (a0 * a6 + a1 * a7 + a2 * a8)
+        p12 = s * (a3 * a6 + a4 * a7 + a5 * a8)
+        d = self.noise * self.time + FLOOR
+        b = self.base.ravel().tolist()
+        return (b[0] + d + s * (a0 * a0 + a1 * a1 + a2 * a2), b[1] + p01, b[2] + p02,
+                b[3] + p01, b[4] + d + s * (a3 * a3 + a4 * a4 + a5 * a5), b[5] + p12,
+                b[6] + p02, b[7] + p12, b[8] + d + s * (a6 * a6 + a7 * a7 + a8 * a8))
 
     # -- rows --------------------------------------------------------------------------
 
@@ -125,7 +152,7 @@ class Covariance:
         if fused.any():
             p[fused] = _fused(base[fused, 2, 2], time[fused], self).reshape(-1, 3, 3)
         # the state after the last row
-        self.time, self.a, self.base = float(time[-1]), a[-1].copy(), base[-1].copy()
+        self.time, self._a, self.base = float(time[-1]), a[-1].ravel().tolist(), base[-1].copy()
         self.fused_now = bool(fused[-1])
         return p.reshape(n, 9)
 
