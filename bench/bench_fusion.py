@@ -244,7 +244,7 @@ def speed(n, repeat):
 
 def covariance_cost(n, repeat):
     """
-    The covariance's cost, side by side with it off (issue 26's goals: process <= 15%).
+    Print the covariance's cost, side by side with it off (goals: process <= 15%).
 
     process with publish_imu on an IMU bag, and the node's per-message work in process
     (feed + OutputPolicy.messages), each with the engine's Covariance and without it (the
