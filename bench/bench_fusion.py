@@ -359,13 +359,13 @@ def run_receiver(namespace, count, idle):
     rclpy.shutdown()
 
 
-def measure(mode, rate, seconds):
+def measure(mode, rate, seconds, extra=None):
     """Return how many of rate * seconds Imu messages gave an attitude, node in mode."""
     from quat_tools import processes
-    namespace = f'/fusion_bench_{mode}_{rate}'
+    namespace = f'/fusion_bench_{mode}_{rate}_{len(extra or {})}'
     count = int(rate * seconds)
     node = subprocess.Popen(processes.node_command(namespace, {
-        'imu_mode': mode, 'publish_rpy': 'true', 'publish_matrix': 'true'}),
+        'imu_mode': mode, 'publish_rpy': 'true', 'publish_matrix': 'true', **(extra or {})}),
         stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT, env=processes.loopback_env())
     receiver = subprocess.Popen([sys.executable, str(HERE), '--role', 'receiver', '--ns',
                                  namespace, '--count', str(count)], stdout=subprocess.PIPE,
@@ -392,19 +392,30 @@ def measure(mode, rate, seconds):
 
 
 def node_rates(rates, seconds):
-    """Print the ladder for both modes and the highest lossless rate of each."""
+    """Print the ladders (fused against the gyro alone; the covariance on and off)."""
+    imu_on = {'publish_imu': 'true'}
+    cases = (('fused', 'fused', None), ('gyro', 'angular_velocity', None),
+             ('covariance', 'angular_velocity', imu_on),
+             ('constant', 'angular_velocity', dict(imu_on, propagate_covariance='false')))
     best = {}
     for rate in rates:
-        for mode in ('angular_velocity', 'fused'):
-            received, count = measure(mode, rate, seconds)
+        for name, mode, extra in cases:
+            received, count = measure(mode, rate, seconds, extra)
             ok = received == count
             if ok:
-                best[mode] = max(best.get(mode, 0), rate)
-            print(f'node, imu_mode {mode}, {rate} Hz: {received} of {count} attitudes'
-                  f"{'' if ok else ' (LOST)'}", flush=True)
-    a, f = best.get('angular_velocity', 0), best.get('fused', 0)
-    print(f'node: highest lossless rate, angular_velocity {a} Hz, fused {f} Hz: ratio '
-          f"{f / a if a else float('nan'):.2f} (goal >= 0.8)")
+                best[name] = max(best.get(name, 0), rate)
+            label = {'fused': '', 'gyro': '', 'covariance': ', attitude_imu',
+                     'constant': ', attitude_imu, constant covariance'}[name]
+            print(f'node, imu_mode {mode}{label}, {rate} Hz: {received} of {count} '
+                  f"attitudes{'' if ok else ' (LOST)'}", flush=True)
+
+    def ratio(a, b):
+        return best.get(a, 0) / best[b] if best.get(b) else float('nan')
+    print(f"node: highest lossless rate, angular_velocity {best.get('gyro', 0)} Hz, fused "
+          f"{best.get('fused', 0)} Hz: ratio {ratio('fused', 'gyro'):.2f} (goal >= 0.8)")
+    print(f"node, attitude_imu: propagated covariance {best.get('covariance', 0)} Hz, "
+          f"constant {best.get('constant', 0)} Hz: ratio {ratio('covariance', 'constant'):.2f}"
+          ' (goal >= 0.9)')
 
 
 def main(argv=None):

@@ -47,6 +47,7 @@
     publish_acceleration_world: false
     gravity: 9.80665               # m/s^2, standard gravity
     orientation_stddev: 0.01       # rad, of absolute inputs without a covariance
+    propagate_covariance: true
     gyro_noise_density: 0.0002     # rad/s/sqrt(Hz), gyro white noise
     gyro_bias_stddev: 0.005        # rad/s, unknown gyro bias
     qos_reliability: reliable      # or best_effort (read-only)

@@ -47,8 +47,8 @@ MAX_QUEUED = 1000
 
 def _covariance_settings(settings):
     """Return the settings that restart the covariance when they change."""
-    return (settings.publish_imu, settings.gyro_noise_density, settings.gyro_bias_stddev,
-            settings.orientation_stddev, settings.use_magnetometer)
+    return (settings.publish_imu, settings.propagate_covariance, settings.gyro_noise_density,
+            settings.gyro_bias_stddev, settings.orientation_stddev, settings.use_magnetometer)
 
 
 def _fusion_settings(settings):
@@ -155,7 +155,8 @@ class AttitudeEngine:
             self.history = (core.AttitudeHistory(settings.attitude_history)
                             if settings.vector_timing == 'stamp' else None)
         if old is None or _covariance_settings(settings) != _covariance_settings(old):
-            self.covariance = Covariance(settings) if settings.publish_imu else None
+            self.covariance = (Covariance(settings) if settings.publish_imu
+                               and settings.propagate_covariance else None)
         if old is None or _fusion_settings(settings) != _fusion_settings(old):
             # a new filter (it levels afresh at its first sample), or none
             self.fusion = Fusion(settings) if settings.imu_mode == 'fused' else None

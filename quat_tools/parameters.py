@@ -323,6 +323,9 @@ PARAMETERS = (
               "of its own (attitude_imu's covariance after it: diag(stddev^2))", OUTPUTS,
               bounds=Range(0.0, math.pi, low_open=True),
               comment='rad, of absolute inputs without a covariance'),
+    Parameter('propagate_covariance', True, 'bool',
+              "attitude_imu's orientation covariance propagated (quat_tools.covariance); "
+              'false: the constant diag(orientation_stddev^2)', OUTPUTS),
     Parameter('gyro_noise_density', 2e-4, 'double',
               "rad/s/sqrt(Hz); the gyro's white noise: attitude_imu's covariance grows by "
               'its square times the time integrated', OUTPUTS, bounds=Range(0.0, 1.0),

@@ -179,6 +179,8 @@ def test_the_imu_output_publishes_it_and_without_publish_imu_nothing_is_computed
     assert msg.orientation_covariance[8] > msg.orientation_covariance[0] * 0.5 > 0.0
     plain = AttitudeEngine(Settings())
     assert plain.covariance is None
+    constant = AttitudeEngine(Settings(publish_imu=True, propagate_covariance=False))
+    assert constant.covariance is None                 # the Imu output: diag(stddev^2)
     assert plain.feed('imu', imu_raw(SEC, (0, 0, 0)), lambda: 0).covariance is None
 
 
