@@ -69,8 +69,10 @@ def test_tf_and_imu_follow_every_attitude_output(start_node, make_client):
         assert m.header.frame_id == frame and stamp_ns(m) == stamp_ns(a)
         o = m.orientation
         assert (o.w, o.x, o.y, o.z) == q_of(a)
+        # each orientation sets its covariance (orientation_stddev, with the 1e-12 floor);
+        # the first rate only sets the time: nothing integrated, nothing grown
         np.testing.assert_array_equal(m.orientation_covariance,
-                                      np.diag([1e-4] * 3).ravel())
+                                      np.diag([1e-4 + 1e-12] * 3).ravel())
     for m in imus[:6]:                                # from orientations: not provided
         assert m.angular_velocity_covariance[0] == -1.0
         assert m.linear_acceleration_covariance[0] == -1.0
