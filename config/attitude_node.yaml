@@ -30,6 +30,7 @@
     attitude_history: 10.0         # s, for vector_timing stamp
     vector_timeout: 0.1            # s a vector waits for a later attitude
     input_convention: enu_flu      # or ned_frd (PX4, most AHRS)
+    output_convention: enu_flu     # or ned_frd (PX4, MAVROS); /tf stays REP 103
     mounting_rotation: [1.0, 0.0, 0.0, 0.0] # [w, x, y, z] of the sensor in the body
     gyro_bias: [0.0, 0.0, 0.0]     # rad/s, subtracted from every gyro rate
     bias_capture_duration: 2.0     # s of samples ~/capture_gyro_bias averages

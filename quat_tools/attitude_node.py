@@ -177,6 +177,11 @@ class AttitudeNode(Node):
             f'{self._engine.attitude.tolist()} (increments in the '
             f'{self._settings.increment_frame} frame, QoS '
             f'{self._settings.qos_reliability}/{self._settings.qos_history})')
+        if self._settings.output_convention == 'ned_frd':
+            self.get_logger().info(
+                'output_convention ned_frd: attitude, rpy, attitude_matrix, angular_velocity, '
+                'vector_rotated, acceleration_world and attitude_imu are in NED / FRD; /tf '
+                'stays REP 103 (ENU / FLU), as tf2 requires')
 
     # -- parameters ------------------------------------------------------------------
 

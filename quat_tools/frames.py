@@ -193,6 +193,91 @@ class Frames:
         return core.multiply(core.conjugate(self.tare), q)
 
 
+# NED from ENU, (x, y, z) -> (y, x, -z), and FRD from FLU, (x, y, z) -> (x, -y, -z): each its
+# own inverse (and transpose)
+_P = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+_F = np.diag([1.0, -1.0, -1.0])
+
+
+class OutputConvention:
+    """
+    The outputs' convention (``output_convention``): REP 103 as computed, or NED / FRD.
+
+    For ``ned_frd`` (PX4, MAVROS): the attitude ``C_A* q C_B`` (the inverse of the input
+    conversion; ``C_A``, ``C_B`` as above), so that a level body nose north is the
+    identity; its matrix ``P R F``; RPY ``(roll, -pitch, pi/2 - yaw)`` of the continuous
+    REP 103 RPY (the same multi-turn angles, in NED's sense); base-frame vectors ``P v``,
+    body-frame vectors ``F v``, covariances ``P C P`` and ``F C F``. Each method takes one
+    value (a tuple) or rows (arrays), and returns what it took for ``enu_flu``.
+    """
+
+    def __init__(self, settings):
+        self.ned = settings.output_convention == 'ned_frd'
+        self._a = np.array(NED_TO_ENU)
+        self._b = np.array(FLU_TO_FRD)
+
+    def attitude(self, q):
+        """Return q (w, x, y, z), (4,) or (N, 4), in the outputs' convention."""
+        if not self.ned:
+            return q
+        out = core.multiply(core.multiply(core.conjugate(self._a), q), self._b)
+        return tuple(out.tolist()) if isinstance(q, tuple) else out
+
+    def rpy(self, rpy):
+        """Return a continuous roll, pitch, yaw (3,) or (N, 3) in the outputs' sense."""
+        if not self.ned:
+            return rpy
+        if isinstance(rpy, tuple):
+            return (rpy[0], -rpy[1], math.pi / 2 - rpy[2])
+        rpy = np.asarray(rpy)
+        return np.stack([rpy[..., 0], -rpy[..., 1], math.pi / 2 - rpy[..., 2]], axis=-1)
+
+    def matrix(self, m):
+        """Return R (9 values row-major, or (N, 9)) in the outputs' convention."""
+        if not self.ned:
+            return m
+        out = (_P @ np.asarray(m, dtype=np.float64).reshape(-1, 3, 3) @ _F).reshape(-1, 9)
+        return tuple(out[0].tolist()) if isinstance(m, tuple) else out
+
+    def base(self, v):
+        """Return base-frame vectors (3,) or (N, 3) in the outputs' base."""
+        if not self.ned:
+            return v
+        out = np.asarray(v, dtype=np.float64)[..., [1, 0, 2]] * [1.0, 1.0, -1.0]
+        return tuple(out.tolist()) if isinstance(v, tuple) else out
+
+    def body(self, v):
+        """Return body-frame vectors (3,) or (N, 3) in the outputs' body."""
+        if not self.ned:
+            return v
+        out = np.asarray(v, dtype=np.float64) * [1.0, -1.0, -1.0]
+        return tuple(out.tolist()) if isinstance(v, tuple) else out
+
+    def base_covariance(self, c):
+        """Return covariances (9,) or (N, 9) about the base axes in the outputs' base."""
+        return self._turned(c, _P)
+
+    def motion(self, motion):
+        """Return an Imu's motion values (24,) or (N, 24) (see imu_motion) in the body."""
+        if not self.ned:
+            return motion
+        out = np.array(motion, dtype=np.float64)
+        for at in (0, 12):
+            out[..., at:at + 3] = self.body(out[..., at:at + 3])
+        for at in (3, 15):
+            given = (out[..., at] != -1.0)[..., None]          # REP 145's -1 stays
+            out[..., at:at + 9] = np.where(given, self._turned(out[..., at:at + 9], _F),
+                                           out[..., at:at + 9])
+        return out
+
+    def _turned(self, c, m):
+        if not self.ned:
+            return c
+        out = (m @ np.asarray(c, dtype=np.float64).reshape(-1, 3, 3) @ m).reshape(
+            np.shape(c))
+        return tuple(out.tolist()) if isinstance(c, tuple) else out
+
+
 def tare_rotation(q, mode):
     """
     Return the tare T that makes ``T q`` level-heading (yaw 0) or the identity.

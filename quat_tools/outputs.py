@@ -17,7 +17,7 @@ import numpy as np
 
 from . import conversions as conv, core
 from .core._interp import rates_between
-from .frames import Frames
+from .frames import Frames, OutputConvention
 
 
 class OutputKind(NamedTuple):
@@ -61,10 +61,12 @@ def _tf_rows(b, rows, policy, sources):
 
 
 def _imu(o, policy):
-    w, x, y, z = o.attitude
-    head = (x, y, z, w) + (o.covariance or policy.covariance_values)
+    out = policy.out
+    w, x, y, z = out.attitude(o.attitude)
+    head = (x, y, z, w) + out.base_covariance(o.covariance or policy.covariance_values)
     if o.topic == 'imu' and o.source is not None:
-        if policy.frames.identity and o.rate_bias is None and not policy.remove_gravity:
+        if policy.frames.identity and o.rate_bias is None and not policy.remove_gravity \
+                and not out.ned:
             motion = conv.imu_motion_bytes(o.source)     # as received, byte for byte
             if motion is not None:
                 return conv.encode_imu_with_motion(o.stamp_ns, policy.body_frame, head,
@@ -75,7 +77,7 @@ def _imu(o, policy):
         if policy.remove_gravity:
             motion[12:15] -= core.rotate(core.conjugate(o.attitude), policy.gravity,
                                          assume_unit=True)
-        motion = tuple(motion.tolist())
+        motion = tuple(out.motion(motion).tolist())
     else:
         motion = policy.no_motion_values
     return conv.encode_imu(o.stamp_ns, policy.body_frame, head + motion)
@@ -100,13 +102,15 @@ def _imu_rows(b, rows, policy, sources):
                                                    assume_unit=True)
     cov = b.covariance[rows]
     cov = np.where(np.isfinite(cov[:, :1]), cov, policy.orientation_covariance)
-    values = conv.imu_values(b.attitude[rows], cov, motion)
+    out = policy.out
+    values = conv.imu_values(out.attitude(b.attitude[rows]), out.base_covariance(cov),
+                             out.motion(motion))
     return conv.encode_imu_rows(b.stamps[rows], policy.body_frame, values)
 
 
 def _world(o, policy):
-    return conv.encode_vector3_stamped(o.stamp_ns, policy.frame, world_acceleration(
-        o.attitude, conv.decode_imu_motion(o.source)[12:15], policy))
+    return conv.encode_vector3_stamped(o.stamp_ns, policy.frame, policy.out.base(
+        world_acceleration(o.attitude, conv.decode_imu_motion(o.source)[12:15], policy)))
 
 
 def _world_rows(b, rows, policy, sources):
@@ -114,8 +118,8 @@ def _world_rows(b, rows, policy, sources):
     fits, values = conv.decode_imu_motion_rows(picked)
     for j in np.flatnonzero(~fits):          # another layout: one by one
         values[j] = conv.decode_imu_motion(picked[j])
-    return conv.encode_vector3_stamped_rows(b.stamps[rows], policy.frame, world_acceleration(
-        b.attitude[rows], values[:, 12:15], policy))
+    return conv.encode_vector3_stamped_rows(b.stamps[rows], policy.frame, policy.out.base(
+        world_acceleration(b.attitude[rows], values[:, 12:15], policy)))
 
 
 def world_acceleration(q, acc, policy):
@@ -132,19 +136,20 @@ def world_acceleration(q, acc, policy):
 OUTPUTS = (
     OutputKind('attitude', 'attitude', 'geometry_msgs/msg/QuaternionStamped', 'attitude', '',
                'the attitude: unit, sign-continuous, the input stamp, frame_id base_frame',
-               lambda o, p: conv.encode_quaternion_stamped(o.stamp_ns, p.frame, o.attitude),
+               lambda o, p: conv.encode_quaternion_stamped(o.stamp_ns, p.frame,
+                                                           p.out.attitude(o.attitude)),
                lambda b, rows, p, s: conv.encode_quaternion_stamped_rows(
-                   b.stamps[rows], p.frame, b.attitude[rows])),
+                   b.stamps[rows], p.frame, p.out.attitude(b.attitude[rows]))),
     OutputKind('rpy', 'rpy', 'geometry_msgs/msg/Vector3Stamped', 'attitude', 'publish_rpy',
                'continuous multi-turn roll, pitch, yaw (x, y, z) in rad',
-               lambda o, p: conv.encode_vector3_stamped(o.stamp_ns, p.frame, o.rpy),
+               lambda o, p: conv.encode_vector3_stamped(o.stamp_ns, p.frame, p.out.rpy(o.rpy)),
                lambda b, rows, p, s: conv.encode_vector3_stamped_rows(
-                   b.stamps[rows], p.frame, b.rpy[rows])),
+                   b.stamps[rows], p.frame, p.out.rpy(b.rpy[rows]))),
     OutputKind('attitude_matrix', 'attitude_matrix', 'std_msgs/msg/Float64MultiArray',
                'attitude', 'publish_matrix', 'R row-major, layout rows/cols 3x3, strides 9, 3',
-               lambda o, p: conv.encode_matrix_3x3(o.matrix),
-               lambda b, rows, p, s: conv.encode_matrix_3x3_rows(
-                   core.to_matrix(b.attitude[rows], assume_unit=True).reshape(-1, 9))),
+               lambda o, p: conv.encode_matrix_3x3(p.out.matrix(o.matrix)),
+               lambda b, rows, p, s: conv.encode_matrix_3x3_rows(p.out.matrix(
+                   core.to_matrix(b.attitude[rows], assume_unit=True).reshape(-1, 9)))),
     OutputKind('attitude_imu', 'attitude_imu', 'sensor_msgs/msg/Imu', 'attitude',
                'publish_imu', 'the attitude as an Imu: frame_id body_frame, orientation '
                'covariance diag(orientation_stddev^2), the motion of an imu input',
@@ -158,9 +163,9 @@ OUTPUTS = (
                'the constant body-frame rate (rad/s) from the attitude output before, '
                'frame_id body_frame; with every attitude output after the first',
                lambda o, p: conv.encode_vector3_stamped(o.stamp_ns, p.body_frame,
-                                                        p.rates.current),
+                                                        p.out.body(p.rates.current)),
                lambda b, rows, p, s: conv.encode_vector3_stamped_rows(
-                   b.stamps[rows], p.body_frame, p.rates.block)),
+                   b.stamps[rows], p.body_frame, p.out.body(p.rates.block))),
     OutputKind('acceleration_world', 'acceleration_world', 'geometry_msgs/msg/Vector3Stamped',
                'attitude', 'publish_acceleration_world',
                "the imu's specific force in the base frame less gravity (m/s^2), frame_id "
@@ -168,9 +173,10 @@ OUTPUTS = (
                _world_rows),
     OutputKind('vector_rotated', 'vector_rotated', 'geometry_msgs/msg/Vector3Stamped',
                'vector', '', 'the rotated vector, the input stamp, frame_id base_frame',
-               lambda o, p: conv.encode_vector3_stamped(o.stamp_ns, p.frame, o.vector),
+               lambda o, p: conv.encode_vector3_stamped(o.stamp_ns, p.frame,
+                                                        p.out.base(o.vector)),
                lambda b, rows, p, s: conv.encode_vector3_stamped_rows(
-                   b.stamps[rows], p.frame, b.vector[rows])),
+                   b.stamps[rows], p.frame, p.out.base(b.vector[rows]))),
 )
 NAMES = tuple(o.name for o in OUTPUTS)
 BY_NAME = {o.name: o for o in OUTPUTS}
@@ -307,6 +313,7 @@ class OutputPolicy:
         self.no_motion_values = tuple(no_motion.tolist())
         self.covariance_values = tuple(self.orientation_covariance.tolist())
         self.frames = Frames(settings)
+        self.out = OutputConvention(settings)
         self.remove_gravity = settings.imu_remove_gravity
         self.gravity = np.array([0.0, 0.0, settings.gravity])
         self.gate = gate or TfGate()

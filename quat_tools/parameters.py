@@ -262,6 +262,11 @@ PARAMETERS = (
               'enu_flu: inputs are REP 103 (ENU base, FLU body); ned_frd: NED base and '
               'forward-right-down body (PX4, aerospace IMUs), converted to ENU / FLU first',
               ENGINE, choices=('enu_flu', 'ned_frd'), comment='or ned_frd (PX4, most AHRS)'),
+    Parameter('output_convention', 'enu_flu', 'string',
+              'enu_flu: outputs in REP 103 (ENU base, FLU body); ned_frd: attitude, rpy, '
+              'matrix, angular velocity, vectors and attitude_imu in NED / FRD (PX4, '
+              'MAVROS); /tf stays REP 103 either way', OUTPUTS, choices=('enu_flu', 'ned_frd'),
+              comment='or ned_frd (PX4, MAVROS); /tf stays REP 103'),
     Parameter('mounting_rotation', (1.0, 0.0, 0.0, 0.0), 'double_array',
               'the sensor frame in the body frame, [w, x, y, z] (both FLU; normalized): '
               'orientations, body-frame increments and gyro rates describe the sensor',

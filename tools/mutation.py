@@ -35,6 +35,7 @@ TRUNCATED = ['test/test_truncated.py']
 FUSION = ['test/test_fusion.py']
 COMPARE = ['test/test_compare.py']
 COVARIANCE = ['test/test_covariance.py', 'test/test_tf_imu.py']
+NED = ['test/test_output_convention.py']
 RECORDINGS = ['test/test_orientation_types.py', 'test/test_bag_variants.py',
               'test/test_rpy_restart.py', 'test/test_tf_imu.py', 'test/test_many.py',
               'test/test_plot.py']
@@ -347,6 +348,20 @@ MUTATIONS = [
      '            tracker.apply_increment(value, assume_unit=True)\n            self._adopt()',
      '            tracker.apply_increment(value, assume_unit=True)\n            self._adopt()\n'
      '            if cov is not None:\n                cov.reset()', COVARIANCE),
+    # output_convention ned_frd (issue 27)
+    ('ned_yaw_reversed_per_message', 'quat_tools/frames.py',
+     'return (rpy[0], -rpy[1], math.pi / 2 - rpy[2])',
+     'return (rpy[0], -rpy[1], rpy[2] - math.pi / 2)', NED),
+    ('ned_pitch_kept_in_rows', 'quat_tools/frames.py',
+     'np.stack([rpy[..., 0], -rpy[..., 1], math.pi / 2 - rpy[..., 2]], axis=-1)',
+     'np.stack([rpy[..., 0], rpy[..., 1], math.pi / 2 - rpy[..., 2]], axis=-1)', NED),
+    ('ned_marker_turned', 'quat_tools/frames.py',
+     "            given = (out[..., at] != -1.0)[..., None]          # REP 145's -1 stays",
+     "            given = (out[..., at] != -2.0)[..., None]", NED),
+    ('ned_tf_converted', 'quat_tools/outputs.py',
+     '    w, x, y, z = o.attitude\n    q = (w, -x, -y, -z) if policy.reverse_tf',
+     '    w, x, y, z = policy.out.attitude(o.attitude)\n    q = (w, -x, -y, -z) if '
+     'policy.reverse_tf', NED),
     ('compare_inclination_with_x', 'quat_tools/bag/compare.py',
      'inclination = 2.0 * np.arccos(np.minimum(np.sqrt(ew * ew + ez * ez), 1.0))',
      'inclination = 2.0 * np.arccos(np.minimum(np.sqrt(ew * ew + e[:, 1] ** 2), 1.0))',
