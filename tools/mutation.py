@@ -357,7 +357,7 @@ MUTATIONS = [
      'np.stack([rpy[..., 0], rpy[..., 1], math.pi / 2 - rpy[..., 2]], axis=-1)', NED),
     ('ned_marker_turned', 'quat_tools/frames.py',
      "            given = (out[..., at] != -1.0)[..., None]          # REP 145's -1 stays",
-     "            given = (out[..., at] != -2.0)[..., None]", NED),
+     '            given = (out[..., at] != -2.0)[..., None]', NED),
     ('ned_tf_converted', 'quat_tools/outputs.py',
      '    w, x, y, z = o.attitude\n    q = (w, -x, -y, -z) if policy.reverse_tf',
      '    w, x, y, z = policy.out.attitude(o.attitude)\n    q = (w, -x, -y, -z) if '
