@@ -394,7 +394,8 @@ class AttitudeNode(Node):
             values += [(f'{topic} received', s.received), (f'{topic} accepted', s.accepted),
                        (f'{topic} rejected', s.rejected), (f'{topic} ignored', s.ignored),
                        (f'{topic} queued', s.queued),
-                       (f'{topic} time jumps', s.time_jumps)]
+                       (f'{topic} time jumps', s.time_jumps),
+                       (f'{topic} zero stamps', s.zero_stamps)]
             values += [(f'{topic} rejected ({reason})', n)
                        for reason, n in sorted(s.by_reason.items())]
             if s.last_rejection:

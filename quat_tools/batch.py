@@ -268,7 +268,10 @@ class _Plan:
                 if fused:                                 # then the only moving input
                     bias = engine.fusion.row_bias
                 cov = engine.covariance.rows(kinds, dts, covs, attitudes)
-            pieces.append(_batch(at, stamps, attitudes, rpy, rate_bias=bias, covariance=cov))
+            # a zero stamp is no stamp: the output takes the clock (the bag time offline)
+            out_stamps = np.where(stamps != 0, stamps, self.times[at])
+            pieces.append(_batch(at, out_stamps, attitudes, rpy, rate_bias=bias,
+                                 covariance=cov))
             if engine.fusion is not None and moving[0][0].effect != 'fused':
                 # the filter adopts the last of these attitudes, as feed() leaves it
                 engine.fusion.adopt(tuple(engine.frames.untared(attitudes[-1]).tolist()))
@@ -293,7 +296,9 @@ class _Plan:
                          before) if len(at) else np.broadcast_to(before, (len(latest), 4))
             rotated = core.rotate(q, r.block.values[loose], assume_unit=True)
             engine.accepted_run(r.name, r.block.stamps[loose])
-            pieces.append(_batch(r.at[loose], r.block.stamps[loose], q, vector=rotated))
+            s = r.block.stamps[loose]
+            pieces.append(_batch(r.at[loose], np.where(s != 0, s, self.times[r.at[loose]]), q,
+                                 vector=rotated))
         return _join(pieces, order=True)
 
 

@@ -73,6 +73,7 @@ class InputStats:
     ignored: int = 0
     queued: int = 0
     time_jumps: int = 0
+    zero_stamps: int = 0            # accepted, stamped zero: the outputs take the clock
     by_reason: Counter = field(default_factory=Counter)
     last_rejection: str = ''
 
@@ -271,6 +272,7 @@ class AttitudeEngine:
         stats.received += len(stamps)
         stats.accepted += len(stamps)
         nonzero = stamps[stamps != 0]
+        stats.zero_stamps += len(stamps) - len(nonzero)
         if len(nonzero):
             self._last_stamp[name] = int(nonzero[-1])
         if imu_reference is not None:
@@ -352,6 +354,8 @@ class AttitudeEngine:
             stats.accepted += 1
             if stamp:
                 self._last_stamp[name] = stamp
+            else:
+                stats.zero_stamps += 1
             return out
         self._count(stats, rejection)
         try:
@@ -381,7 +385,8 @@ class AttitudeEngine:
         if effect == 'vector':
             if self.history is not None and stamp:
                 return self._vector_at(name, stamp, value, jumped, now)
-            return Output(name, stamp, tracker.attitude_tuple, tracker.rotate(value), jumped)
+            return Output(name, stamp or now(), tracker.attitude_tuple, tracker.rotate(value),
+                          jumped)
         if effect == 'magnetic':
             self.fusion.magnetic(value)
             return None
@@ -411,7 +416,8 @@ class AttitudeEngine:
             if self.pending:
                 self._release(stamp)
         bias = self.fusion.bias if effect == 'fused' and cov is not None else None
-        return Output(name, stamp, tracker.attitude_tuple, None, jumped, tracker.rpy_tuple,
+        return Output(name, stamp or now(), tracker.attitude_tuple, None, jumped,
+                      tracker.rpy_tuple,
                       tracker.matrix_entries, raw if name == 'imu' else None, bias,
                       cov.value() if cov is not None else None)
 

@@ -227,7 +227,9 @@ def test_imu_zero_stamps_take_the_clock_for_dt():
     times = [stamp(k) for k in range(N)]
     raws = [imu(0 if k == CASE else t, omega) for k, t in enumerate(times)]
     outcomes, single, _, batch = both_paths(Settings(), 'imu', raws, times)
-    assert outcomes == [None] * N and batch.stamps[CASE] == 0
+    # a zero stamp is no stamp: the output is stamped with the clock (the bag time)
+    assert outcomes == [None] * N and batch.stamps[CASE] == times[CASE]
+    assert single.stats['imu'].zero_stamps == 1
     np.testing.assert_allclose(batch.attitude[-1], core.from_axis_angle(
         omega, 0.3 * (times[-1] - times[0]) * 1e-9), atol=1e-14)
     assert single.imu_reference == times[-1]
