@@ -251,8 +251,8 @@ class _Plan:
         before = engine.tracker.attitude
         attitudes = np.empty((0, 4))
         pieces = []
-        for field in early:                  # those before the first imu sample
-            engine.fusion.magnetic(field)
+        for field, stamp in early:           # those before the first imu sample
+            engine.fusion.magnetic(field, stamp)
         if moving:
             steps = [r.fused_steps(i, k, mags) if r.effect == 'fused' else r.steps(i, k)
                      for r, i, k in moving]
@@ -279,8 +279,8 @@ class _Plan:
             if plan is _UNUSED:                         # not used: each one Ignored
                 engine.ignored_run(r.name, k - i)
                 continue
-            for field in late:                          # a span without imu samples
-                engine.fusion.magnetic(field)
+            for field, stamp in late:                   # after the last imu sample
+                engine.fusion.magnetic(field, stamp)
             r.accept(i, k)
         if timed is not None:
             pieces += timed.apply(attitudes[stamps != 0])
@@ -416,7 +416,8 @@ class _Rows:
         dts = self.dt[i:k].copy()
         dts[0] = self._dt_to_reference(i)
         values = self.block.values[i:k]
-        q = engine.fusion.update_rows(values[:, :3], values[:, 3:], dts, mags)
+        q = engine.fusion.update_rows(values[:, :3], values[:, 3:], dts, mags,
+                                      self.block.times[i:k])
         if not engine.frames.identity:
             q = engine.frames.tared(q)
         m = k - i
@@ -561,28 +562,41 @@ def _magnetic_plan(engine, fused, magnetic):
     """
     Return how a span's magnetometer samples meet its imu samples, as feed() applies them.
 
-    Each is taken when it comes (fusion.Fusion.magnetic): right after the fused row before
-    it, which updateBatch does with that row's field. Returns (mags (m, 3) of the fused
-    rows, the fields before the first fused row, the fields of a span without one);
-    _UNUSED where there are none or the magnetometer is not used (they are ignored); None
-    where two come between the same two rows (feed() takes both).
+    Each corrects the heading right after the imu sample of its time (fusion.Fusion.
+    magnetic): after the fused row before it, unless its stamp is after that row's time,
+    then after the first row at or after its stamp; updateBatch applies it with that row.
+    Returns (mags (m, 3) of the fused rows, [(field, stamp)] to take before the rows,
+    [(field, stamp)] after them); _UNUSED where there are none or the magnetometer is not
+    used (they are ignored); None where two meet the same row (feed() takes both).
     """
-    if not magnetic or engine.fusion is None or not engine.fusion.use_magnetometer:
+    fusion = engine.fusion
+    if not magnetic or fusion is None or not fusion.use_magnetometer:
         return _UNUSED
     (r, i, k), = magnetic
-    pos, values = r.at[i:k], r.block.values[i:k]
+    pos, values, stamps = r.at[i:k], r.block.values[i:k], r.block.stamps[i:k]
+    fields = list(zip(map(tuple, values.tolist()), stamps.tolist()))
     if not fused:
-        return None, [], [tuple(v) for v in values.tolist()]
+        return None, [], fields
     (f, fi, fk), = fused
-    at = f.at[fi:fk]
+    at, times = f.at[fi:fk], f.block.times[fi:fk]
+    if np.any(np.diff(times) < 0):
+        return None
     row = np.searchsorted(at, pos) - 1             # the fused row each one follows
-    first = row < 0
-    taken = row[~first]
-    if len(taken) != len(np.unique(taken)):
+    last = fusion.last_stamp
+    before = np.where(row >= 0, times[np.maximum(row, 0)], -1 if last is None else last)
+    ahead = (stamps != 0) & (stamps > before) & ((row >= 0) | (last is not None))
+    target = row.copy()
+    if ahead.any():
+        target[ahead] = np.maximum(np.searchsorted(times, stamps[ahead], side='left'),
+                                   row[ahead] + 1)
+    early, late = target < 0, target >= len(at)
+    mid = ~early & ~late
+    if len(np.unique(target[mid])) != int(mid.sum()):
         return None
     mags = np.zeros((len(at), 3))
-    mags[taken] = values[~first]
-    return mags, [tuple(v) for v in values[first].tolist()], []
+    mags[target[mid]] = values[mid]
+    return (mags, [fields[k] for k in np.flatnonzero(early)],
+            [fields[k] for k in np.flatnonzero(late)])
 
 
 def _stamped_vectors(vectors):

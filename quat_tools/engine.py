@@ -388,7 +388,7 @@ class AttitudeEngine:
             return Output(name, stamp or now(), tracker.attitude_tuple, tracker.rotate(value),
                           jumped)
         if effect == 'magnetic':
-            self.fusion.magnetic(value)
+            self.fusion.magnetic(value, stamp)
             return None
         cov = self.covariance
         if effect == 'attitude':
@@ -514,7 +514,7 @@ class AttitudeEngine:
                 if dt > 0.0:
                     self._imu_reference = t  # a gap: the next sample integrates from here
                 raise Rejected(name, *problem)
-        q = self.fusion.update(value[:3], value[3:], dt)
+        q = self.fusion.update(value[:3], value[3:], dt, t)
         self._imu_reference = t
         if self.covariance is not None:
             self.covariance.fused(dt)

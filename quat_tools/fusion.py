@@ -99,7 +99,8 @@ class Fusion:
         """Forget the attitude, the bias and the period: the next sample levels afresh."""
         self._filter = None
         self._period = None
-        self._mag = None               # a magnetometer sample from before the first imu one
+        self._last = None              # the stamp of the last imu sample (ns)
+        self._waiting = []             # (stamp, field) ahead of the imu samples
         self._scale = 1.0              # dt / period of the last sample
         self._g, self._a = np.zeros(3), np.zeros(3)     # the filter's input buffers
 
@@ -113,32 +114,58 @@ class Fusion:
         return (float(b[0]) / s, float(b[1]) / s, float(b[2]) / s)
 
     @property
+    def last_stamp(self):
+        """Return the stamp (ns) of the last imu sample, or None."""
+        return self._last
+
+    @property
     def started(self):
         """Return whether the filter has its first sample and its period."""
         return self._period is not None
 
     # -- one message at a time ---------------------------------------------------------
 
-    def magnetic(self, field):
-        """Take a magnetometer sample (body frame, any unit): the heading is corrected now."""
+    def magnetic(self, field, stamp=0):
+        """
+        Take a magnetometer sample (body frame, any unit) of a stamp (ns; 0: none).
+
+        It corrects the heading right after the imu sample of its time: now, if that came
+        (its stamp is not after the last imu sample's), else when the first imu sample at
+        or after its stamp has been taken (DDS does not order the two topics: either
+        arrival gives the same stream).
+        """
         if not self.use_magnetometer:
             return
-        if self._filter is None:
-            self._mag = tuple(field)               # for the first imu sample
+        if self._filter is None or (stamp and stamp > self._last):
+            self._waiting.append((stamp, tuple(field)))   # for the imu sample of its time
             return
+        self._correct(field)
+
+    def _correct(self, field):
         self._filter.updateMag(np.array(field, dtype=np.float64))
         if self._runs is not None:
             self._runs[-1]['mag'][-1][-1] = field  # after the last sample recorded
         self._count_mag(1, int(self._rejecting and self._filter.getMagDistDetected()))
 
-    def update(self, gyro, acc, dt):
+    def update(self, gyro, acc, dt, stamp=0):
         """
         Return the attitude (w, x, y, z) after one sample, a tuple of floats.
 
         gyro (rad/s) and acc (m/s^2, the specific force) in the body frame; dt (s) since
         the sample before, None for the first after a start or reset (its rate is not
-        integrated).
+        integrated); stamp (ns) its time, for the magnetometer samples waiting for it.
         """
+        q = self._update(gyro, acc, dt)
+        if stamp or self._last is None:
+            self._last = stamp
+        if self._waiting:
+            due = [item for item in self._waiting if item[0] <= self._last]
+            self._waiting = [item for item in self._waiting if item[0] > self._last]
+            for _, field in due:
+                self._correct(field)
+        return q
+
+    def _update(self, gyro, acc, dt):
         if self._filter is None or dt is None:
             return self._first(acc)
         if self._period is None:
@@ -170,13 +197,13 @@ class Fusion:
 
     # -- rows --------------------------------------------------------------------------
 
-    def update_rows(self, gyro, acc, dts, mags=None):
+    def update_rows(self, gyro, acc, dts, mags=None, stamps=None):
         """
         Return the attitudes (N, 4) after each of N samples, as update() one by one.
 
         gyro, acc (N, 3) in the body frame; dts (N,) s (the first may be NaN: no rate
-        before it); mags (N, 3): the magnetometer sample that came right after each row,
-        before the next (zeros: none), as magnetic() would take it then; or None.
+        before it); mags (N, 3): the magnetometer sample applied right after each row
+        (zeros: none), as magnetic() would apply it then; or None; stamps (N,) ns.
         """
         gyro, acc = np.asarray(gyro, dtype=np.float64), np.asarray(acc, dtype=np.float64)
         dts = np.asarray(dts, dtype=np.float64)
@@ -188,10 +215,12 @@ class Fusion:
         self.row_bias = np.zeros((n, 3))     # the bias estimate after each row
         k = 0
         # the rows that start or rebuild the filter go one at a time
+        stamps = np.zeros(n, dtype=np.int64) if stamps is None else np.asarray(stamps)
         while k < n and (self._filter is None or self._period is None
-                         or not math.isfinite(dts[k])):
+                         or not math.isfinite(dts[k]) or self._waiting):
             dt = float(dts[k]) if math.isfinite(dts[k]) else None
-            out[k] = self.update(tuple(gyro[k].tolist()), tuple(acc[k].tolist()), dt)
+            out[k] = self.update(tuple(gyro[k].tolist()), tuple(acc[k].tolist()), dt,
+                                 int(stamps[k]))
             self.row_bias[k] = self.bias
             if mags[k].any():
                 self.magnetic(tuple(mags[k].tolist()))
@@ -206,6 +235,8 @@ class Fusion:
         if self._replay is not None:
             out[k:] = self._replayed_rows(n - k)
             self.row_bias[k:] = self.bias
+            if stamps[-1]:
+                self._last = int(stamps[-1])
             return out
         f = self._filter
         before = f.getDelta()
@@ -223,6 +254,8 @@ class Fusion:
         self._count(int(result['restDetected'].sum()),
                     int((np.abs(norms - STANDARD_GRAVITY) > self.disturbance).sum()))
         self._scale = float(scale[-1])
+        if stamps[-1]:
+            self._last = int(stamps[-1])
         if self._replay is None:
             self.row_bias[k:] = result['bias'] / scale[:, None]
         return out
@@ -287,17 +320,12 @@ class Fusion:
         self._period = None
         f = self._filter
         a = np.array(acc, dtype=np.float64)
-        mag, self._mag = self._mag, None
         if self._runs is not None:
             self._runs.append({'gyro': [], 'acc': [], 'mag': [], 'period': None})
-        self._keep(_ZERO3, a, mag)
+        self._keep(_ZERO3, a)
         if self._replay is not None:
             return tuple(self._replayed_rows(1)[0].tolist())
-        if mag is not None:
-            f.update(_ZERO3.copy(), a, np.array(mag, dtype=np.float64))
-            self._count_mag(1, int(self._rejecting and f.getMagDistDetected()))
-        else:
-            f.update(_ZERO3.copy(), a)
+        f.update(_ZERO3.copy(), a)
         if not self.use_magnetometer:
             q = tuple(f.getQuat6D().tolist())
             yaw = math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]),

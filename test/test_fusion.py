@@ -289,7 +289,8 @@ def test_a_magnet_nearby_is_counted_and_the_heading_held_on_the_gyro():
     outs = [o for o in feed_all(engine, names, raws, times) if o is not None]
     error = np.degrees(np.array([o.rpy[2] for o in outs]) - truth)
     assert 15 * FS <= engine.fusion.counts['magnetic disturbed'] < 25 * FS
-    assert np.abs(error).max() < 1.0
+    # (the first output comes before any field: its heading is 0, the next the field's)
+    assert abs(error[0] - np.degrees(-0.3)) < 1e-9 and np.abs(error[1:]).max() < 1.0
     unprotected = AttitudeEngine(Settings(**FUSED, use_magnetometer=True,
                                           fusion_mag_rejection=False))
     outs = [o for o in feed_all(unprotected, names, raws, times) if o is not None]
@@ -551,3 +552,34 @@ def test_each_rate_is_integrated_over_its_own_dt_whatever_the_jitter():
         else:
             yaw = engine.feed_many(['imu'] * len(raws), raws, stamps).rpy[-1, 2]
         assert yaw == pytest.approx(elapsed, abs=1e-9), path
+
+
+def test_a_field_before_or_after_its_imu_sample_gives_the_same_stream(excerpt):
+    """DDS does not order the two topics: the field of a stamp meets the imu sample of it."""
+    n = 3000
+    stamps, imu = sample_data.imu_rows(excerpt)
+    _, mag = sample_data.magnetic_rows(excerpt)
+    rng = np.random.default_rng(25)
+    orders = {'after': np.ones(n, bool), 'before': np.zeros(n, bool),
+              'mixed': rng.random(n) < 0.5}
+    results = {}
+    config = Settings(**FUSED, use_magnetometer=True, publish_imu=True)
+    for name, after in orders.items():
+        names, raws, times = [], [], []
+        for k in range(n):
+            pair = [('imu', imu[k].tobytes()), ('magnetic_field', mag[k].tobytes())]
+            for topic, raw in (pair if after[k] else pair[::-1]):
+                names.append(topic)
+                raws.append(raw)
+                times.append(int(stamps[k]))
+        one = AttitudeEngine(config)
+        outs = [o for o in (one.feed(a, b, lambda t=t: t) for a, b, t in zip(names, raws, times))
+                if o is not None]
+        many = AttitudeEngine(config)
+        batch = many.feed_many(names, raws, times)
+        np.testing.assert_allclose([o.attitude for o in outs], batch.attitude, rtol=0,
+                                   atol=1e-12)
+        assert one.stats == many.stats and one.fusion.counts == many.fusion.counts
+        results[name] = batch.attitude
+    np.testing.assert_allclose(results['before'], results['after'], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(results['mixed'], results['after'], rtol=0, atol=1e-12)

@@ -2,12 +2,11 @@
 imu_mode fused live: the BROAD excerpt replayed into attitude_node over real DDS.
 
 Without the magnetometer the node's stream is the one ``attitude_tool process`` writes (to
-1e-12, same count, same stamps): one topic, in order. With it, a magnetometer sample
-corrects the heading when it arrives, and DDS does not order topics among each other
-(offline it is the bag's order): where a field came before its imu sample instead of
-after it, the two streams differ for a while (measured: up to 0.2 to 2.7 degrees while
-the heading converges, under load), and agree again (within 1 degree in the last second,
-RMS within 1 degree).
+1e-12, same count, same stamps): one topic, in order. With it, each field meets the imu
+sample of its stamp whichever of the two DDS delivers first (topics are not ordered among
+each other), so the streams agree as well, unless a field is delivered after a later imu
+sample (a backlog in the replay, as fast as it goes): then it corrects the heading late.
+Measured here: 2e-6 to 0.05 degrees; held to within 1 degree in the last second and RMS.
 """
 
 import subprocess
