@@ -337,10 +337,11 @@ def test_time_jumps_reset_and_stale_messages_are_rejected(node_and_client):
     assert stamp_ns(out[3]) == 10 * SEC
     log = node.wait_for_log('jumped back in time')
     assert "rejected a message on 'increment': stale" in log
-    # zero stamps skip the ordering checks
+    # zero stamps skip the ordering checks; the output takes the node clock (no stamp)
+    before = time.time_ns()
     c.pub['increment'].publish(quaternion_msg(step, ns=0))
     out = c.wait_for('attitude', 5)
-    assert stamp_ns(out[4]) == 0
+    assert before <= stamp_ns(out[4]) <= time.time_ns()
     assert node.stop() == 0
 
 
