@@ -35,6 +35,7 @@ import sys
 import tempfile
 import time
 
+from bench_bags import read_only      # rosbags alone reading and deserializing
 import numpy as np
 from quat_tools import sample_data
 from quat_tools.bag import processing
@@ -195,18 +196,6 @@ def imu_bag(path, n, storage='sqlite3'):
               'imu_mag': np.zeros((n, 3)), 'opt_quat': np.zeros((n, 4)),
               'movement': np.zeros(n), 'sampling_rate': data[0]['sampling_rate']}
     sample_data.write_bag(path, arrays, storage=storage, magnetometer=False, truth=False)
-
-
-def read_only(path):
-    from rosbags.rosbag2 import Reader
-    from rosbags.typesys import get_typestore, Stores
-    store = get_typestore(Stores.ROS2_JAZZY)
-    count = 0
-    with Reader(path) as reader:
-        for conn, _, raw in reader.messages():
-            store.deserialize_cdr(raw, conn.msgtype)
-            count += 1
-    return count
 
 
 def speed(n, repeat):
