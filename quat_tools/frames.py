@@ -162,13 +162,12 @@ class Frames:
             if self.body:
                 return hamilton(hamilton(self._rc, value), self._r)
             return hamilton(hamilton(self._l, value), self._lc)
-        if effect == 'rate':
+        if effect in ('rate', 'fused'):
             b = self._b
             w = (value[0] - b[0], value[1] - b[1], value[2] - b[2])
-            return rotate_vector(self._rc if self.body else self._l, w)
-        if effect == 'fused':
-            b = self._b
-            w = (value[0] - b[0], value[1] - b[1], value[2] - b[2])
+            if effect == 'rate':
+                return rotate_vector(self._rc if self.body else self._l, w)
+            # the gyro (a sensor's: always the body's) and the specific force
             return rotate_vector(self._rc, w) + rotate_vector(self._rc, value[3:])
         if effect == 'magnetic':
             return rotate_vector(self._rc, value)
