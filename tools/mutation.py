@@ -274,7 +274,8 @@ MUTATIONS = [
     ('imu_covariance_rotated_transposed', 'quat_tools/frames.py',
      'rotated = (m @ cov @ m.T)', 'rotated = (m.T @ cov @ m)', CLOSED),
     ('imu_acceleration_covariance_not_rotated', 'quat_tools/frames.py',
-     'for at in (3, 15):', 'for at in (3,):', CLOSED),
+     '        for at in (3, 15):\n            cov = motion',
+     '        for at in (3,):\n            cov = motion', CLOSED),
     ('imu_marker_rotated_away', 'quat_tools/frames.py',
      'given = (motion[..., at] != -1.0)[..., None]',
      'given = (motion[..., at] != -2.0)[..., None]', CLOSED),
@@ -299,9 +300,9 @@ MUTATIONS = [
      '    values, _ = _doubles(raw, e, pos, IMU_DOUBLES)\n    x, y, z, w = values[:4]',
      '    values, _ = _doubles(raw, e, pos, 16)\n    x, y, z, w = values[:4]', TRUNCATED),
     ('imu_rows_decoded_in_part', 'quat_tools/conversions.py',
-     'fits, stamps, values, _ = _stamped_rows(raws, IMU_DOUBLES)\n    return fits, stamps, '
+     'fits, stamps, values, _ = _stamped_rows(raws, IMU_DOUBLES)\n    return (fits, stamps, '
      'values[:, [3, 0, 1, 2]]',
-     'fits, stamps, values, _ = _stamped_rows(raws, 16)\n    return fits, stamps, '
+     'fits, stamps, values, _ = _stamped_rows(raws, 16)\n    return (fits, stamps, '
      'values[:, [3, 0, 1, 2]]', TRUNCATED),
     # imu_mode fused (issue 25), and compare
     ('fused_max_acc_exclusive', 'quat_tools/inputs.py', 'return (norm > 0.0) & (norm <= max_acc)',
@@ -345,14 +346,14 @@ MUTATIONS = [
      '            tracker.set_attitude(value, assume_unit=True)', FUSION),
     # the covariance (issue 26)
     ('covariance_bias_term_transposed', 'quat_tools/covariance.py',
-     '+ self.bias * (self.a @ self.a.T)', '+ self.bias * (self.a.T @ self.a)', COVARIANCE),
+     'p01 = s * (a0 * a3 + a1 * a4 + a2 * a5)', 'p01 = s * (a0 * a1 + a3 * a4 + a6 * a7)',
+     COVARIANCE),
     ('covariance_rows_bias_term_transposed', 'quat_tools/covariance.py',
      "'kij,klj->kil', a, a)", "'kji,kjl->kil', a, a)", COVARIANCE),
     ('covariance_input_rotated_transposed', 'quat_tools/frames.py',
      '        return m @ c @ m.T\n', '        return m.T @ c @ m\n', COVARIANCE),
     ('covariance_without_noise_growth', 'quat_tools/covariance.py',
-     'p = self.base + (self.noise * self.time + FLOOR) * _EYE',
-     'p = self.base + (0.0 * self.time + FLOOR) * _EYE', COVARIANCE),
+     'd = self.noise * self.time + FLOOR', 'd = 0.0 * self.time + FLOOR', COVARIANCE),
     ('covariance_increment_resets', 'quat_tools/engine.py',
      '            tracker.apply_increment(value, assume_unit=True)\n            self._adopt()',
      '            tracker.apply_increment(value, assume_unit=True)\n            self._adopt()\n'
