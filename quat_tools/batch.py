@@ -410,7 +410,7 @@ class _Rows:
         Return messages i..k-1 (all plain) of imu_mode fused as steps (see steps).
 
         The filter runs over them (fusion.Fusion.update_rows) with mags (m, 3), the
-        magnetometer sample that came before each since the one before (zeros: none).
+        magnetometer sample applied right after each (zeros: none; _magnetic_plan).
         """
         engine = self.engine
         dts = self.dt[i:k].copy()

@@ -124,7 +124,7 @@ class AttitudeEngine:
         self.tare_quaternion = IDENTITY
         self.capture = None             # a running gyro bias capture (GyroCapture)
         self.tare_window = None         # a running windowed ~/tare: (mode, ns, samples)
-        self.tare_result = None         # its result, (T, attitude), for whoever started it
+        self.tare_result = None         # its result, (T, attitude, samples), for its caller
         self.capture_result = None      # its result, for whoever started it to take
         self.history = None             # attitudes by stamp (vector_timing stamp)
         self.fusion = None              # the filter of imu_mode fused (fusion.Fusion)
@@ -505,15 +505,7 @@ class AttitudeEngine:
 
     def _fuse(self, name, value, t):
         """Update the filter with one gyro and accelerometer sample; set the attitude."""
-        ref = self._imu_reference
-        dt = None
-        if ref is not None:
-            dt = (t - ref) * 1e-9
-            problem = INPUTS[name].step_problem(value[:3], dt, self.settings.imu_max_dt)
-            if problem is not None:
-                if dt > 0.0:
-                    self._imu_reference = t  # a gap: the next sample integrates from here
-                raise Rejected(name, *problem)
+        dt = self._step(name, value[:3], t)
         q = self.fusion.update(value[:3], value[3:], dt, t)
         self._imu_reference = t
         if self.covariance is not None:
@@ -528,20 +520,33 @@ class AttitudeEngine:
 
     def _integrate(self, name, omega, t):
         """Integrate a rate from the IMU time reference to t (ns), or start the reference."""
-        ref = self._imu_reference
-        if ref is None:
+        dt = self._step(name, omega, t)
+        if dt is None:
             self._imu_reference = t
             return                           # the first rate only sets the time
-        dt = (t - ref) * 1e-9
-        problem = INPUTS[name].step_problem(omega, dt, self.settings.imu_max_dt)
-        if problem is not None:
-            if dt > 0.0:
-                self._imu_reference = t      # a gap: integration restarts from here
-            raise Rejected(name, *problem)
         self.tracker.integrate_angular_velocity(omega, dt)
         self._imu_reference = t
         if self.covariance is not None:
             self.covariance.rate(self.tracker.attitude_tuple, dt)
+
+    def _step(self, name, omega, t):
+        """
+        Return the dt (s) of a gyro sample at t (ns) from the IMU time reference, or None.
+
+        None: no reference yet (the first sample after a start or reset). A dt outside
+        (0, imu_max_dt], or a rate whose angle over it overflows, raises Rejected; after a
+        gap (dt > 0) the reference restarts at t, so the next sample integrates from here.
+        """
+        ref = self._imu_reference
+        if ref is None:
+            return None
+        dt = (t - ref) * 1e-9
+        problem = INPUTS[name].step_problem(omega, dt, self.settings.imu_max_dt)
+        if problem is not None:
+            if dt > 0.0:
+                self._imu_reference = t
+            raise Rejected(name, *problem)
+        return dt
 
     @staticmethod
     def _count(stats, rejection):

@@ -21,10 +21,11 @@ What this module adds to VQF:
   start or a reset);
 - the first sample levels the attitude from gravity at once (VQF's first correction is
   the whole inclination), and without a magnetometer its heading is made 0;
-- a magnetometer sample corrects the heading when it arrives (VQF's ``updateMag``: in
-  step with the imu sample of its time when it comes right after it, as drivers publish
-  them), and each imu output is VQF's 6D attitude turned by the heading correction
-  (``delta``) known then: VQF's 9D attitude but for the field of that very sample;
+- a magnetometer sample corrects the heading (VQF's ``updateMag``) right after the imu
+  sample of its stamp: at once if that came first, else when it comes (the two topics
+  are not ordered among each other); each imu output is VQF's 6D attitude turned by the
+  heading correction (``delta``) known then: VQF's 9D attitude but for the field of that
+  very sample;
 - ``adopt``: an attitude from another input (an orientation, a matrix, an increment)
   becomes the filter's state, which then goes on correcting it;
 - counts of what the filter saw (samples at rest, accelerations away from gravity,
@@ -117,11 +118,6 @@ class Fusion:
     def last_stamp(self):
         """Return the stamp (ns) of the last imu sample, or None."""
         return self._last
-
-    @property
-    def started(self):
-        """Return whether the filter has its first sample and its period."""
-        return self._period is not None
 
     # -- one message at a time ---------------------------------------------------------
 
@@ -315,7 +311,7 @@ class Fusion:
                               else np.array(mag, dtype=np.float64).reshape(-1, 3))
 
     def _first(self, acc):
-        """Start a filter on its first sample: level from gravity (and the magnetometer)."""
+        """Start a filter on its first sample: level from gravity (fields follow it)."""
         self._filter = _vqf().VQF(_FIRST_PERIOD, **self.params)
         self._period = None
         f = self._filter
