@@ -88,11 +88,7 @@ def _imu_rows(b, rows, policy, sources):
     index = b.index[rows]
     from_imu = np.array([sources.names[k] == 'imu' for k in index.tolist()], dtype=bool)
     if from_imu.any():
-        picked = [sources.raws[k] for k in index[from_imu].tolist()]
-        fits, values = conv.decode_imu_motion_rows(picked)
-        for j in np.flatnonzero(~fits):          # another layout: one by one
-            values[j] = conv.decode_imu_motion(picked[j])
-        motion[from_imu] = policy.frames.imu_motion(values)
+        motion[from_imu] = policy.frames.imu_motion(_motion_rows(sources, index[from_imu]))
         bias = b.rate_bias[rows]
         fused = np.isfinite(bias[:, 0])
         motion[fused, 0:3] -= bias[fused]         # the fused filter's estimate too
@@ -113,11 +109,17 @@ def _world(o, policy):
         world_acceleration(o.attitude, conv.decode_imu_motion(o.source)[12:15], policy)))
 
 
-def _world_rows(b, rows, policy, sources):
-    picked = [sources.raws[k] for k in b.index[rows].tolist()]
+def _motion_rows(sources, index):
+    """Return the motion values (N, 24) (see conv.imu_values) of the Imu messages at index."""
+    picked = [sources.raws[k] for k in index.tolist()]
     fits, values = conv.decode_imu_motion_rows(picked)
     for j in np.flatnonzero(~fits):          # another layout: one by one
         values[j] = conv.decode_imu_motion(picked[j])
+    return values
+
+
+def _world_rows(b, rows, policy, sources):
+    values = _motion_rows(sources, b.index[rows])
     return conv.encode_vector3_stamped_rows(b.stamps[rows], policy.frame, policy.out.base(
         world_acceleration(b.attitude[rows], values[:, 12:15], policy)))
 

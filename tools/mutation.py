@@ -290,8 +290,8 @@ MUTATIONS = [
      'return rotate_vector(self._rc if self.body else self._l, w)',
      'return rotate_vector(self._rc if self.body else self._lc, w)', CLOSED),
     ('imu_other_layouts_without_motion', 'quat_tools/outputs.py',
-     '            values[j] = conv.decode_imu_motion(picked[j])\n',
-     '            pass\n', CLOSED),
+     '        values[j] = conv.decode_imu_motion(picked[j])\n',
+     '        pass\n', CLOSED),
     ('history_change_ignored', 'quat_tools/engine.py',
      '(settings.vector_timing, settings.attitude_history) != (\n'
      '                old.vector_timing, old.attitude_history)',
