@@ -165,6 +165,18 @@ class Input:
         """Return covariance() of each message, (N, 9), NaN where None."""
         return np.full((len(raws), 9), np.nan)
 
+    def _covariance_rows(self, decoded, raws, settings):
+        """Return covariance_rows from decoded (fits, values) rows or None (none carried)."""
+        out = np.full((len(raws), 9), np.nan)
+        if decoded is not None:
+            fits, values = decoded
+            out[fits] = values[fits]
+            for j in np.flatnonzero(~fits):       # another layout: one by one
+                c = self.covariance(raws[j], settings)
+                if c is not None:
+                    out[j] = c
+        return known_rows(out)
+
 
 class Increment(Input):
     """An incremental rotation, composed in increment_frame."""
@@ -250,17 +262,9 @@ class Orientation(Input):
 
     def covariance_rows(self, raws, settings):
         msgtype = ORIENTATION_TYPES[settings.orientation_type]
-        out = np.full((len(raws), 9), np.nan)
         decoded = (None if msgtype == TF_MESSAGE
                    else conv.decode_pose_covariance_rows(raws, msgtype))
-        if decoded is not None:
-            fits, values = decoded
-            out[fits] = values[fits]
-            for j in np.flatnonzero(~fits):       # another layout: one by one
-                c = self.covariance(raws[j], settings)
-                if c is not None:
-                    out[j] = c
-        return known_rows(out)
+        return self._covariance_rows(decoded, raws, settings)
 
     def decode_rows(self, raws, times_ns, settings, tracker):
         msgtype = ORIENTATION_TYPES[settings.orientation_type]
@@ -376,15 +380,9 @@ class Imu(Input):
         return known_covariance(conv.decode_imu_orientation_covariance(raw))
 
     def covariance_rows(self, raws, settings):
-        out = np.full((len(raws), 9), np.nan)
-        if settings.imu_mode == 'orientation':
-            fits, values = conv.decode_imu_orientation_covariance_rows(raws)
-            out[fits] = values[fits]
-            for j in np.flatnonzero(~fits):
-                c = self.covariance(raws[j], settings)
-                if c is not None:
-                    out[j] = c
-        return known_rows(out)
+        decoded = (conv.decode_imu_orientation_covariance_rows(raws)
+                   if settings.imu_mode == 'orientation' else None)
+        return self._covariance_rows(decoded, raws, settings)
 
     @staticmethod
     def step_problem(omega, dt, max_dt):
