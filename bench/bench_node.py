@@ -125,10 +125,16 @@ def run_receiver(namespace, count, idle, tf_imu=False, vectors=False):
     latency = []
     arrival = []
 
+    attitudes = []
+
     def receive(msg):
         now = time.time_ns()
         arrival.append(now)
         latency.append(now - (msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec))
+        if vectors:
+            q = msg.quaternion
+            attitudes.append((msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec,
+                              q.w, q.x, q.y, q.z))
 
     from geometry_msgs.msg import Vector3Stamped
     from std_msgs.msg import Float64MultiArray
@@ -158,10 +164,33 @@ def run_receiver(namespace, count, idle, tf_imu=False, vectors=False):
             last, seen = time.monotonic(), len(latency) + len(rotated)
     span = (arrival[-1] - (arrival[0] - latency[0])) * 1e-9 if arrival else 0.0
     print(json.dumps({'received': len(latency) + len(rotated), 'latency_ns': latency,
-                      'span_s': span}), flush=True)
+                      'span_s': span, 'vectors': len(rotated),
+                      'vector_error': vector_error(attitudes, rotated)}), flush=True)
     executor.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
+
+
+def vector_error(attitudes, rotated):
+    """
+    Return the largest error of the rotated vectors against the attitude at their stamps.
+
+    The oracle is scipy's Slerp over the attitude outputs received (every one, in stamp
+    order): each rotated (1, 0, 0) must be that attitude's image of it. None without
+    vectors.
+    """
+    if not rotated:
+        return None
+    from scipy.spatial.transform import Rotation, Slerp
+    attitudes.sort()
+    t0 = attitudes[0][0]             # times from the first, so that ns survive in floats
+    a = np.array([(t - t0, *q) for t, *q in attitudes])
+    slerp = Slerp(a[:, 0], Rotation.from_quat(a[:, [2, 3, 4, 1]]))
+    stamps = np.array([m.header.stamp.sec * 10**9 + m.header.stamp.nanosec - t0
+                       for m in rotated], dtype=float)
+    got = np.array([[m.vector.x, m.vector.y, m.vector.z] for m in rotated])
+    want = slerp(stamps).apply([1.0, 0.0, 0.0])
+    return float(np.max(np.linalg.norm(got - want, axis=1)))
 
 
 def vector_after(i, count):
@@ -293,7 +322,29 @@ def measure(target, count, rate, idle=3.0):
         'latency_ms_last': float(lat[-1]) if lat.size else None,
         'throughput_hz': got['received'] / got['span_s'] if got['span_s'] else None,
         'cpu_us_per_message': cpu / sent['sent'] * 1e6,
+        'vectors': got['vectors'], 'vector_error': got['vector_error'],
     }
+
+
+def vector_bursts(results, runs=3):
+    """
+    Run the burst of 10,000 orientations and 2,000 vectors against the node runs times.
+
+    The first run is the one of the targets' bursts (in results); each run prints the
+    vectors lost (rejected) and the largest error of those rotated against the attitude
+    at their stamps (vector_error).
+    """
+    done = [x for x in results
+            if x['target'] == 'node+vectors' and x['case'] == 'burst 10000']
+    for run in range(runs - len(done)):
+        r = measure('node+vectors', 10000, 0.0)
+        results.append({**r, 'case': 'burst 10000'})
+        done.append(r)
+    for k, r in enumerate(done, 1):
+        offered = r['sent'] - 10000
+        print(f'  burst with vectors, run {k}: {offered - r["vectors"]} of {offered} '
+              'vectors lost, every one rotated by the attitude at its stamp to '
+              f'{r["vector_error"]:.1e} (scipy Slerp over the attitude outputs)')
 
 
 def kept_up(result):
@@ -357,6 +408,8 @@ def main(argv=None):
     parser.add_argument('--idle', type=float, default=3.0)
     parser.add_argument('--quick', action='store_true', help='fewer and shorter runs')
     parser.add_argument('--json', help='also write the results to this file')
+    parser.add_argument('--vector-bursts', action='store_true',
+                        help='only the three bursts of orientations and vectors')
     parser.add_argument('--tf-imu', action='store_true', help=argparse.SUPPRESS)
     parser.add_argument('--vectors', action='store_true', help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -367,6 +420,9 @@ def main(argv=None):
         return run_receiver(args.ns, args.count, args.idle, args.tf_imu, args.vectors)
     if args.role == 'driver':
         return run_driver(args.ns, args.count, args.rate, args.vectors)
+    if args.vector_bursts:
+        vector_bursts([])
+        return 0
 
     seconds = 1.0 if args.quick else 2.0
     rates = [1000, 3000, 5000] if args.quick else [1000, 2000, 3000, 4000, 5000, 6000, 7000,
@@ -382,6 +438,7 @@ def main(argv=None):
         print(f"  burst of 10000 as fast as possible -> {target:16}: received {r['received']}, "
               f"lost {r['lost']}, offered {r['send_rate_hz']:.0f} msg/s, delivered "
               f"{r['throughput_hz']:.0f} msg/s (first publish to last receipt)")
+    vector_bursts(results)
     # each baseline side by side with its node target, the pairs one after the other
     best = {}
     for group in (('relay', 'raw relay', 'node'), ('raw relay+tf+imu', 'node+tf+imu'),

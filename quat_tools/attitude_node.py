@@ -48,6 +48,9 @@ RCLError = _rclpy.RCLError     # what rcl raises, e.g. for --ros-args it cannot 
 WARN_PERIOD_S = 1.0
 DIAGNOSTICS_PERIOD_S = 1.0
 EXPIRE_PERIOD_S = 0.01
+# before waiting vectors are judged, at most this many received messages are processed;
+# a node that has more still waiting is busy, and judges at a later tick
+DRAIN_LIMIT = 10_000
 
 _TYPES = {'string': ParameterType.PARAMETER_STRING, 'bool': ParameterType.PARAMETER_BOOL,
           'integer': ParameterType.PARAMETER_INTEGER,
@@ -121,7 +124,8 @@ class AttitudeNode(Node):
             self.declare_parameter(p.name, _ros_value(p.default), descriptor(p))
         self._settings = Settings(**{p.name: self.get_parameter(p.name).value
                                      for p in PARAMETERS})
-        self._engine = AttitudeEngine(self._settings)
+        # vectors expire only once what was received is processed (_on_expire)
+        self._engine = AttitudeEngine(self._settings, expire_on_input=False)
         self._policy = OutputPolicy(self._settings)
         self._warned = {}
         self._outputs = 0             # attitude outputs published
@@ -149,12 +153,13 @@ class AttitudeNode(Node):
         self._pub_diagnostics = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
         # Inputs are taken serialized and decoded by the engine (quat_tools.conversions):
         # several times cheaper than rclpy's conversion of message objects.
+        self._callbacks = {name: self._input_callback(name) for name in INPUTS}
         self._subscriptions_by_topic = {
             name: self.create_subscription(
                 message_class(source.msgtype_for(self._settings),
                               f'the {name} input under orientation_type '
                               f'{self._settings.orientation_type}'),
-                name, self._input_callback(name), qos, raw=True,
+                name, self._callbacks[name], qos, raw=True,
                 event_callbacks=self._subscription_events(name))
             for name, source in INPUTS.items()}
         self._reset_service = self.create_service(Trigger, SERVICE_RESET, self._on_reset)
@@ -283,9 +288,37 @@ class AttitudeNode(Node):
             self._vector_outputs += 1
 
     def _on_expire(self):
-        if self._engine.pending:
-            for rejection in self._engine.expire(self._now_ns()):
-                self._warn(rejection)
+        """
+        Judge the waiting vectors' vector_timeout, once every received message is processed.
+
+        An executor takes the topics' backlogs in an order of its own (a whole topic's at a
+        time), so a vector's attitude may have been received and still wait in DDS while
+        the vector's time runs out. The messages received so far are taken here first,
+        through the same callbacks; only a node that has caught up judges, so what was
+        received is never rejected because the node was busy.
+        """
+        if not self._engine.pending:
+            return
+        if not self._drain():
+            return                          # still busy: judged at a later tick
+        for rejection in self._engine.expire(self._now_ns()):
+            self._warn(rejection)
+
+    def _drain(self):
+        """Process the messages received and not taken yet; return False past DRAIN_LIMIT."""
+        left = DRAIN_LIMIT
+        for name, subscription in self._subscriptions_by_topic.items():
+            callback = self._callbacks[name]
+            while True:
+                with subscription.handle:
+                    taken = subscription.handle.take_message(subscription.msg_type, True)
+                if taken is None:
+                    break
+                callback(taken[0])
+                left -= 1
+                if not left:
+                    return False
+        return True
 
     def _now_ns(self):
         return self.get_clock().now().nanoseconds

@@ -149,7 +149,8 @@ def feed_many(engine, names, raws, times_ns):
     else:
         codes = np.fromiter((_CODES[name] for name in names), dtype=np.int64, count=n)
     plan = _Plan(engine, codes, raws, times_ns)
-    if n < MIN_BATCH or engine.tare_window is not None:     # a windowed tare: per message
+    if (n < MIN_BATCH or engine.tare_window is not None     # a windowed tare: per message
+            or not engine.expire_on_input):    # the caller expires vectors: per message
         plan.each(0, n)
     else:
         times = plan.times

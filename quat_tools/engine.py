@@ -114,10 +114,17 @@ class AttitudeEngine:
     ----------
     settings : Settings
         The parameters (quat_tools.parameters.Settings; already validated).
+    expire_on_input : bool
+        Whether each message first expires the vectors that waited longer than
+        vector_timeout by ``now`` (offline: the bag time is the data's own clock). The
+        live node passes False and calls expire() itself once every message it has
+        received is processed, so that a backlog (inputs received but not processed
+        yet) never expires a vector whose attitude is in it.
 
     """
 
-    def __init__(self, settings=None):
+    def __init__(self, settings=None, expire_on_input=True):
+        self.expire_on_input = expire_on_input
         self.stats = {name: InputStats() for name in NAMES}
         self.time_jumps = 0
         self.tracker = None
@@ -331,7 +338,7 @@ class AttitudeEngine:
             raise KeyError(f'unknown input {name!r}; one of {list(NAMES)}')
         stats = self.stats[name]
         stats.received += 1
-        if self.pending:
+        if self.pending and self.expire_on_input:
             self.expire(now())
         try:
             stamp, value, t = source.decode(raw, self.settings, self.tracker, now)

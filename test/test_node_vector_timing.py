@@ -1,9 +1,13 @@
 """vector_timing stamp live over real DDS: exact at the vector's stamp, waits, expires."""
 
+import time
+
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import pytest
 from quat_tools import core
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import serialize_message
 from ros_harness import quaternion_msg, stamp_ns, vector_msg
 
 pytestmark = pytest.mark.ros
@@ -49,3 +53,109 @@ def test_vectors_at_their_stamps_live(start_node, make_client):
     assert len(c.received['vector_rotated']) == 19
     assert node.stop() == 0
     assert "rejected a message on 'vector': future" in node.log
+
+
+def test_no_vector_lost_to_a_backlog(start_node, make_client):
+    # The vectors are sent first, then a burst of orientations that takes the node much
+    # longer than vector_timeout to work through (and the client much less to send):
+    # each vector waits for an orientation that was received but is behind that backlog.
+    # Judged only once what was received is processed, none is rejected but the last
+    # one, newer than every orientation; each is rotated by the attitude at its stamp.
+    count, every = 8000, 10
+    node = start_node({'vector_timing': 'stamp', 'vector_timeout': 0.6,
+                       'attitude_history': 60.0, 'publish_rpy': True, 'publish_matrix': True,
+                       'qos_depth': 2 * count})
+    # queues deep enough for the whole burst: this client does not spin while it sends
+    deep = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                      history=HistoryPolicy.KEEP_ALL, depth=2 * count)
+    c = make_client(node.namespace, qos=deep, inputs=['orientation', 'vector'],
+                    outputs=['vector_rotated'])
+    seen = []
+    c.node.create_subscription(DiagnosticArray, '/diagnostics', seen.append, 10)
+    c.wait_for_node()
+    vector_stamps = [T0 + k * MS + MS // 2 for k in range(0, count - 1, every)]
+    # serialized beforehand, so that sending takes this client a fraction of the timeout
+    vectors = [serialize_message(vector_msg([1.0, 0.0, 0.0], t))
+               for t in vector_stamps + [T0 + count * MS]]
+    orientations = [serialize_message(quaternion_msg(q_at(T0 + k * MS), T0 + k * MS))
+                    for k in range(count)]
+    for m in vectors:
+        c.pub['vector'].publish(m)
+    for m in orientations:
+        c.pub['orientation'].publish(m)
+
+    def values():
+        for msg in reversed(seen):
+            for status in msg.status:
+                if status.hardware_id.startswith(node.namespace):
+                    return {kv.key: kv.value for kv in status.values}
+        return {}
+
+    def settled():
+        v = values()
+        return (v.get('vector received') == str(len(vectors))
+                and v.get('orientation accepted') == str(count)
+                and v.get('vector queued') == '0')
+    c.spin_until(settled, timeout=60, what='every vector to be rotated or rejected')
+    v = values()
+    assert (v['vector accepted'], v['vector rejected'], v['vector rejected (future)']) == (
+        str(len(vector_stamps)), '1', '1')
+    out = c.wait_for('vector_rotated', len(vector_stamps), timeout=30)
+    assert sorted(stamp_ns(m) for m in out) == vector_stamps
+    for m in out:
+        np.testing.assert_allclose([m.vector.x, m.vector.y, m.vector.z],
+                                   core.rotate(q_at(stamp_ns(m)), [1.0, 0.0, 0.0]),
+                                   atol=1e-9)
+    assert node.stop() == 0
+
+
+def test_no_vector_lost_to_a_backlog_under_a_wait_set_executor():
+    # rclpy's own executors take a ready timer before the waiting messages: the node,
+    # composed into one, drains what was received before it judges the timeout
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from quat_tools.attitude_node import AttitudeNode
+    from rclpy.parameter import Parameter
+    count, every = 2000, 10
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=None)
+    executor = SingleThreadedExecutor(context=context)
+    made = []
+    try:
+        params = {'vector_timing': 'stamp', 'vector_timeout': 0.05, 'qos_depth': 2 * count,
+                  'attitude_history': 60.0}
+        node = AttitudeNode(context=context, namespace='/wait_set_backlog',
+                            parameter_overrides=[Parameter(k, value=v)
+                                                 for k, v in params.items()])
+        client = rclpy.create_node('backlog_client', namespace='/wait_set_backlog',
+                                   context=context)
+        made += [node, client]
+        deep = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                          history=HistoryPolicy.KEEP_ALL, depth=2 * count)
+        from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
+        pub_q = client.create_publisher(QuaternionStamped, 'orientation', deep)
+        pub_v = client.create_publisher(Vector3Stamped, 'vector', deep)
+        rotated = []
+        client.create_subscription(Vector3Stamped, 'vector_rotated', rotated.append, deep)
+        executor.add_node(node)
+        executor.add_node(client)
+        while pub_q.get_subscription_count() == 0 or pub_v.get_subscription_count() == 0:
+            executor.spin_once(timeout_sec=0.05)
+        stamps = [T0 + k * MS + MS // 2 for k in range(0, count - 1, every)]
+        for t in stamps:
+            pub_v.publish(vector_msg([1.0, 0.0, 0.0], t))
+        for k in range(count):
+            pub_q.publish(quaternion_msg(q_at(T0 + k * MS), T0 + k * MS))
+        stats = node._engine.stats
+        deadline = time.monotonic() + 60
+        while (stats['orientation'].accepted < count or stats['vector'].queued
+               or len(rotated) < stats['vector'].accepted):
+            assert time.monotonic() < deadline, 'the burst was not worked through in 60 s'
+            executor.spin_once(timeout_sec=0.05)
+        assert (stats['vector'].accepted, stats['vector'].rejected) == (len(stamps), 0)
+        assert sorted(stamp_ns(m) for m in rotated) == stamps
+    finally:
+        executor.shutdown()
+        for made_node in made:
+            made_node.destroy_node()
+        rclpy.try_shutdown(context=context)

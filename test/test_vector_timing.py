@@ -190,3 +190,31 @@ def test_a_history_shorter_than_the_wait_rejects_the_vector_not_the_attitude():
     stats = engine.stats['vector']
     assert stats.queued == 0 and stats.by_reason == {'too_old': 1}
     assert engine.take_released() == []
+
+
+def test_without_expire_on_input_only_expire_judges_the_timeout():
+    # the live node's engine: a message long after the timeout does not expire the
+    # waiting vector (the attitude it waits for may be right behind it); expire() does,
+    # at the clock it is given, inclusive of the timeout itself; feed_many the same
+    messages = [('orientation', attitude(T0), T0), ('vector', vec(T0 + 5 * MS), T0),
+                ('orientation', attitude(T0 + 2 * MS), T0 + 900 * MS),
+                ('orientation', attitude(T0 + 6 * MS), T0 + 950 * MS)]
+    for feed_many in (False, True):
+        engine = AttitudeEngine(STAMP.replace(vector_timeout=0.1), expire_on_input=False)
+        if feed_many:
+            names, raws, times = zip(*messages)
+            batch = engine.feed_many(list(names), list(raws), list(times))
+            assert batch.is_vector.tolist() == [False, False, False, True]
+        else:
+            outs = run(engine, messages)
+            assert [k for k, o in outs if o.vector is not None] == [3]
+        assert engine.stats['vector'].accepted == 1 and not engine.pending
+    engine = AttitudeEngine(STAMP.replace(vector_timeout=0.1), expire_on_input=False)
+    run(engine, messages[:2] + [('orientation', attitude(T0 + 2 * MS), T0 + 900 * MS)])
+    assert engine.stats['vector'].queued == 1
+    assert engine.expire(T0 + 100 * MS) == [] and engine.stats['vector'].queued == 1
+    assert [r.reason for r in engine.expire(T0 + 100 * MS + 1)] == ['future']
+    # the default (offline: the bag time is the data's clock) expires it on input
+    engine = AttitudeEngine(STAMP.replace(vector_timeout=0.1))
+    assert [k for k, o in run(engine, messages) if o.vector is not None] == []
+    assert engine.stats['vector'].by_reason == {'future': 1}

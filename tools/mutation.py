@@ -379,6 +379,14 @@ MUTATIONS = [
     ('compare_error_in_the_body_frame', 'quat_tools/bag/compare.py',
      '    e = core.multiply(q_est, core.conjugate(q_ref))\n    ew, ez',
      '    e = core.multiply(core.conjugate(q_ref), q_est)\n    ew, ez', COMPARE),
+    # issue 27: a backlog expires no vector live; offline the bag time still does
+    ('expiry_on_every_input', 'quat_tools/engine.py',
+     'if self.pending and self.expire_on_input:', 'if self.pending:',
+     ['test/test_vector_timing.py', 'test/test_node_vector_timing.py']),
+    ('expiry_without_drain', 'quat_tools/attitude_node.py',
+     'if not self._drain():', 'if False:',
+     ['test/test_node_vector_timing.py::'
+      'test_no_vector_lost_to_a_backlog_under_a_wait_set_executor']),
 ]
 
 
