@@ -14,6 +14,7 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <!-- attitude_tool: also needs rosbags, which is on PyPI only (pip install rosbags) -->
   <!-- imu_mode fused: also needs vqf, on PyPI only (pip install vqf: the fusion extra) -->

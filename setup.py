@@ -11,6 +11,8 @@ ROS_WHEELS = [
     'ros-jazzy-common-interfaces',
     'ros-jazzy-rmw-fastrtps-cpp',
     'ros-jazzy-ament-index-python',
+    'ros-jazzy-rcl-lifecycle',       # lifecycle:=true (rclpy.lifecycle)
+    'ros-jazzy-lifecycle-msgs',
 ]
 
 TEST_TOOLS = [

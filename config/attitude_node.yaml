@@ -54,3 +54,4 @@
     qos_reliability: reliable      # or best_effort (read-only)
     qos_history: keep_all          # or keep_last (read-only)
     qos_depth: 1000                # (read-only)
+    lifecycle: false               # managed node (read-only)

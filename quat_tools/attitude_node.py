@@ -23,6 +23,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.lifecycle import LifecycleNodeMixin, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter as RosParameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSPolicyKind, QoSProfile,
@@ -33,7 +34,7 @@ from std_srvs.srv import Trigger
 from .engine import AttitudeEngine, Ignored, Queued, Rejected
 from .inputs import INPUTS
 from .outputs import OutputPolicy, OUTPUTS
-from .parameters import ParameterError, PARAMETERS, Settings
+from .parameters import BY_NAME, ParameterError, PARAMETERS, Settings
 
 # Inputs and outputs are subscribed and published under their relative names
 # (quat_tools.inputs, quat_tools.outputs), so that namespaces and remapping work.
@@ -110,26 +111,57 @@ def _raw_publish(publisher):
     return raw if raw is not None else publisher.publish
 
 
-class AttitudeNode(Node):
+class AttitudeNode(LifecycleNodeMixin, Node):
     """
     The attitude of {B} in {A} as one sign-continuous stream, whichever input moved it.
 
     Keyword arguments are passed to rclpy's Node (a ``context``,
     ``parameter_overrides``, ...). Invalid parameters raise ParameterError.
+
+    With ``lifecycle:=true`` a managed node (rclpy.lifecycle, services
+    ``~/change_state``, ``~/get_state``, ...; events on ``~/transition_event``): it
+    starts unconfigured with no subscription and no publisher; configure validates the
+    parameters and creates them (a refused value fails the transition with its reason,
+    and the node stays unconfigured), activate starts taking inputs and publishing,
+    deactivate stops (inputs received meanwhile are counted as ``inactive``, not
+    applied), cleanup removes everything (the next configure starts afresh from
+    initial_attitude), shutdown ends in finalized. Without it the node is configured and
+    active from the start, as an unmanaged node.
     """
 
     def __init__(self, node_name='attitude_node', **kwargs):
-        super().__init__(node_name, **kwargs)
+        Node.__init__(self, node_name, **kwargs)
         for p in PARAMETERS:
             self.declare_parameter(p.name, _ros_value(p.default), descriptor(p))
-        self._settings = Settings(**{p.name: self.get_parameter(p.name).value
-                                     for p in PARAMETERS})
+        self._settings = None           # None: unconfigured (no subscription, no output)
+        self._active = False
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._after_set_parameters)
+        self._managed = self.get_parameter('lifecycle').value is True
+        if self._managed:
+            LifecycleNodeMixin.__init__(self, enable_communication_interface=True)
+            self.get_logger().info(
+                f'unconfigured: {self.get_fully_qualified_name()} is a managed node '
+                '(lifecycle:=true); it takes and publishes nothing until configured and '
+                'activated (~/change_state)')
+        else:
+            self._configure(self._read_settings())
+            self._active = True
+
+    def _read_settings(self):
+        """Return the Settings of the parameters' values now (ParameterError if refused)."""
+        return Settings(**{p.name: self.get_parameter(p.name).value for p in PARAMETERS})
+
+    def _configure(self, settings):
+        """Create the engine, the publishers, subscriptions, services and timers."""
+        self._settings = settings
         # vectors expire only once what was received is processed (_on_expire)
         self._engine = AttitudeEngine(self._settings, expire_on_input=False)
         self._policy = OutputPolicy(self._settings)
         self._warned = {}
         self._outputs = 0             # attitude outputs published
         self._vector_outputs = 0      # rotated vectors published
+        self._inactive = dict.fromkeys(INPUTS, 0)   # received while inactive, not applied
         self._outputs_at_last_report = 0
         self._rejected_at_last_report = 0
         self._last_report = time.monotonic()
@@ -139,40 +171,47 @@ class AttitudeNode(Node):
         # one of a message package that is not installed (tf2_msgs) only if it is on
         self._output_publishers = {}
         self._missing_outputs = {}
+        self._publishers_made = []
         for o in OUTPUTS:
             try:
                 cls = message_class(o.msgtype, f'{o.switch or o.name}')
             except MissingMessages as exc:
                 if o.switch and getattr(self._settings, o.switch):
+                    self._deconfigure()
                     raise
                 self._missing_outputs[o.switch] = str(exc)
                 continue
             publisher = self.create_publisher(
                 cls, o.topic, qos, event_callbacks=self._publisher_events(o.topic))
+            self._publishers_made.append(publisher)
             self._output_publishers[o.name] = _raw_publish(publisher)
         self._pub_diagnostics = self.create_publisher(DiagnosticArray, TOPIC_DIAGNOSTICS, 10)
+        self._publishers_made.append(self._pub_diagnostics)
         # Inputs are taken serialized and decoded by the engine (quat_tools.conversions):
         # several times cheaper than rclpy's conversion of message objects.
-        self._callbacks = {name: self._input_callback(name) for name in INPUTS}
-        self._subscriptions_by_topic = {
-            name: self.create_subscription(
-                message_class(source.msgtype_for(self._settings),
-                              f'the {name} input under orientation_type '
-                              f'{self._settings.orientation_type}'),
-                name, self._callbacks[name], qos, raw=True,
+        self._input_callbacks = {name: self._input_callback(name) for name in INPUTS}
+        self._subscriptions_by_topic = {}
+        for name, source in INPUTS.items():
+            try:
+                cls = message_class(source.msgtype_for(self._settings),
+                                    f'the {name} input under orientation_type '
+                                    f'{self._settings.orientation_type}')
+            except MissingMessages:
+                self._deconfigure()
+                raise
+            self._subscriptions_by_topic[name] = self.create_subscription(
+                cls, name, self._input_callbacks[name], qos, raw=True,
                 event_callbacks=self._subscription_events(name))
-            for name, source in INPUTS.items()}
-        self._reset_service = self.create_service(Trigger, SERVICE_RESET, self._on_reset)
-        self._tare_service = self.create_service(Trigger, SERVICE_TARE, self._on_tare)
-        self._capture_service = self.create_service(Trigger, SERVICE_CAPTURE,
-                                                    self._on_capture)
+        self._services_made = [
+            self.create_service(Trigger, SERVICE_RESET, self._on_reset),
+            self.create_service(Trigger, SERVICE_TARE, self._on_tare),
+            self.create_service(Trigger, SERVICE_CAPTURE, self._on_capture)]
         self._capture_deadline = None
         self._capture_status = 'none run'
-        self._diagnostics_timer = self.create_timer(DIAGNOSTICS_PERIOD_S, self._on_diagnostics)
-        # waiting vectors expire on the node clock even when no message comes
-        self._expire_timer = self.create_timer(EXPIRE_PERIOD_S, self._on_expire)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.add_post_set_parameters_callback(self._after_set_parameters)
+        self._timers_made = [
+            self.create_timer(DIAGNOSTICS_PERIOD_S, self._on_diagnostics),
+            # waiting vectors expire on the node clock even when no message comes
+            self.create_timer(EXPIRE_PERIOD_S, self._on_expire)]
         self._jump_handle = self.get_clock().create_jump_callback(
             JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1),
                           on_clock_change=True),
@@ -188,14 +227,77 @@ class AttitudeNode(Node):
                 'vector_rotated, acceleration_world and attitude_imu are in NED / FRD; /tf '
                 'stays REP 103 (ENU / FLU), as tf2 requires')
 
+    def _deconfigure(self):
+        """Destroy what _configure created (as far as it got); the node is unconfigured."""
+        for publisher in getattr(self, '_publishers_made', ()):
+            self.destroy_publisher(publisher)
+        for subscription in getattr(self, '_subscriptions_by_topic', {}).values():
+            self.destroy_subscription(subscription)
+        for service in getattr(self, '_services_made', ()):
+            self.destroy_service(service)
+        for timer in getattr(self, '_timers_made', ()):
+            self.destroy_timer(timer)
+        if getattr(self, '_jump_handle', None) is not None:
+            self._jump_handle.unregister()
+        self._publishers_made, self._subscriptions_by_topic = [], {}
+        self._services_made, self._timers_made, self._jump_handle = [], [], None
+        self._output_publishers = {}
+        self._settings = None
+        self._active = False
+
+    # -- lifecycle (lifecycle:=true) --------------------------------------------------
+
+    def on_configure(self, state):
+        """Validate the parameters and create the node's entities; FAILURE with the reason."""
+        try:
+            self._configure(self._read_settings())
+        except (ParameterError, MissingMessages) as exc:
+            self.get_logger().error(f'configure failed, still unconfigured: {exc}')
+            return TransitionCallbackReturn.FAILURE
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state):
+        """Start taking inputs and publishing."""
+        self._active = True
+        self.get_logger().info('active: inputs are applied and outputs published')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state):
+        """Stop: inputs are counted as inactive, nothing is published."""
+        self._active = False
+        self.get_logger().info('inactive: inputs are counted, not applied; no output')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state):
+        """Remove every entity; the next configure starts from initial_attitude."""
+        self._deconfigure()
+        self.get_logger().info('unconfigured (cleanup): the attitude is reset')
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state):
+        """Remove every entity: finalized."""
+        self._deconfigure()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state):
+        """Remove every entity after an error in a transition: unconfigured."""
+        self._deconfigure()
+        return TransitionCallbackReturn.SUCCESS
+
     # -- parameters ------------------------------------------------------------------
 
     def _on_set_parameters(self, params):
-        changes = {p.name: p.value for p in params if p.name in self._settings.as_dict()}
+        changes = {p.name: p.value for p in params if p.name in BY_NAME}
         try:
-            self._settings.replace(**changes)
+            if self._settings is None:      # unconfigured: each value on its own
+                for name, value in changes.items():
+                    BY_NAME[name].check(value)
+            else:
+                self._settings.replace(**changes)
         except ParameterError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
+        if self._settings is None:
+            return SetParametersResult(successful=True)
         for name, value in changes.items():
             if value is True and name in self._missing_outputs:
                 return SetParametersResult(successful=False,
@@ -203,8 +305,8 @@ class AttitudeNode(Node):
         return SetParametersResult(successful=True)
 
     def _after_set_parameters(self, params):
-        changes = {p.name: p.value for p in params if p.name in self._settings.as_dict()}
-        if not changes:
+        changes = {p.name: p.value for p in params if p.name in BY_NAME}
+        if not changes or self._settings is None:    # unconfigured: read at configure
             return
         self._settings = self._settings.replace(**changes)
         self._engine.configure(self._settings)
@@ -247,7 +349,12 @@ class AttitudeNode(Node):
         now = self._now_ns
         publish = self._publish
 
+        inactive = self._inactive
+
         def callback(raw):
+            if not self._active:
+                inactive[topic] += 1         # received while inactive: not applied
+                return
             try:
                 out = feed(topic, raw, now)
             except Ignored:
@@ -308,7 +415,7 @@ class AttitudeNode(Node):
         """Process the messages received and not taken yet; return False past DRAIN_LIMIT."""
         left = DRAIN_LIMIT
         for name, subscription in self._subscriptions_by_topic.items():
-            callback = self._callbacks[name]
+            callback = self._input_callbacks[name]
             while True:
                 with subscription.handle:
                     taken = subscription.handle.take_message(subscription.msg_type, True)
@@ -391,6 +498,11 @@ class AttitudeNode(Node):
             self._capture_status = f'{message}; refused: {result.reason}'
         self.get_logger().info(f'gyro bias capture: {self._capture_status}')
 
+    def _state_name(self):
+        if not self._managed:
+            return 'active (unmanaged)'
+        return 'active' if self._active else 'inactive'
+
     def _on_clock_jump(self, jump):
         if jump.delta.nanoseconds < 0:
             self._engine.clock_jumped_back()
@@ -415,7 +527,10 @@ class AttitudeNode(Node):
         status = DiagnosticStatus()
         status.name = f'{self.get_fully_qualified_name()}: inputs'
         status.hardware_id = self.get_fully_qualified_name()
-        if recent:
+        if not self._active:
+            status.level = DiagnosticStatus.WARN
+            status.message = 'inactive (lifecycle): inputs are counted, not applied'
+        elif recent:
             status.level = DiagnosticStatus.WARN
             status.message = f'{recent} input messages rejected in the last {period:.1f} s'
         else:
@@ -428,7 +543,8 @@ class AttitudeNode(Node):
                        (f'{topic} rejected', s.rejected), (f'{topic} ignored', s.ignored),
                        (f'{topic} queued', s.queued),
                        (f'{topic} time jumps', s.time_jumps),
-                       (f'{topic} zero stamps', s.zero_stamps)]
+                       (f'{topic} zero stamps', s.zero_stamps),
+                       (f'{topic} inactive', self._inactive[topic])]
             values += [(f'{topic} rejected ({reason})', n)
                        for reason, n in sorted(s.by_reason.items())]
             if s.last_rejection:
@@ -437,7 +553,8 @@ class AttitudeNode(Node):
         if fusion is not None:
             values += [(f'fusion {key}', n) for key, n in fusion.counts.items()]
             values.append(('fusion gyro bias (rad/s)', [round(b, 6) for b in fusion.bias]))
-        values += [('gyro bias capture', self._capture_status),
+        values += [('state', self._state_name()),
+                   ('gyro bias capture', self._capture_status),
                    ('tare', list(self._engine.tare_quaternion)),
                    ('time jumps', self._engine.time_jumps),
                    ('output rate (Hz)', f'{rate:.1f}'), ('outputs', self._outputs),

@@ -351,6 +351,10 @@ PARAMETERS = (
               'queue depth of inputs and outputs (keep_last; the resource limit with '
               'keep_all)', NODE, bounds=Range(1, 1_000_000), read_only=True,
               comment='(read-only)'),
+    Parameter('lifecycle', False, 'bool',
+              'true: a managed (lifecycle) node: it starts unconfigured, takes and publishes '
+              'nothing until configured and activated (~/change_state); false: it runs at '
+              'once', NODE, read_only=True, comment='managed node (read-only)'),
 )
 BY_NAME = {p.name: p for p in PARAMETERS}
 OFFLINE = tuple(p.name for p in PARAMETERS if p.offline)

@@ -185,3 +185,12 @@ def q_of(msg):
     """Return (w, x, y, z) of a QuaternionStamped."""
     q = msg.quaternion
     return (q.w, q.x, q.y, q.z)
+
+
+def diagnostics_values(seen, namespace):
+    """Return {key: value} of the node's newest status among DiagnosticArray messages seen."""
+    for msg in reversed(seen):
+        for status in msg.status:
+            if status.hardware_id.startswith(namespace):
+                return {kv.key: kv.value for kv in status.values}
+    return {}

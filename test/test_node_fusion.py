@@ -95,8 +95,11 @@ def test_the_fused_stream_live_is_the_one_process_writes(short_bag, start_node, 
                 if ns in status.name:
                     return {kv.key: kv.value for kv in status.values}
         return {}
-    client.spin_until(lambda: values().get('imu accepted') == str(len(offline)), 10,
-                      'diagnostics counting every imu message')
+    # the executor takes each topic's backlog in an order of its own: wait for both
+    client.spin_until(lambda: (values().get('imu accepted'),
+                               values().get('magnetic_field received'))
+                      == (str(len(offline)), str(len(offline))), 10,
+                      'diagnostics counting every imu and magnetometer message')
     values = values()
     assert int(values['fusion rest']) > 0
     assert (int(values['fusion magnetic used']) > 0) == magnetometer
