@@ -32,6 +32,7 @@
     input_convention: enu_flu      # or ned_frd (PX4, most AHRS)
     output_convention: enu_flu     # or ned_frd (PX4, MAVROS); /tf stays REP 103
     mounting_rotation: [1.0, 0.0, 0.0, 0.0] # [w, x, y, z] of the sensor in the body
+    mounting_from_tf: false        # mountings from /tf_static (read-only)
     gyro_bias: [0.0, 0.0, 0.0]     # rad/s, subtracted from every gyro rate
     bias_capture_duration: 2.0     # s of samples ~/capture_gyro_bias averages
     bias_capture_max_std: 0.02     # rad/s; a capture that moved more fails

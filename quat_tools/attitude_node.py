@@ -45,6 +45,10 @@ SERVICE_CAPTURE = '~/capture_gyro_bias'
 # a capture with no result this long (wall time) after its duration has failed
 CAPTURE_GRACE_S = 5.0
 
+# static transforms as tf2 subscribes to them: every transient-local publisher's latched
+# message arrives however late this node starts
+LATCHED = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                     depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 RCLError = _rclpy.RCLError     # what rcl raises, e.g. for --ros-args it cannot parse
 WARN_PERIOD_S = 1.0
 DIAGNOSTICS_PERIOD_S = 1.0
@@ -192,6 +196,8 @@ class AttitudeNode(LifecycleNodeMixin, Node):
         self._input_callbacks = {name: self._input_callback(name) for name in INPUTS}
         self._subscriptions_by_topic = {}
         for name, source in INPUTS.items():
+            if not source.subscribed(self._settings):
+                continue
             try:
                 cls = message_class(source.msgtype_for(self._settings),
                                     f'the {name} input under orientation_type '
@@ -199,9 +205,10 @@ class AttitudeNode(LifecycleNodeMixin, Node):
             except MissingMessages:
                 self._deconfigure()
                 raise
+            topic = source.topic or name
             self._subscriptions_by_topic[name] = self.create_subscription(
-                cls, name, self._input_callbacks[name], qos, raw=True,
-                event_callbacks=self._subscription_events(name))
+                cls, topic, self._input_callbacks[name], LATCHED if source.latched else qos,
+                raw=True, event_callbacks=self._subscription_events(topic))
         self._services_made = [
             self.create_service(Trigger, SERVICE_RESET, self._on_reset),
             self.create_service(Trigger, SERVICE_TARE, self._on_tare),

@@ -21,7 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import core
+from . import conversions as conv, core
 from .engine import MAX_QUEUED
 from .inputs import dt_fits, INPUTS, NAMES, PLAIN_VECTOR, Rejected
 
@@ -148,6 +148,10 @@ def feed_many(engine, names, raws, times_ns):
         codes = np.full(n, _CODES[names])
     else:
         codes = np.fromiter((_CODES[name] for name in names), dtype=np.int64, count=n)
+    if engine.mountings is not None and n >= MIN_BATCH:
+        cuts = np.flatnonzero(codes == _CODES['tf_static']).tolist()
+        if cuts:
+            return _between_mountings(engine, codes, raws, times_ns, cuts)
     plan = _Plan(engine, codes, raws, times_ns)
     if (n < MIN_BATCH or engine.tare_window is not None     # a windowed tare: per message
             or not engine.expire_on_input):    # the caller expires vectors: per message
@@ -160,6 +164,24 @@ def feed_many(engine, names, raws, times_ns):
                                      times[at]))
         plan.span(0, n)
     return plan.out.batch()
+
+
+def _between_mountings(engine, codes, raws, times_ns, cuts):
+    """
+    Feed a run with static transforms in it (mounting_from_tf): the stretches between.
+
+    Each static transform message is fed at its place, and the stretches between them
+    as runs of their own, in which the mountings stay as they are.
+    """
+    pieces, lo = [], 0
+    names = [NAMES[c] for c in codes.tolist()]
+    for cut in cuts + [len(raws)]:
+        for a, b in ((lo, cut), (cut, min(cut + 1, len(raws)))):
+            if b > a:
+                part = feed_many(engine, names[a:b], raws[a:b], times_ns[a:b])
+                pieces.append(part._replace(index=part.index + a))
+        lo = cut + 1
+    return _join(pieces)
 
 
 class _Plan:
@@ -319,7 +341,9 @@ class _Rows:
         source = INPUTS[name]
         self.effect = source.effect(settings)
         block = source.decode_rows(raws, times_ns, settings, engine.tracker)
-        if not engine.frames.identity and block.plain.any():
+        if engine.mountings is not None and source.sensor_frame and block.plain.any():
+            block = self._mounted(block)
+        elif not engine.frames.identity and block.plain.any():
             # the plain rows only: the others go through feed(), which converts them there
             values = block.values.copy()
             values[block.plain] = engine.frames.convert(self.effect, values[block.plain])
@@ -333,6 +357,28 @@ class _Rows:
             self.dt[1:] = (t[1:] - t[:-1]).astype(np.float64) * 1e-9
             self.plain = self.plain.copy()
             self.plain[1:] &= dt_fits(self.dt[1:], settings.imu_max_dt)
+
+    def _mounted(self, block):
+        """
+        Return block with its plain rows converted by their sensor frames' mountings.
+
+        Under mounting_from_tf (the mountings do not change within the run): rows of a
+        frame with no known mounting are not plain (feed() rejects them at their place).
+        """
+        engine, plain = self.engine, block.plain.copy()
+        values = block.values.copy()
+        frames_ids = np.array([conv.decode_frame_id(self.raws[k]) if plain[k] else ''
+                               for k in range(len(self.raws))], dtype=object)
+        for frame in set(frames_ids[plain].tolist()):
+            rows = plain & (frames_ids == frame)
+            try:
+                frames, conversion = engine.sensor_frames(self.name, frame, self.effect)
+            except Rejected:
+                plain &= ~rows
+                continue
+            if not frames.identity:
+                values[rows] = frames.convert(conversion, values[rows])
+        return block._replace(values=values, plain=plain)
 
     def plain_until(self, i, n):
         """Return the first index in [i, n) of a message not plainly acceptable now (or n)."""

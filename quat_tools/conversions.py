@@ -141,6 +141,11 @@ def decode_quaternion_stamped(raw):
     return stamp, frame, (w, x, y, z)
 
 
+def decode_frame_id(raw):
+    """Return the header.frame_id of a serialized message that starts with a Header."""
+    return _header(raw, _endian(raw))[1]
+
+
 def decode_vector3_stamped(raw):
     """Return (stamp_ns, frame_id, (x, y, z)) of a serialized Vector3Stamped."""
     e = _endian(raw)

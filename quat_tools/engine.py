@@ -33,9 +33,9 @@ import numpy as np
 from . import conversions as conv, core
 from .core._tracker import rotate_floats
 from .covariance import Covariance
-from .frames import Frames, GyroCapture, IDENTITY, tare_rotation
+from .frames import Frames, GyroCapture, IDENTITY, StaticMountings, tare_rotation
 from .fusion import Fusion
-from .inputs import Ignored, INPUTS, NAMES, Queued, Rejected
+from .inputs import Ignored, INPUTS, NAMES, own_frame, Queued, Rejected
 from .parameters import Settings
 
 __all__ = ['AttitudeEngine', 'Ignored', 'InputStats', 'Output', 'Queued', 'Rejected',
@@ -165,6 +165,10 @@ class AttitudeEngine:
         if old is None or _covariance_settings(settings) != _covariance_settings(old):
             self.covariance = (Covariance(settings) if settings.publish_imu
                                and settings.propagate_covariance else None)
+        if old is None or (settings.mounting_from_tf, settings.body_frame) != (
+                old.mounting_from_tf, old.body_frame):
+            self.mountings = (StaticMountings(settings.body_frame)
+                              if settings.mounting_from_tf else None)
         if old is None or _fusion_settings(settings) != _fusion_settings(old):
             # a new filter (it levels afresh at its first sample), or none
             self.fusion = Fusion(settings) if settings.imu_mode == 'fused' else None
@@ -252,6 +256,43 @@ class AttitudeEngine:
         """Make tare (a tuple of 4 floats) the tare; the frames follow it."""
         self.tare_quaternion = tare
         self.frames = Frames(self.settings, tare)
+        self._mounted_frames = {}           # sensor frame: its Frames (mounting_from_tf)
+
+    # -- mountings from static transforms (mounting_from_tf) ---------------------------
+
+    def _mount(self, name, links):
+        """Take a TFMessage's static transforms; refuse (Rejected) a changed one by name."""
+        refused = [why for why in (self.mountings.add(*link) for link in links) if why]
+        self._mounted_frames = {}
+        if refused:
+            raise Rejected(name, 'mounting_changed', '; '.join(refused))
+
+    def sensor_frames(self, name, frame, effect):
+        """
+        Return (Frames, conversion) of a message of input name in the frame frame_id.
+
+        Under mounting_from_tf: its mounting is the static transforms' (StaticMountings)
+        in place of mounting_rotation; a frame whose mounting is not known yet is Rejected
+        as ``no_mounting``, never taken with the identity. A vector in body_frame (or
+        with no frame_id) is the body's, as without mounting_from_tf; one in a sensor
+        frame is a measured vector of that sensor. Both paths (feed, feed_many) ask here.
+        """
+        if effect == 'vector':
+            if own_frame(frame, self.settings.body_frame):
+                return self.frames, effect
+            effect = 'measured'
+        frames = self._mounted_frames.get(frame)
+        if frames is None:
+            mounting = self.mountings.mounting(frame) if frame else None
+            if mounting is None:
+                raise Rejected(name, 'no_mounting', (
+                    f'no static transform gives the mounting of frame_id {frame!r} in '
+                    f'body_frame {self.settings.body_frame!r} yet (mounting_from_tf)'
+                    if frame else 'an empty frame_id has no mounting (mounting_from_tf)'))
+            frames = Frames(self.settings.replace(mounting_rotation=mounting),
+                            self.tare_quaternion)
+            self._mounted_frames[frame] = frames
+        return frames, effect
 
     def _clear_time(self):
         self._last_stamp = {}
@@ -343,7 +384,8 @@ class AttitudeEngine:
         try:
             stamp, value, t = source.decode(raw, self.settings, self.tracker, now)
             effect = source.effect(self.settings)
-            jumped = self._check_order(name, stamp)
+            # static transforms are not a stream in time: their stamps order nothing
+            jumped = effect != 'mounting' and self._check_order(name, stamp)
             out = self._apply(name, effect, stamp, value, t, jumped, raw, now)
         except conv.CdrError as exc:           # undecodable, or too large for the input
             rejection = Rejected(name, exc.reason, str(exc))
@@ -387,8 +429,14 @@ class AttitudeEngine:
     def _apply(self, name, effect, stamp, value, t, jumped, raw=None, now=None):
         tracker = self.tracker
         received = value
-        if not self.frames.identity:
-            value = self.frames.convert_one(effect, value)
+        if effect == 'mounting':
+            self._mount(name, value)
+            return None
+        frames, conversion = self.frames, effect
+        if self.mountings is not None and INPUTS[name].sensor_frame:
+            frames, conversion = self.sensor_frames(name, conv.decode_frame_id(raw), effect)
+        if not frames.identity:
+            value = frames.convert_one(conversion, value)
         if effect == 'vector':
             if self.history is not None and stamp:
                 return self._vector_at(name, stamp, value, jumped, now)

@@ -169,7 +169,7 @@ class Frames:
                 return rotate_vector(self._rc if self.body else self._l, w)
             # the gyro (a sensor's: always the body's) and the specific force
             return rotate_vector(self._rc, w) + rotate_vector(self._rc, value[3:])
-        if effect == 'magnetic':
+        if effect in ('magnetic', 'measured'):
             return rotate_vector(self._rc, value)
         return rotate_vector(self._cc, value)
 
@@ -183,7 +183,7 @@ class Frames:
             return self.rate(value)
         if effect == 'fused':
             return self.fused(value)
-        if effect == 'magnetic':
+        if effect in ('magnetic', 'measured'):
             return self.measured(value)
         return self.vector(value)
 
@@ -322,3 +322,56 @@ class GyroCapture:
                           f'({span:.3f} s); gyro_bias unchanged')
         return mean, (f'gyro_bias = {mean.tolist()} rad/s: the mean of {len(rates)} samples '
                       f'over {span:.3f} s (per-axis std {std.round(6).tolist()})')
+
+
+class StaticMountings:
+    """
+    The sensor frames' mountings in the body frame, from static transforms (mounting_from_tf).
+
+    A transform parent -> child (as in a tf2_msgs/TFMessage on /tf_static: the child's
+    rotation in the parent, scalar-first) is kept as the child's link to its parent; a
+    sensor frame's mounting ``q_BS`` is the product along its links up to body_frame
+    (MATH 2.6.3: ``q_BS = q_BP q_PS``), as tf2 chains static transforms. Static means
+    static: a link given again with another parent or rotation is refused, the first kept.
+    """
+
+    # a rotation given again differs from the first by rounding only within this (both
+    # signs of the quaternion are the same rotation)
+    SAME = 1e-12
+
+    def __init__(self, body_frame):
+        self.body_frame = body_frame
+        self.links = {}                 # child: (parent, (w, x, y, z) of child in parent)
+
+    def add(self, parent, child, q):
+        """Add one static transform; return None, or why it is refused (a change)."""
+        known = self.links.get(child)
+        if known is None:
+            self.links[child] = (parent, tuple(q))
+            return None
+        if known[0] == parent and self.same(known[1], q):
+            return None
+        return (f'the mounting of {child!r} changed: {known[0]} -> {child} was '
+                f'{list(known[1])}, now {parent} -> {child} {list(q)}; static transforms '
+                'do not change (the first is kept)')
+
+    @classmethod
+    def same(cls, p, q):
+        """Return whether p and q (4 floats) are the same rotation, to rounding."""
+        dot = abs(sum(a * b for a, b in zip(p, q)))
+        norms = math.sqrt(sum(a * a for a in p) * sum(b * b for b in q))
+        return abs(norms - dot) <= cls.SAME * norms
+
+    def mounting(self, frame):
+        """Return q_BS of a sensor frame (4 floats, as given), or None if not known."""
+        if frame == self.body_frame:
+            return IDENTITY
+        q, seen = None, set()
+        while frame != self.body_frame:
+            if frame in seen or frame not in self.links:
+                return None
+            seen.add(frame)
+            frame, q_link = self.links[frame]
+            # one link: the transform's own numbers, as mounting_rotation would give them
+            q = q_link if q is None else hamilton(q_link, q)
+        return q

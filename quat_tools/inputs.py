@@ -123,6 +123,15 @@ class Input:
     name = ''
     msgtype = ''            # the default message type (the node subscribes with it)
     description = ''
+    topic = None            # the node's topic if not its relative name (an absolute one)
+    latched = False         # the node subscribes transient local (as tf2 does /tf_static)
+    # under mounting_from_tf, header.frame_id is the sensor frame whose mounting applies
+    # (imu, magnetic_field; a vector in a frame other than body_frame)
+    sensor_frame = False
+
+    def subscribed(self, settings):
+        """Return whether the node subscribes to this input under these settings."""
+        return True
 
     @property
     def msgtypes(self):
@@ -324,6 +333,7 @@ class Imu(Input):
 
     name = 'imu'
     msgtype = 'sensor_msgs/msg/Imu'
+    sensor_frame = True
     description = ('angular_velocity integrated over the stamps (imu_mode angular_velocity),'
                    ' the orientation as an absolute attitude (imu_mode orientation), or '
                    'the gyro and accelerometer fused (imu_mode fused)')
@@ -401,14 +411,16 @@ class Vector(Input):
     name = 'vector'
     msgtype = 'geometry_msgs/msg/Vector3Stamped'
     description = ('a body-frame vector, rotated into the base frame; a non-empty frame_id '
-                   'other than body_frame is rejected')
+                   'other than body_frame is rejected, unless mounting_from_tf gives its '
+                   'mounting')
+    sensor_frame = True
 
     def effect(self, settings):
         return 'vector'
 
     def decode(self, raw, settings, tracker, now):
         stamp, frame, v = conv.decode_vector3_stamped(raw)
-        if not own_frame(frame, settings.body_frame):
+        if not (own_frame(frame, settings.body_frame) or settings.mounting_from_tf):
             raise Rejected(self.name, 'foreign_frame', f'frame_id {frame!r} is not '
                            f'body_frame {settings.body_frame!r}')
         if not all(map(math.isfinite, v)):
@@ -431,6 +443,7 @@ class MagneticField(Input):
 
     name = 'magnetic_field'
     msgtype = 'sensor_msgs/msg/MagneticField'
+    sensor_frame = True
     description = ('the magnetic field (tesla, the sensor frame of the imu input): the '
                    'absolute heading of imu_mode fused with use_magnetometer; used by the '
                    'next imu message, no output of its own')
@@ -468,6 +481,42 @@ class MagneticField(Input):
         return Block(stamps, field * 1e6, plain, stamps)
 
 
+class TfStatic(Input):
+    """The robot's static transforms: the sensor frames' mountings (mounting_from_tf)."""
+
+    name = 'tf_static'
+    msgtype = TF_MESSAGE
+    description = ('static transforms (tf2_msgs/TFMessage, transient local as tf2 has them):'
+                   ' the mountings of the sensor frames under mounting_from_tf; no output '
+                   'of its own')
+    topic = '/tf_static'
+    latched = True
+
+    def subscribed(self, settings):
+        return settings.mounting_from_tf
+
+    def effect(self, settings):
+        return 'mounting'
+
+    def decode(self, raw, settings, tracker, now):
+        transforms = conv.decode_tf_message(raw)
+        if not settings.mounting_from_tf:
+            raise Ignored(self.name, 'not_used', 'static transforms are read under '
+                          'mounting_from_tf true only')
+        links = []
+        for _, parent, child, q in transforms:
+            # checked as an attitude is, kept as given (mounting_rotation is normalized
+            # where it is used, and so is this)
+            tracker.unit_quaternion(q, f'the transform {parent} -> {child}')
+            links.append((parent, child, q))
+        return max((t[0] for t in transforms), default=0), tuple(links), 0
+
+    def decode_rows(self, raws, times_ns, settings, tracker):
+        n = len(raws)                            # message by message (feed)
+        zeros = np.zeros(n, dtype=np.int64)
+        return Block(zeros, np.zeros((n, 4)), np.zeros(n, dtype=bool), zeros)
+
+
 INPUTS = {i.name: i for i in (Orientation(), RotationMatrix(), Increment(), Imu(), Vector(),
-                              MagneticField())}
+                              MagneticField(), TfStatic())}
 NAMES = tuple(INPUTS)

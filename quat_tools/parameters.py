@@ -271,6 +271,12 @@ PARAMETERS = (
               'the sensor frame in the body frame, [w, x, y, z] (both FLU; normalized): '
               'orientations, body-frame increments and gyro rates describe the sensor',
               ENGINE, size=4, nonzero=True, comment='[w, x, y, z] of the sensor in the body'),
+    Parameter('mounting_from_tf', False, 'bool',
+              "true: each imu, magnetic_field and vector message's mounting is the rotation "
+              'of its header.frame_id in body_frame from the static transforms (/tf_static; '
+              "offline the bag's, from their bag time on), in place of mounting_rotation; "
+              "a frame not known yet is rejected as 'no_mounting'", ENGINE, read_only=True,
+              comment='mountings from /tf_static (read-only)'),
     Parameter('gyro_bias', (0.0, 0.0, 0.0), 'double_array',
               'rad/s in the sensor frame (of input_convention), subtracted from every gyro '
               'rate before it is integrated', ENGINE, size=3,

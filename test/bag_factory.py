@@ -44,14 +44,15 @@ def matrix(values, dims=((3, 9), (3, 3))):
         data=np.asarray(values, dtype=np.float64))
 
 
-def imu(ns, omega=(0.0, 0.0, 0.0), q=(1.0, 0.0, 0.0, 0.0), cov0=0.0):
+def imu(ns, omega=(0.0, 0.0, 0.0), q=(1.0, 0.0, 0.0, 0.0), cov0=0.0, frame=''):
     """Return an Imu."""
     w, x, y, z = map(float, q)
     cov = np.zeros(9)
     cov[0] = cov0
     v3 = T['geometry_msgs/msg/Vector3']
     return T['sensor_msgs/msg/Imu'](
-        header=header(ns), orientation=T['geometry_msgs/msg/Quaternion'](x=x, y=y, z=z, w=w),
+        header=header(ns, frame),
+        orientation=T['geometry_msgs/msg/Quaternion'](x=x, y=y, z=z, w=w),
         orientation_covariance=cov, angular_velocity=v3(*map(float, omega)),
         angular_velocity_covariance=np.zeros(9), linear_acceleration=v3(0.0, 0.0, 0.0),
         linear_acceleration_covariance=np.zeros(9))
@@ -124,6 +125,12 @@ def tumble_records(seed=3, n=300, period_ns=10_000_000, jump=True, bad=True, pre
     if prefix:
         records = [(prefix + topic, bag_ns, msg) for topic, bag_ns, msg in records]
     return records, truth
+
+
+def tf_static(links, ns=0):
+    """Return a TFMessage of static transforms [(parent, child, q = (w, x, y, z))]."""
+    return T['tf2_msgs/msg/TFMessage'](transforms=[_transform(q, ns, parent, child)
+                                                   for parent, child, q in links])
 
 
 def _pose(q, position=(0.0, 0.0, 0.0)):

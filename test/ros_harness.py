@@ -18,6 +18,7 @@ from helpers import BIN, ROOT, ros_env  # noqa: F401 (re-exported for the ROS te
 from quat_tools.attitude_node import message_class
 from quat_tools.inputs import INPUTS as INPUT_KINDS
 from quat_tools.outputs import OUTPUTS as OUTPUT_KINDS
+from quat_tools.parameters import Settings
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -100,8 +101,11 @@ class Client:
                                       context=context)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
-        self.pub = {name: self.node.create_publisher(self.INPUTS[name], name, qos)
-                    for name in (self.INPUTS if inputs is None else inputs)}
+        # by default every input the node subscribes to under its default parameters
+        if inputs is None:
+            inputs = [n for n, i in INPUT_KINDS.items() if i.subscribed(Settings())]
+        self.pub = {name: self.node.create_publisher(
+            self.INPUTS[name], INPUT_KINDS[name].topic or name, qos) for name in inputs}
         self.received = {name: [] for name in (self.OUTPUTS if outputs is None else outputs)}
         self._subs = [self.node.create_subscription(
             self.OUTPUTS[name], OUTPUT_TOPICS[name], self.received[name].append, qos)

@@ -259,7 +259,8 @@ def test_info_names_the_topics_and_what_the_tool_does_with_them(tmp_path):
     assert rows['/imu'].split()[1:3] == ['sensor_msgs/msg/Imu', '5']
     assert rows['/imu'].endswith('read as the imu input (its default topic)')
     assert rows['/odom'].endswith('not read; map it: --orientation-topic /odom')
-    assert rows['/tf'].endswith('not read; map it: --orientation-topic /tf')
+    assert rows['/tf'].endswith('not read; map it: --orientation-topic /tf or '
+                                '--tf-static-topic /tf')
     assert 'of a type it does not read: process refuses it' in rows['/orientation']
     assert lines[9] == 'process reads: /imu as imu'
     assert len(lines) == 10

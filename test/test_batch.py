@@ -191,7 +191,8 @@ def one_by_one(engine, names, raws, times):
     for name, raw, t in zip(names, raws, times):
         try:
             o = engine.feed(name, raw, lambda: t)
-            out.append((o.stamp_ns, o.attitude, o.rpy, o.vector))
+            if o is not None:              # None: a message with no output of its own
+                out.append((o.stamp_ns, o.attitude, o.rpy, o.vector))
         except Rejected:
             pass
         out += [(o.stamp_ns, o.attitude, o.rpy, o.vector)         # vector_timing stamp

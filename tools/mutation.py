@@ -387,6 +387,22 @@ MUTATIONS = [
      'if not self._drain():', 'if False:',
      ['test/test_node_vector_timing.py::'
       'test_no_vector_lost_to_a_backlog_under_a_wait_set_executor']),
+    # issue 27: mountings from /tf_static, both paths
+    ('mounting_chain_order', 'quat_tools/frames.py',
+     'q = q_link if q is None else hamilton(q_link, q)',
+     'q = q_link if q is None else hamilton(q, q_link)', ['test/test_mounting_from_tf.py']),
+    ('mounting_unknown_rows_plain', 'quat_tools/batch.py',
+     'plain &= ~rows', 'pass', ['test/test_mounting_from_tf.py']),
+    ('mounting_stamps_ordered', 'quat_tools/engine.py',
+     "jumped = effect != 'mounting' and self._check_order(name, stamp)",
+     'jumped = self._check_order(name, stamp)', ['test/test_mounting_from_tf.py']),
+    ('mounting_change_accepted', 'quat_tools/frames.py',
+     'if known[0] == parent and self.same(known[1], q):', 'if True:',
+     ['test/test_mounting_from_tf.py']),
+    ('mounting_identity_when_unknown', 'quat_tools/engine.py',
+     'mounting = self.mountings.mounting(frame) if frame else None',
+     'mounting = self.mountings.mounting(frame) or IDENTITY',
+     ['test/test_mounting_from_tf.py']),
 ]
 
 

@@ -3,7 +3,8 @@ Replay a rosbag2 bag onto live topics, like ``ros2 bag play`` (not installable h
 
 Messages are published as the recorded CDR bytes, in bag order, with the recorded timing
 scaled by ``rate`` (0: as fast as flow control allows), on reliable keep-all publishers, so
-nothing is dropped on the way; with ``clock`` the bag time is published on ``/clock``
+nothing is dropped on the way (``/tf_static`` transient local, as its subscribers ask);
+with ``clock`` the bag time is published on ``/clock``
 before each message, for nodes running with ``use_sim_time``.
 """
 
@@ -12,6 +13,7 @@ import time
 
 from . import reading
 from .reading import BagError, need, open_reader
+from ..inputs import INPUTS
 
 
 def message_class(msgtype):
@@ -49,7 +51,7 @@ def replay(in_path, *, rate=1.0, clock=False, topics=None, wait_subscribers=0.0,
     """
     rclpy = need('rclpy')
     from rclpy.duration import Duration
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     Clock = need('rosgraph_msgs.msg').Clock
     if rate < 0:
         raise ValueError(f'rate must be >= 0, got {rate}')
@@ -77,12 +79,19 @@ def replay(in_path, *, rate=1.0, clock=False, topics=None, wait_subscribers=0.0,
                            'type)')
         qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                          history=HistoryPolicy.KEEP_ALL, depth=1000)
+        # /tf_static transient local, as its publishers offer it and tf2 (and the node)
+        # subscribe to it: a volatile publisher would match none of them
+        latched = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                             history=HistoryPolicy.KEEP_ALL, depth=1000,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        latched_topics = {i.topic for i in INPUTS.values() if i.latched}
         # Python's own handlers stay: SIGINT and SIGTERM unwind this loop (attitude_tool)
         from rclpy.signals import SignalHandlerOptions
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node('attitude_tool_replay')
         try:
-            pubs = {topic: node.create_publisher(cls, topic, qos)
+            pubs = {topic: node.create_publisher(
+                        cls, topic, latched if topic in latched_topics else qos)
                     for topic, cls in classes.items()}
             clock_pub = node.create_publisher(Clock, '/clock', qos) if clock else None
             waited = list(pubs.values()) + ([clock_pub] if clock_pub else [])
