@@ -39,6 +39,7 @@ from bench_bags import read_only      # rosbags alone reading and deserializing
 import numpy as np
 from quat_tools import sample_data
 from quat_tools.bag import processing
+from quat_tools.batch import feed_many
 from quat_tools.engine import AttitudeEngine
 from quat_tools.parameters import Settings
 
@@ -97,7 +98,7 @@ def ours(data, magnetometer, smooth=False, **params):
                                      **params))
     if smooth:
         engine.fusion.record()
-    batch = engine.feed_many(*messages(data, magnetometer))
+    batch = feed_many(engine, *messages(data, magnetometer))
     return engine.fusion.smoothed() if smooth else batch.attitude
 
 
@@ -107,7 +108,7 @@ def gyro_only(data, rest_bias=False):
         n = int(25 * data['sampling_rate'])
         bias = data['imu_gyr'][:n].mean(axis=0).tolist()
     engine = AttitudeEngine(Settings(gyro_bias=bias))
-    return engine.feed_many(*messages(data, False)).attitude
+    return feed_many(engine, *messages(data, False)).attitude
 
 
 def vqf_runs(data):

@@ -9,7 +9,6 @@ module subscribes, feeds the engine, publishes what it returns, and reports. Run
 pip install), with the usual ``--ros-args`` for remapping, namespaces and parameters.
 """
 
-import importlib
 import sys
 import time
 
@@ -35,6 +34,7 @@ from .engine import AttitudeEngine, Ignored, Queued, Rejected
 from .inputs import INPUTS
 from .outputs import OutputPolicy, OUTPUTS
 from .parameters import BY_NAME, ParameterError, PARAMETERS, Settings
+from .ros_types import message_class, MissingMessages
 
 # Inputs and outputs are subscribed and published under their relative names
 # (quat_tools.inputs, quat_tools.outputs), so that namespaces and remapping work.
@@ -61,26 +61,6 @@ _TYPES = {'string': ParameterType.PARAMETER_STRING, 'bool': ParameterType.PARAME
           'integer': ParameterType.PARAMETER_INTEGER,
           'double': ParameterType.PARAMETER_DOUBLE,
           'double_array': ParameterType.PARAMETER_DOUBLE_ARRAY}
-
-
-class MissingMessages(Exception):
-    """A message package the parameters need is not importable (e.g. tf2_msgs)."""
-
-
-def message_class(msgtype, needed_for=''):
-    """
-    Return the rclpy message class of a type name like 'sensor_msgs/msg/Imu'.
-
-    Raises MissingMessages, naming the package and what needs it, if it is not importable.
-    """
-    package, kind, name = msgtype.split('/')
-    try:
-        return getattr(importlib.import_module(f'{package}.{kind}'), name)
-    except ImportError:
-        hint = (' (make install builds it into .venv; tools/build_tf2_msgs.py)'
-                if package == 'tf2_msgs' else '')
-        raise MissingMessages(f'{msgtype} is not available: the package {package} is not '
-                              f'installed{hint}; needed for {needed_for or msgtype}') from None
 
 
 def descriptor(p):

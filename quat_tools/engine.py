@@ -20,8 +20,9 @@ module keeps the state between messages and decides in which order things happen
   time reference. ``dt <= 0`` is rejected; ``dt > imu_max_dt`` is rejected and restarts
   the time reference at that message, so integration resumes after a gap.
 
-``feed_many`` gives the outcome of ``feed`` for a whole run of messages, with arrays where
-it can (``quat_tools.batch``, which works through this class's public interface).
+``quat_tools.batch.feed_many(engine, ...)`` gives the outcome of ``feed`` for a whole run
+of messages, with arrays where it can, through this class's public interface (batch
+imports the engine, never the other way round).
 """
 
 from collections import Counter, deque
@@ -31,7 +32,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import conversions as conv, core
-from .core._tracker import rotate_floats
+from .core.floats import rotate_floats
 from .covariance import Covariance
 from .frames import Frames, GyroCapture, IDENTITY, StaticMountings, tare_rotation
 from .fusion import Fusion
@@ -413,16 +414,6 @@ class AttitudeEngine:
             # no cycle rejection -> traceback -> this frame -> rejection: the frame holds
             # the message, which would then live until the cyclic garbage collector ran
             del rejection
-
-    def feed_many(self, names, raws, times_ns):
-        """
-        Feed a run of serialized messages, in order, with the outcome of feed() for each.
-
-        See quat_tools.batch.feed_many (the same acceptances, rejections, counts, time
-        jumps, state and outputs as feeding them one by one). Returns a batch.Batch.
-        """
-        from .batch import feed_many
-        return feed_many(self, names, raws, times_ns)
 
     # -- internals -------------------------------------------------------------------
 

@@ -34,7 +34,7 @@ import numpy as np
 from . import core
 # the component formulas of core, for one message in Python floats (the arrays go through
 # core.multiply and core.rotate, which use the same formulas): the same results either way
-from .core._kernels import hamilton, rotate_vector
+from .core.floats import hamilton, rotate_vector
 
 IDENTITY = (1.0, 0.0, 0.0, 0.0)
 NED_TO_ENU = (0.0, math.sqrt(0.5), math.sqrt(0.5), 0.0)

@@ -16,7 +16,6 @@ from typing import NamedTuple
 import numpy as np
 
 from . import conversions as conv, core
-from .core._interp import rates_between
 from .frames import Frames, OutputConvention
 
 
@@ -264,8 +263,9 @@ class RateState:
         before, self.stamp, previous, self.attitude = self.stamp, stamp_ns, self.attitude, q
         if before is None or stamp_ns <= before:
             return False
-        self.current = tuple(rates_between(np.array([previous]), np.array([q]),
-                                           np.array([(stamp_ns - before) * 1e-9]))[0].tolist())
+        rate = core.rates_between(np.array([previous]), np.array([q]),
+                                  np.array([(stamp_ns - before) * 1e-9]))
+        self.current = tuple(rate[0].tolist())
         return True
 
     def rows(self, stamps, attitudes, jumped):
@@ -284,8 +284,8 @@ class RateState:
             prev_s[0], prev_q[0] = self.stamp, self.attitude
         has &= ~jumped                         # a time jump: no output before it
         mask = has & (stamps > prev_s)
-        self.block = rates_between(prev_q[mask], attitudes[mask],
-                                   (stamps[mask] - prev_s[mask]) * 1e-9)
+        self.block = core.rates_between(prev_q[mask], attitudes[mask],
+                                        (stamps[mask] - prev_s[mask]) * 1e-9)
         self.stamp, self.attitude = int(stamps[-1]), attitudes[-1]
         return mask
 

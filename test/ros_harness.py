@@ -15,10 +15,10 @@ import time
 
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
 from helpers import BIN, ROOT, ros_env  # noqa: F401 (re-exported for the ROS tests)
-from quat_tools.attitude_node import message_class
 from quat_tools.inputs import INPUTS as INPUT_KINDS
 from quat_tools.outputs import OUTPUTS as OUTPUT_KINDS
 from quat_tools.parameters import Settings
+from quat_tools.ros_types import message_class
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy

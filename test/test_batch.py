@@ -5,7 +5,7 @@ from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 from quat_tools import conversions as conv, core
-from quat_tools.batch import Batch, MIN_BATCH
+from quat_tools.batch import Batch, feed_many, MIN_BATCH
 from quat_tools.engine import AttitudeEngine, MAX_QUEUED, Rejected
 from quat_tools.inputs import NAMES
 from quat_tools.parameters import Settings
@@ -203,7 +203,7 @@ def one_by_one(engine, names, raws, times):
 def in_pieces(engine, names, raws, times, cut):
     """Feed every message with feed_many, cut messages at a time; return one Batch."""
     names = [names] * len(raws) if isinstance(names, str) else names
-    got = [engine.feed_many(names[lo:lo + cut], raws[lo:lo + cut], times[lo:lo + cut])
+    got = [feed_many(engine, names[lo:lo + cut], raws[lo:lo + cut], times[lo:lo + cut])
            for lo in range(0, len(raws), cut)]
     return Batch(*(np.concatenate(column) for column in zip(*got)))
 
@@ -282,7 +282,7 @@ def test_feed_many_of_other_inputs_is_feed():
             expected.append(single.feed('vector', raw, lambda: 0).vector)
         except Rejected:
             pass
-    got = batched.feed_many('vector', raws, times)
+    got = feed_many(batched, 'vector', raws, times)
     np.testing.assert_array_equal(got.vector, expected)
     assert batched.stats == single.stats
     assert list(got.index) == [k for k in range(100) if k % 7]

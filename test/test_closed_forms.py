@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from quat_tools import conversions as conv
 from quat_tools.bag import processing
+from quat_tools.batch import feed_many
 from quat_tools.engine import AttitudeEngine, Rejected
 from quat_tools.frames import GyroCapture
 from quat_tools.outputs import OutputPolicy
@@ -277,7 +278,7 @@ def test_base_frame_gyro_rates_after_a_tare_turn_the_base(convention):
             for raw in rates:
                 engine.feed('imu', raw, lambda: 0)
         else:
-            engine.feed_many(['imu'] * len(rates), rates, [0] * len(rates))
+            feed_many(engine, ['imu'] * len(rates), rates, [0] * len(rates))
         results.append((rot(tare), engine.attitude))
     for tare, attitude in results:
         turn = Rotation.from_rotvec(base_c.apply(omega) * dt * n)    # about the ENU base

@@ -12,6 +12,7 @@ from bag_factory import orientation_msg, STORE
 import numpy as np
 import pytest
 from quat_tools import conversions as conv, core
+from quat_tools.batch import feed_many
 from quat_tools.covariance import FLOOR, FUSED_HEADING, FUSED_INCLINATION
 from quat_tools.engine import AttitudeEngine, Rejected
 from quat_tools.parameters import Settings
@@ -41,7 +42,7 @@ def covariances_one_by_one(settings, names, raws, times):
 
 
 def covariances_in_rows(settings, names, raws, times):
-    batch = AttitudeEngine(settings).feed_many(names, raws, times)
+    batch = feed_many(AttitudeEngine(settings), names, raws, times)
     return batch.covariance[~batch.is_vector]
 
 
@@ -60,7 +61,7 @@ def test_the_published_yaw_variance_is_the_monte_carlo_one_at_1_10_and_100_s():
         bias = rng.normal(0.0, sigma_b, 3)
         rates = bias + rng.normal(0.0, sigma_g * math.sqrt(hz), (n + 1, 3))
         raws = [imu_raw(t, w) for t, w in zip(stamps, rates.tolist())]
-        batch = AttitudeEngine(settings).feed_many(['imu'] * len(raws), raws, stamps)
+        batch = feed_many(AttitudeEngine(settings), ['imu'] * len(raws), raws, stamps)
         for t, k in checks.items():
             yaws[t].append(batch.rpy[k, 2])
         if published is None:

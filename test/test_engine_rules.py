@@ -13,7 +13,7 @@ from bag_factory import imu as imu_msg, matrix as matrix_msg, STORE
 import numpy as np
 import pytest
 from quat_tools import conversions as conv, core
-from quat_tools.batch import MIN_BATCH
+from quat_tools.batch import feed_many, MIN_BATCH
 from quat_tools.engine import AttitudeEngine, Rejected
 from quat_tools.parameters import Settings
 
@@ -77,7 +77,7 @@ def both_paths(settings, name, raws, times=None):
             continue
         outcomes.append(None)
         outputs.append(out)
-    batch = batched.feed_many(name, raws, times)
+    batch = feed_many(batched, name, raws, times)
     assert list(batch.index) == [k for k, o in enumerate(outcomes) if o is None]
     assert batched.stats == single.stats
     assert batched.time_jumps == single.time_jumps

@@ -13,6 +13,7 @@ import re
 import numpy as np
 import pytest
 from quat_tools import conversions as conv, sample_data
+from quat_tools.batch import feed_many
 from quat_tools.engine import AttitudeEngine, Ignored, Rejected
 from quat_tools.fusion import STANDARD_GRAVITY
 from quat_tools.parameters import ParameterError, Settings
@@ -183,7 +184,7 @@ def test_the_excerpt_is_as_accurate_as_vqf_itself(excerpt, magnetometer):
     import vqf
     config = dict(FUSED, use_magnetometer=magnetometer)
     names, raws, times = excerpt_run(config, excerpt)
-    batch = AttitudeEngine(Settings(**config)).feed_many(names, raws, times)
+    batch = feed_many(AttitudeEngine(Settings(**config)), names, raws, times)
     assert len(batch.attitude) == len(excerpt['imu_gyr'])
     ours = broad_errors(batch.attitude, excerpt)
     ref = vqf.VQF(1.0 / float(excerpt['sampling_rate'])).updateBatch(
@@ -194,8 +195,8 @@ def test_the_excerpt_is_as_accurate_as_vqf_itself(excerpt, magnetometer):
     else:
         assert ours[2] <= theirs[2] * 1.02 and ours[2] < 1.0, (ours, theirs)
     # the gyro alone, for scale: the drift the fusion removes
-    gyro = AttitudeEngine(Settings()).feed_many(
-        [n for n in names if n == 'imu'], raws[::2], times[::2])
+    gyro = feed_many(AttitudeEngine(Settings()), [n for n in names if n == 'imu'],
+                     raws[::2], times[::2])
     assert broad_errors(gyro.attitude, excerpt)[2] > 3 * ours[2]
 
 
@@ -215,7 +216,7 @@ def test_feed_one_by_one_equals_feed_many(excerpt, config):
             o = None
         if o is not None:
             outs.append(o)
-    batch = many.feed_many(names, raws, times)
+    batch = feed_many(many, names, raws, times)
     assert len(outs) == len(batch.attitude) == 4000
     np.testing.assert_allclose([o.attitude for o in outs], batch.attitude, rtol=0, atol=1e-12)
     np.testing.assert_allclose([o.rpy for o in outs], batch.rpy, rtol=0, atol=1e-12)
@@ -224,7 +225,7 @@ def test_feed_one_by_one_equals_feed_many(excerpt, config):
     np.testing.assert_allclose(one.fusion.bias, many.fusion.bias, rtol=0, atol=1e-15)
     # in pieces of any length, with the same answer
     pieces = AttitudeEngine(Settings(**config))
-    got = [pieces.feed_many(names[a:a + 333], raws[a:a + 333], times[a:a + 333]).attitude
+    got = [feed_many(pieces, names[a:a + 333], raws[a:a + 333], times[a:a + 333]).attitude
            for a in range(0, len(names), 333)]
     np.testing.assert_allclose(np.concatenate(got), batch.attitude, rtol=0, atol=1e-12)
 
@@ -306,7 +307,7 @@ def test_magnetometer_messages_are_ignored_without_use_magnetometer():
         stats = engine.stats['magnetic_field']
         assert stats.ignored == stats.received == len(raws) // 2 and stats.accepted == 0
         batched = AttitudeEngine(Settings(**config))
-        batched.feed_many(names, raws, times)
+        feed_many(batched, names, raws, times)
         assert batched.stats == engine.stats
 
 
@@ -337,8 +338,8 @@ def test_a_bad_acceleration_is_rejected_and_changes_nothing(acc, reason):
     assert [o.attitude for o in rest] == [o.attitude for o in expected[151:]]
     # and in a block, the same
     block = AttitudeEngine(Settings(**FUSED))
-    batch = block.feed_many(['imu'] * (len(raws) + 1), raws[:151] + [bad] + raws[151:],
-                            stamps[:151] + [0] + stamps[151:])
+    batch = feed_many(block, ['imu'] * (len(raws) + 1), raws[:151] + [bad] + raws[151:],
+                      stamps[:151] + [0] + stamps[151:])
     np.testing.assert_allclose(batch.attitude, [o.attitude for o in expected], atol=1e-12)
     assert block.stats['imu'].by_reason == {reason: 1}
 
@@ -354,7 +355,7 @@ def test_fusion_max_acc_is_inclusive(scale, accepted):
     config = dict(FUSED, fusion_max_acc=limit)
     one, many = AttitudeEngine(Settings(**config)), AttitudeEngine(Settings(**config))
     feed_all(one, ['imu'] * 40, raws, stamps)
-    many.feed_many(['imu'] * 40, raws, stamps)
+    feed_many(many, ['imu'] * 40, raws, stamps)
     for engine in (one, many):
         assert engine.stats['imu'].accepted == (40 if accepted else 39)
         assert engine.fusion.counts['acceleration disturbed'] == int(accepted)
@@ -533,7 +534,7 @@ def test_an_acceleration_exactly_fusion_acc_disturbance_from_gravity_is_not_coun
         if path == 'feed':
             feed_all(engine, ['imu'] * 40, raws, stamps)
         else:
-            engine.feed_many(['imu'] * 40, raws, stamps)
+            feed_many(engine, ['imu'] * 40, raws, stamps)
         assert engine.fusion.counts['acceleration disturbed'] == int(counted), path
 
 
@@ -550,7 +551,7 @@ def test_each_rate_is_integrated_over_its_own_dt_whatever_the_jitter():
         if path == 'feed':
             yaw = feed_all(engine, ['imu'] * len(raws), raws, stamps)[-1].rpy[2]
         else:
-            yaw = engine.feed_many(['imu'] * len(raws), raws, stamps).rpy[-1, 2]
+            yaw = feed_many(engine, ['imu'] * len(raws), raws, stamps).rpy[-1, 2]
         assert yaw == pytest.approx(elapsed, abs=1e-9), path
 
 
@@ -576,7 +577,7 @@ def test_a_field_before_or_after_its_imu_sample_gives_the_same_stream(excerpt):
         outs = [o for o in (one.feed(a, b, lambda t=t: t) for a, b, t in zip(names, raws, times))
                 if o is not None]
         many = AttitudeEngine(config)
-        batch = many.feed_many(names, raws, times)
+        batch = feed_many(many, names, raws, times)
         np.testing.assert_allclose([o.attitude for o in outs], batch.attitude, rtol=0,
                                    atol=1e-12)
         assert one.stats == many.stats and one.fusion.counts == many.fusion.counts

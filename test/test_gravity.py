@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from quat_tools import conversions as conv, sample_data
 from quat_tools.bag import processing
+from quat_tools.batch import feed_many
 from quat_tools.engine import AttitudeEngine
 from quat_tools.outputs import OutputPolicy
 from quat_tools.parameters import Settings
@@ -132,8 +133,8 @@ def test_in_broads_rest_phase_the_fused_world_acceleration_is_the_sensors_noise(
     assert not data['movement'][rest].any()
     settings = Settings(imu_mode='fused', publish_acceleration_world=True)
     engine, policy = AttitudeEngine(settings), OutputPolicy(settings)
-    batch = engine.feed_many(['imu'] * len(stamps), [r.tobytes() for r in imu],
-                             stamps.tolist())
+    batch = feed_many(engine, ['imu'] * len(stamps), [r.tobytes() for r in imu],
+                      stamps.tolist())
     from quat_tools.outputs import world_acceleration
     world = world_acceleration(batch.attitude, data['imu_acc'], policy)
     rms = np.sqrt(np.mean(np.sum(world[rest] ** 2, axis=1)))

@@ -254,3 +254,17 @@ def test_history_extend_is_add_one_by_one(max_samples):
             assert single.at(t).tolist() == bulk.at(t).tolist()      # bit for bit
     with pytest.raises(core.InvalidInputError):
         bulk.extend([int(stamps[-1]) - 1], qs[:1])                  # older than the newest
+
+
+def test_slerp_at_one_is_q_exactly_on_the_shorter_arc():
+    # t = 1 ends at q itself where dot(p, q) >= 0, at -q where the shorter arc ends there
+    # (as t = 0 gives p exactly, and as interpolate gives a sample at its own stamp)
+    rng = np.random.default_rng(12)
+    p = core.normalize(rng.normal(size=(2000, 4)))
+    q = core.normalize(rng.normal(size=(2000, 4)))
+    out = core.slerp(p, q, 1.0)
+    sign = np.where(np.sum(p * q, axis=1) < 0.0, -1.0, 1.0)[:, None]
+    np.testing.assert_array_equal(out, sign * q)
+    assert (sign < 0).any() and (sign > 0).any()
+    np.testing.assert_array_equal(core.slerp(p[0], q[0], np.array([0.0, 1.0])),
+                                  [p[0], sign[0, 0] * q[0]])

@@ -11,7 +11,7 @@ from helpers import tool
 import numpy as np
 import pytest
 from quat_tools import core
-from quat_tools.attitude_node import message_class
+from quat_tools.ros_types import message_class
 from rclpy.serialization import deserialize_message
 from ros_harness import q_of, RELIABLE_ALL, stamp_ns
 

@@ -6,7 +6,7 @@ import time
 import numpy as np
 import pytest
 from quat_tools import core
-from quat_tools.attitude_node import message_class
+from quat_tools.ros_types import message_class
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from ros_harness import imu_msg, q_of, quaternion_msg, RELIABLE_ALL, stamp_ns

@@ -15,6 +15,7 @@ from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 from quat_tools import conversions as conv, core
+from quat_tools.batch import feed_many
 from quat_tools.engine import AttitudeEngine, Ignored, Rejected
 from quat_tools.inputs import INPUTS, orientation_type_of, ORIENTATION_TYPES
 from quat_tools.parameters import offline_settings, ParameterError, Settings
@@ -147,7 +148,7 @@ def test_feed_many_equals_feed_for_every_type(kind):
             outputs.append((k, single.feed('orientation', raw, lambda: 0)))
         except Rejected:
             continue
-    batch = batched.feed_many('orientation', raws, [0] * len(raws))
+    batch = feed_many(batched, 'orientation', raws, [0] * len(raws))
     assert batch.index.tolist() == [k for k, _ in outputs]
     assert batched.stats == single.stats
     stats = single.stats['orientation']
@@ -277,7 +278,7 @@ def test_mangled_bytes_of_every_type_are_rejected_never_raised(kind, data):
         accepted.append(k)
         assert np.all(np.isfinite(out.attitude))
         assert abs(np.linalg.norm(out.attitude) - 1.0) < 1e-12
-    batch = batched.feed_many('orientation', raws, [0] * len(raws))
+    batch = feed_many(batched, 'orientation', raws, [0] * len(raws))
     assert batch.index.tolist() == accepted
     assert batched.stats == single.stats
     stats = single.stats['orientation']

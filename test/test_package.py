@@ -7,6 +7,7 @@ import sys
 import xml.etree.ElementTree as ElementTree
 
 from helpers import without_tf2_msgs
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -70,6 +71,7 @@ def test_importing_the_core_loads_numpy_only():
     assert out.stdout.strip().splitlines()[-1] == '[]'
 
 
+@pytest.mark.ros       # the build needs the ROS wheels (rosidl); the ROS-free part may lack them
 def test_the_tf2_msgs_build_never_replaces_an_installed_one_and_needs_a_compiler(tmp_path):
     script = str(ROOT / 'tools' / 'build_tf2_msgs.py')
     run = subprocess.run([sys.executable, script], capture_output=True, text=True,
@@ -85,3 +87,60 @@ def test_the_tf2_msgs_build_never_replaces_an_installed_one_and_needs_a_compiler
     assert run.stdout.strip() == ('tf2_msgs: not built, cmake, make, cc, c++ not found on '
                                   'PATH; the /tf features (orientation_type TFMessage, '
                                   'publish_tf) are unavailable')
+
+
+def package_imports():
+    """Return {module: {quat_tools modules it imports, anywhere in it}} of the package."""
+    package = ROOT / 'quat_tools'
+    graph = {}
+    for path in package.rglob('*.py'):
+        parts = list(path.relative_to(ROOT).with_suffix('').parts)
+        if parts[-1] == '__init__':
+            parts = parts[:-1]
+        name = '.'.join(parts)
+        base = parts if path.name == '__init__.py' else parts[:-1]
+        found = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                if node.level:
+                    stem = '.'.join(base[:len(base) - node.level + 1])
+                    target = f'{stem}.{node.module}' if node.module else stem
+                else:
+                    target = node.module or ''
+                targets = [target] + [f'{target}.{a.name}' for a in node.names]
+            elif isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            else:
+                continue
+            found |= {t for t in targets if t.startswith('quat_tools')}
+        graph[name] = found
+    modules = set(graph)
+    return {m: {t for t in ts if t in modules and t != m} for m, ts in graph.items()}
+
+
+def import_circles(graph):
+    """Return the modules that import themselves through others (packages left out)."""
+    packages = {m for m in graph if any(o.startswith(m + '.') for o in graph)}
+    edges = {m: graph[m] - packages for m in graph if m not in packages}
+
+    def reaches(start, goal):
+        seen, todo = set(), list(edges[start])
+        while todo:
+            m = todo.pop()
+            if m == goal:
+                return True
+            if m not in seen:
+                seen.add(m)
+                todo += edges[m]
+        return False
+    return sorted(m for m in edges if reaches(m, m))
+
+
+def test_no_import_circle_and_no_private_core_module_outside_the_core():
+    graph = package_imports()
+    assert 'quat_tools.batch' in graph['quat_tools.bag.processing']     # the walk sees
+    assert import_circles({'a': {'b'}, 'b': {'a'}, 'c': set()}) == ['a', 'b']
+    assert import_circles(graph) == []
+    private = sorted((m, t) for m, ts in graph.items() for t in ts
+                     if '.core._' in t and not m.startswith('quat_tools.core'))
+    assert private == []

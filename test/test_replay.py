@@ -101,7 +101,7 @@ def test_live_and_offline_give_the_same_stream(tmp_path, start_node, make_client
     node = start_node({'use_sim_time': True, **outputs}, namespace=ns)
     client = make_client(ns, inputs=[], outputs=['attitude', 'rpy', 'vector_rotated',
                                                  'attitude_imu'])
-    from quat_tools.attitude_node import message_class
+    from quat_tools.ros_types import message_class
     transforms = []
     client.node.create_subscription(
         message_class('tf2_msgs/msg/TFMessage'), '/tf',

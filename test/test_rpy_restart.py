@@ -14,6 +14,7 @@ import math
 import numpy as np
 import pytest
 from quat_tools import conversions as conv, core
+from quat_tools.batch import feed_many
 from quat_tools.engine import AttitudeEngine
 from quat_tools.parameters import ParameterError, Settings
 
@@ -36,7 +37,7 @@ def both(settings, raws):
     """Return the RPY rows of feed (one by one) and of feed_many; assert they agree."""
     single, batched = AttitudeEngine(settings), AttitudeEngine(settings)
     one = np.array([single.feed('orientation', raw, lambda: 0).rpy for raw in raws])
-    many = batched.feed_many('orientation', raws, [0] * len(raws)).rpy
+    many = feed_many(batched, 'orientation', raws, [0] * len(raws)).rpy
     np.testing.assert_allclose(many, one, rtol=0, atol=1e-12)
     return one
 
@@ -105,7 +106,7 @@ def test_the_threshold_is_more_than_the_angle(path):
         if path == 'feed':
             rpy = [engine.feed('orientation', raw, lambda: 0).rpy for raw in raws][-1]
         else:
-            rpy = engine.feed_many('orientation', raws, [0] * len(raws)).rpy[-1]
+            rpy = feed_many(engine, 'orientation', raws, [0] * len(raws)).rpy[-1]
         if restarts:        # the principal pitch of Ry(last + step), roll and yaw +-pi
             principal = core.to_rpy(qs[-1])
             assert abs(principal[1]) <= math.pi / 2

@@ -13,6 +13,7 @@ import math
 import numpy as np
 import pytest
 from quat_tools import conversions as conv, core
+from quat_tools.batch import feed_many
 from quat_tools.core._streams import FORM_TIE, rpy_alternative, TIE
 from quat_tools.engine import AttitudeEngine
 from quat_tools.parameters import Settings
@@ -129,7 +130,7 @@ def test_feed_and_feed_many_publish_the_same_rpy_on_the_grid():
     raws = [conv.encode_quaternion_stamped(10**9 + k, '', x) for k, x in enumerate(q)]
     single, batched = AttitudeEngine(Settings()), AttitudeEngine(Settings())
     one = np.array([single.feed('orientation', raw, lambda: 0).rpy for raw in raws])
-    batch = batched.feed_many('orientation', raws, [0] * len(raws))
+    batch = feed_many(batched, 'orientation', raws, [0] * len(raws))
     np.testing.assert_allclose(batch.rpy, one, rtol=0, atol=1e-12)
 
 

@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 from quat_tools import core
+from quat_tools.batch import feed_many
 from quat_tools.engine import AttitudeEngine, Ignored, Queued, Rejected
 from quat_tools.parameters import Settings
 
@@ -109,7 +110,7 @@ def test_every_truncation_is_rejected_one_by_one_and_in_a_block(kind):
         before = single.attitude
     stats = single.stats[topic]
     assert stats.rejected == len(cuts) and stats.accepted == len(cuts)
-    result = batched.feed_many([topic] * len(raws), raws, [5 * SEC] * len(raws))
+    result = feed_many(batched, [topic] * len(raws), raws, [5 * SEC] * len(raws))
     assert batched.stats == single.stats
     assert np.array_equal(batched.attitude, single.attitude)
     assert len(result.index) == len(cuts)
@@ -127,7 +128,7 @@ def test_a_block_of_messages_cut_alike_is_rejected(kind):
             e.feed('orientation' if topic == 'vector' else topic, first, lambda: 0)
         raws = [valid(kind, k)[:cut] for k in range(1, 61)]
         raws += [valid(kind, k) for k in range(61, 100)]
-        result = batched.feed_many([topic] * len(raws), raws, [5 * SEC] * len(raws))
+        result = feed_many(batched, [topic] * len(raws), raws, [5 * SEC] * len(raws))
         assert result.index.tolist() == list(range(60, 99)), (kind, cut)
         assert batched.stats[topic].by_reason.total() == 60, (kind, cut)
         for raw in raws:
@@ -228,7 +229,7 @@ def test_flipped_and_cut_bytes_never_raise_and_account(kind, data):
             outcome(single, topic, raw)
         except (Ignored, Queued):
             pass
-    batched.feed_many([topic] * len(raws), raws, [5 * SEC] * len(raws))
+    feed_many(batched, [topic] * len(raws), raws, [5 * SEC] * len(raws))
     assert batched.stats == single.stats
     stats = single.stats[topic]
     assert stats.received == stats.accepted + stats.rejected + stats.ignored + stats.queued

@@ -14,6 +14,7 @@ from helpers import tool
 import numpy as np
 import pytest
 from quat_tools import conversions as conv, core
+from quat_tools.batch import feed_many
 from quat_tools.engine import AttitudeEngine, MAX_QUEUED, Queued, Rejected
 from quat_tools.parameters import Settings
 
@@ -141,7 +142,7 @@ def test_feed_many_equals_feed():
     expected = run(single, messages)
     batched = AttitudeEngine(STAMP)
     names, raws, times = zip(*messages)
-    batch = batched.feed_many(list(names), list(raws), list(times))
+    batch = feed_many(batched, list(names), list(raws), list(times))
     assert batch.index.tolist() == [k for k, _ in expected]
     assert batch.stamps.tolist() == [o.stamp_ns for _, o in expected]
     np.testing.assert_array_equal(batch.vector[batch.is_vector],
@@ -199,11 +200,11 @@ def test_without_expire_on_input_only_expire_judges_the_timeout():
     messages = [('orientation', attitude(T0), T0), ('vector', vec(T0 + 5 * MS), T0),
                 ('orientation', attitude(T0 + 2 * MS), T0 + 900 * MS),
                 ('orientation', attitude(T0 + 6 * MS), T0 + 950 * MS)]
-    for feed_many in (False, True):
+    for in_rows in (False, True):
         engine = AttitudeEngine(STAMP.replace(vector_timeout=0.1), expire_on_input=False)
-        if feed_many:
+        if in_rows:
             names, raws, times = zip(*messages)
-            batch = engine.feed_many(list(names), list(raws), list(times))
+            batch = feed_many(engine, list(names), list(raws), list(times))
             assert batch.is_vector.tolist() == [False, False, False, True]
         else:
             outs = run(engine, messages)

@@ -59,7 +59,7 @@ def test_a_stamped_recording_keeps_its_stamps(tmp_path):
 def test_live_zero_stamps_take_the_node_clock_and_are_counted(start_node, make_client):
     from diagnostic_msgs.msg import DiagnosticArray
     from ros_harness import RELIABLE_ALL
-    from quat_tools.attitude_node import message_class
+    from quat_tools.ros_types import message_class
     frame = f'body_{os.getpid()}_{time.monotonic_ns()}'
     node = start_node({'orientation_type': 'Odometry', 'publish_tf': 'true',
                        'body_frame': frame})

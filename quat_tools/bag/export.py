@@ -15,7 +15,6 @@ from . import processing
 from .reading import BagError, storage_of
 from .writer import Rows
 from .. import conversions as conv, core
-from ..core._interp import rates_between
 
 CSV_HEADER = ('stamp_ns', 'w', 'x', 'y', 'z', 'roll', 'pitch', 'yaw', 'wx', 'wy', 'wz')
 
@@ -34,8 +33,8 @@ def body_rates(stamps_ns, attitude):
     t = np.asarray(stamps_ns, dtype=np.int64)
     good = np.flatnonzero(np.diff(t) > 0)
     if len(good):
-        rates[good + 1] = rates_between(attitude[good], attitude[good + 1],
-                                        (t[good + 1] - t[good]) * 1e-9)
+        rates[good + 1] = core.rates_between(attitude[good], attitude[good + 1],
+                                             (t[good + 1] - t[good]) * 1e-9)
     return rates
 
 

@@ -1,7 +1,7 @@
 """
 Offline processing of rosbag2 recordings with exactly the node's rules.
 
-The recorded bytes go to the engine (``AttitudeEngine.feed_many``, the outcome of ``feed``
+The recorded bytes go to the engine (``batch.feed_many``, the outcome of ``feed``
 for each message) exactly as the live node's do, and the outputs are the bytes the node
 publishes (``quat_tools.outputs``), so ``process`` gives the stream attitude_node would
 have published. Nothing here imports rclpy.
@@ -21,6 +21,7 @@ from . import reading
 from .reading import BagError, DEFAULT_INPUT_TOPICS, STORAGES
 from .writer import BagWriter, Rows
 from .. import conversions as conv
+from ..batch import feed_many
 from ..engine import AttitudeEngine
 from ..inputs import Ignored, INPUTS
 from ..outputs import BY_NAME, OutputPolicy, OUTPUTS, Sources
@@ -69,7 +70,7 @@ def run(reader, topics, settings, on_batch, progress=None, required=(), prepare=
     ``required``: the topics mapped on purpose, which must be in the bag. The engine runs
     with ``settings`` and the orientation_type of the bag's orientation topic.
 
-    Blocks of consecutive messages go to ``AttitudeEngine.feed_many`` together (the
+    Blocks of consecutive messages go to ``batch.feed_many`` together (the
     same outcome as feeding them one by one); on_batch(batch, bag_ns, sources) is called
     for each block, with its messages' bag times (ndarray int64) and the messages
     (outputs.Sources). ``prepare(engine)``, if given, is called before the first message.
@@ -99,7 +100,7 @@ def run(reader, topics, settings, on_batch, progress=None, required=(), prepare=
             summary.read[conn.topic] += ids[conn.id]
         times = np.fromiter(times, dtype=np.int64, count=len(block))
         run_names = [names[c.id] for c in conns]
-        batch = engine.feed_many(run_names, raws, times.tolist())
+        batch = feed_many(engine, run_names, raws, times.tolist())
         on_batch(batch, times, Sources(run_names, raws, settings))
         if progress is not None:
             progress.update(len(block))

@@ -18,7 +18,7 @@ from ..inputs import INPUTS
 
 def message_class(msgtype):
     """Return the rclpy message class of a type name, or raise BagError."""
-    from ..attitude_node import message_class as find, MissingMessages
+    from ..ros_types import message_class as find, MissingMessages
     try:
         return find(msgtype)
     except (ValueError, ImportError, AttributeError, MissingMessages):

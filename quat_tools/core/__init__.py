@@ -25,7 +25,8 @@ from ._convert import (from_axis_angle, from_matrix, from_rpy, is_rotation, rota
                        to_axis_angle, to_matrix, to_rpy)
 from ._errors import (InvalidInputError, InvalidQuaternionError, InvalidRotationError,
                       QuatToolsError)
-from ._interp import angular_velocity, AttitudeHistory, ExtrapolationError, interpolate, slerp
+from ._interp import (angular_velocity, AttitudeHistory, ExtrapolationError, interpolate,
+                      rates_between, slerp)
 from ._mean import mean
 from ._streams import compose, continuous_rpy, make_continuous, unwrap
 from ._tracker import AttitudeTracker
@@ -35,6 +36,7 @@ __all__ = [
     'InvalidQuaternionError', 'InvalidRotationError', 'QuatToolsError', 'angular_velocity',
     'canonical', 'compose', 'conjugate', 'continuous_rpy', 'from_axis_angle', 'from_matrix',
     'from_rpy', 'interpolate', 'inverse', 'is_rotation', 'left_matrix', 'make_continuous',
-    'mean', 'multiply', 'norm', 'normalize', 'right_matrix', 'rotate', 'slerp', 'to_axis_angle',
+    'mean', 'multiply', 'norm', 'normalize', 'rates_between', 'right_matrix', 'rotate', 'slerp',
+    'to_axis_angle',
     'to_matrix', 'to_rpy', 'unwrap',
 ]

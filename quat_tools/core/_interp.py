@@ -126,8 +126,8 @@ def slerp(p, q, t):
     p, q : array_like
         Shape (..., 4), scalar-first (w, x, y, z); normalized first.
     t : array_like
-        Fractions, finite; 0 gives p exactly, values outside [0, 1] extrapolate along the
-        same great circle.
+        Fractions, finite; 0 gives p exactly, 1 gives q exactly (-q where the shorter
+        arc ends there), values outside [0, 1] extrapolate along the same great circle.
 
     Returns
     -------
@@ -155,7 +155,8 @@ def slerp(p, q, t):
         raise InvalidInputError(f'p {p.shape}, q {q.shape} and t {t.shape} do not '
                                 'broadcast', 'wrong_shape') from None
     r = multiply(conjugate(p), q)
-    r = np.where((r[..., :1] < 0.0), -r, r)              # the shorter arc
+    longer = r[..., :1] < 0.0                            # dot(p, q) < 0
+    r = np.where(longer, -r, r)                          # the shorter arc
     w, x, y, z = components(r)
     n = np.sqrt(x * x + y * y + z * z)
     phi = np.arctan2(n, w)
@@ -164,6 +165,10 @@ def slerp(p, q, t):
     # (cos(t phi), sin(t phi) k) with k = r_v / |r_v| = r_v / sin(phi)
     step = np.stack([np.cos(tb * phi), scale * x, scale * y, scale * z], axis=-1)
     out = multiply(p, step)
+    # the ends exactly: p at t = 0, and at t = 1 q on the shorter arc (-q where that
+    # ends there), as interpolate gives a sample at its own stamp
+    end = np.broadcast_to(np.where(longer, -q, q), shape + (4,))
+    out = np.where((tb == 1.0)[..., None], end, out)
     return np.where((tb == 0.0)[..., None], np.broadcast_to(p, shape + (4,)), out)
 
 

@@ -66,8 +66,8 @@ def rotate_vector(q, v):
     ----------
     q : sequence of 4 floats or arrays
         Scalar-first (w, x, y, z), unit norm.
-    v : sequence of 3 floats or arrays (x
-        Y, z).
+    v : sequence of 3 floats or arrays
+        The vector (x, y, z).
 
     """
     w, x, y, z = q
