@@ -54,6 +54,19 @@ def _add_output_options(parser, progress=True):
                             help='show a progress bar even when stderr is not a terminal')
 
 
+def _add_window_options(parser):
+    parser.add_argument('--start', metavar='T', help='write only from bag time T on: seconds '
+                        "since the epoch, or +S after the bag's start (the run itself "
+                        "starts at the bag's start)")
+    parser.add_argument('--end', metavar='T', help='write only up to bag time T '
+                        '(inclusive), as --start')
+
+
+def _window(args):
+    from .bag.processing import Window
+    return Window(args.start, args.end)
+
+
 def _rate(text):
     try:
         value = float(text)
@@ -107,6 +120,7 @@ def build_parser():
     p.add_argument('--jobs', type=_jobs, default=None, metavar='N',
                    help='worker processes for several bags (default: the number of cores)')
     _add_input_options(p)
+    _add_window_options(p)
     p.add_argument('--storage', choices=STORAGES, help='output storage (default: as the input)')
     p.add_argument('--force', action='store_true', help='replace an existing OUT_BAG')
     p.add_argument('--smooth', action='store_true',
@@ -137,8 +151,12 @@ def build_parser():
     e.add_argument('-o', '--output', required=True, metavar='FILE.csv')
     e.add_argument('--degrees', action='store_true',
                    help='roll, pitch, yaw in deg and wx, wy, wz in deg/s (default rad)')
+    e.add_argument('--format', choices=('csv', 'tum'), default='csv',
+                   help='csv (default) or tum: "stamp tx ty tz qx qy qz qw" lines, the '
+                   'trajectory format evo reads (zero translation)')
     e.add_argument('--force', action='store_true', help='replace an existing FILE.csv')
     _add_input_options(e)
+    _add_window_options(e)
     _add_output_options(e, progress=False)
 
     s = sub.add_parser('resample', help='the attitude stream at a fixed rate, by SLERP',
@@ -151,6 +169,7 @@ def build_parser():
     s.add_argument('--storage', choices=STORAGES, help='output storage (default: as the input)')
     s.add_argument('--force', action='store_true', help='replace an existing OUT_BAG')
     _add_input_options(s)
+    _add_window_options(s)
     _add_output_options(s, progress=False)
 
     f = sub.add_parser('plot', help='a PNG of the recorded and the continuous attitude',
@@ -245,7 +264,8 @@ def _process(args, say):
         from .bag.processing import process
         summary = process(inputs[0], out, settings, topics=_topics(args),
                           storage=args.storage, force=args.force,
-                          progress=_progress_factory(args), smooth=args.smooth)
+                          progress=_progress_factory(args), smooth=args.smooth,
+                          window=_window(args))
         for line in summary.lines():
             say(line)
         say(f'wrote {out}')
@@ -268,7 +288,8 @@ def _process(args, say):
     try:
         outcomes = many.process_many(pairs, settings, topics=_topics(args),
                                      storage=args.storage, force=args.force,
-                                     jobs=args.jobs, on_outcome=report, smooth=args.smooth)
+                                     jobs=args.jobs, on_outcome=report, smooth=args.smooth,
+                                     window=(args.start, args.end))
     finally:
         if created and not any(out.iterdir()):
             out.rmdir()                          # nothing succeeded: no output folder
@@ -296,12 +317,14 @@ def _run(argv):
         elif args.command == 'export':
             from .bag.export import export_csv
             rows = export_csv(args.in_bag, args.output, _settings(args), topics=_topics(args),
-                              degrees=args.degrees, force=args.force)
+                              degrees=args.degrees, force=args.force, fmt=args.format,
+                              window=_window(args))
             say(f'wrote {args.output}: {rows} attitudes')
         elif args.command == 'resample':
             from .bag.export import resample
             n = resample(args.in_bag, args.out_bag, _settings(args), args.rate,
-                         topics=_topics(args), storage=args.storage, force=args.force)
+                         topics=_topics(args), storage=args.storage, force=args.force,
+                         window=_window(args))
             say(f'wrote {args.out_bag}: {n} attitudes at {args.rate:g} Hz')
         elif args.command == 'replay':
             from .bag.replay import replay

@@ -141,6 +141,11 @@ def decode_quaternion_stamped(raw):
     return stamp, frame, (w, x, y, z)
 
 
+def xyzw(q):
+    """Return quaternions (..., 4) scalar-first as ROS and TUM order them: x, y, z, w."""
+    return np.asarray(q, dtype=np.float64)[..., [1, 2, 3, 0]]
+
+
 def decode_frame_id(raw):
     """Return the header.frame_id of a serialized message that starts with a Header."""
     return _header(raw, _endian(raw))[1]

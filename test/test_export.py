@@ -116,3 +116,31 @@ def test_a_bag_of_increments_only_exports_resamples_and_plots(tmp_path):
         assert run.returncode == 0 and 'Traceback' not in run.stderr, (args, run.stderr)
     assert len(rows(tmp_path / 'a.csv')) == 31
     assert len(read_bag(tmp_path / 'r')['/attitude']) == 15
+
+
+def test_export_tum_is_the_stream_to_every_digit(tmp_path):
+    # TUM (evo's trajectory format): "stamp tx ty tz qx qy qz qw", the stamp in seconds
+    # written exactly, the quaternion with all its digits: read back, it is process's
+    records, _ = tumble_records()
+    bag = write_bag(tmp_path / 'bag', records)
+    assert tool('process', bag, tmp_path / 'out').returncode == 0
+    att = read_bag(tmp_path / 'out')['/attitude']
+    run = tool('export', bag, '-o', tmp_path / 'a.tum', '--format', 'tum')
+    assert run.returncode == 0, run.stderr
+    lines = (tmp_path / 'a.tum').read_text().splitlines()
+    assert lines[0] == '# timestamp tx ty tz qx qy qz qw'
+    body = [line.split(' ') for line in lines[1:]]
+    assert len(body) == len(att) and all(len(r) == 8 for r in body)
+    sec = [r[0].split('.') for r in body]
+    assert all(len(frac) == 9 for _, frac in sec)
+    assert [int(s) * SEC + int(frac) for s, frac in sec] == [
+        m.header.stamp.sec * SEC + m.header.stamp.nanosec for _, m in att]
+    assert {tuple(r[1:4]) for r in body} == {('0', '0', '0')}
+    np.testing.assert_array_equal([[float(v) for v in r[4:]] for r in body],
+                                  [[m.quaternion.x, m.quaternion.y, m.quaternion.z,
+                                    m.quaternion.w] for _, m in att])
+    # a numpy reader of the format (as evo's) gets the same numbers
+    table = np.loadtxt(tmp_path / 'a.tum', comments='#')
+    np.testing.assert_array_equal(table[:, 4:], [[float(v) for v in r[4:]] for r in body])
+    bad = tool('export', bag, '-o', tmp_path / 'b.tum', '--format', 'kitti')
+    assert bad.returncode == 2 and 'invalid choice' in bad.stderr

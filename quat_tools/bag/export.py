@@ -17,6 +17,9 @@ from .writer import Rows
 from .. import conversions as conv, core
 
 CSV_HEADER = ('stamp_ns', 'w', 'x', 'y', 'z', 'roll', 'pitch', 'yaw', 'wx', 'wy', 'wz')
+# the TUM trajectory format (evo, the TUM RGB-D tools): stamp in s, translation, x y z w
+TUM_HEADER = '# timestamp tx ty tz qx qy qz qw'
+FORMATS = ('csv', 'tum')
 
 
 def body_rates(stamps_ns, attitude):
@@ -38,19 +41,35 @@ def body_rates(stamps_ns, attitude):
     return rates
 
 
-def export_csv(in_path, out_csv, settings, *, topics=None, degrees=False, force=False):
+def export_csv(in_path, out_csv, settings, *, topics=None, degrees=False, force=False,
+               fmt='csv', window=None):
     """
     Write the attitude stream of a bag as CSV (CSV_HEADER); return the number of rows.
 
     With degrees, roll, pitch, yaw in degrees and wx, wy, wz in deg/s (else rad, rad/s).
-    The file is written under a temporary name and renamed at the end.
+    With fmt 'tum', the TUM trajectory format instead: a TUM_HEADER comment, then one
+    line ``stamp tx ty tz qx qy qz qw`` per attitude, the stamp in seconds exactly, a
+    zero translation, the quaternion with all its digits. With a window
+    (processing.Window), only the rows whose bag time is in it (the rates and RPY those
+    of the whole run). The file is written under a temporary name and renamed at the end.
     """
+    if fmt not in FORMATS:
+        raise BagError(f'--format must be one of {list(FORMATS)}, got {fmt!r}')
     out = Path(out_csv)
     if out.exists() and not force:
         raise BagError(f'{out}: exists; not overwritten without --force')
-    data = processing.attitude_stream(in_path, settings, topics)
-    stamps, q = data['stamps_ns'], data['attitude']
-    rpy, rates = data['rpy'], body_rates(stamps, q)
+    window = window or processing.Window()
+    data = processing.attitude_stream(in_path, settings, topics, window)
+    keep = window.mask(data['bag_ns'])
+    stamps, q = data['stamps_ns'][keep], data['attitude'][keep]
+    if fmt == 'tum':
+        with processing.output_file(out, 'TUM') as partial, open(partial, 'w') as f:
+            f.write(TUM_HEADER + '\n')
+            for s, a in zip(stamps.tolist(), conv.xyzw(q).tolist()):
+                f.write(f"{processing.seconds_text(s)} 0 0 0 {' '.join(map(repr, a))}\n")
+        return len(stamps)
+    rpy = data['rpy'][keep]
+    rates = body_rates(data['stamps_ns'], data['attitude'])[keep]
     if degrees:
         rpy, rates = np.degrees(rpy), np.degrees(rates)
     with processing.output_file(out, 'CSV') as partial, open(partial, 'w', newline='') as f:
@@ -72,7 +91,7 @@ def segments(stamps_ns):
 
 
 def resample(in_path, out_path, settings, rate_hz, *, topics=None, storage=None,
-             force=False):
+             force=False, window=None):
     """
     Write the attitude stream of a bag at a fixed rate by SLERP, as /attitude and /rpy.
 
@@ -81,14 +100,17 @@ def resample(in_path, out_path, settings, rate_hz, *, topics=None, storage=None,
     time and stored at the bag time of that moment (interpolated between the bag times
     of the outputs around it, so that the bag keeps the stream's order across time
     jumps). The RPY is the node's continuous RPY (AttitudeTracker with
-    rpy_restart_angle) of the resampled stream. Returns the number of samples written.
+    rpy_restart_angle) of the resampled stream. With a window (processing.Window), only
+    the samples whose bag time is in it (the samples and RPY of the whole run). Returns
+    the number of samples written.
     """
     if not (math.isfinite(rate_hz) and rate_hz > 0):
         raise BagError(f'--rate must be a finite number > 0, got {rate_hz}')
     processing._check_output(in_path, out_path, force)
-    data = processing.attitude_stream(in_path, settings, topics)
+    window = window or processing.Window()
+    data = processing.attitude_stream(in_path, settings, topics, window)
     stamps, q = data['stamps_ns'], data['attitude']
-    bag_ns = data['t0'] + np.round(data['times_s'] * 1e9).astype(np.int64)
+    bag_ns = data['bag_ns']
     period = 1e9 / rate_hz
     times, attitudes, when = [], [], []
     for lo, hi in segments(stamps):
@@ -106,6 +128,8 @@ def resample(in_path, out_path, settings, rate_hz, *, topics=None, storage=None,
         attitudes, rpy = tracker.set_attitudes(attitudes)
     else:
         rpy = np.empty((0, 3))
+    keep = window.mask(when)
+    times, when, attitudes, rpy = times[keep], when[keep], attitudes[keep], rpy[keep]
     frame = settings.base_frame
     with processing.output_bag(out_path, storage or storage_of(in_path),
                                ['attitude', 'rpy']) as sink:

@@ -86,11 +86,11 @@ def plan(bags, out_dir):
     return [(bag, out) for out, bag in outs.items()]
 
 
-def _one(bag, out, settings, topics, storage, force, smooth=False):
-    from .processing import process
+def _one(bag, out, settings, topics, storage, force, smooth=False, window=None):
+    from .processing import process, Window
     try:
         summary = process(bag, out, settings, topics=topics, storage=storage, force=force,
-                          smooth=smooth)
+                          smooth=smooth, window=Window(*(window or (None, None))))
     except BagError as exc:
         return Outcome(bag, out, error=str(exc))
     rejected = sum(sum(r.values()) for r in summary.rejected.values())
@@ -122,15 +122,16 @@ def _worker(tasks, results, args):
 
 
 def process_many(pairs, settings, *, topics=None, storage=None, force=False, jobs=None,
-                 on_outcome=None, smooth=False):
+                 on_outcome=None, smooth=False, window=None):
     """
     Process (bag, output) pairs in up to ``jobs`` worker processes; return the Outcomes.
 
     on_outcome(outcome) is called in this process as each bag finishes. With one job the
-    bags are processed here, one after the other.
+    bags are processed here, one after the other. window: (start, end) texts of
+    ``--start`` / ``--end`` (processing.Window), resolved for each bag.
     """
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(pairs)))
-    args = (settings, topics, storage, force, smooth)
+    args = (settings, topics, storage, force, smooth, window)
     outcomes = [None] * len(pairs)
     if jobs == 1:
         for k, (bag, out) in enumerate(pairs):

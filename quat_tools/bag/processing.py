@@ -30,6 +30,84 @@ from ..outputs import BY_NAME, OutputPolicy, OUTPUTS, Sources
 OUTPUT_TOPICS = {o.name: '/' + o.topic.lstrip('/') for o in OUTPUTS}
 
 
+def seconds_text(stamp_ns):
+    """Return a stamp in ns as seconds in decimal, exactly (``12.000000345``)."""
+    sign = '-' if stamp_ns < 0 else ''
+    sec, ns = divmod(abs(int(stamp_ns)), 10**9)
+    return f'{sign}{sec}.{ns:09d}'
+
+
+def _instant(text, start_ns):
+    """Return a window bound in bag ns: seconds since the epoch, or '+S' after start_ns."""
+    from decimal import Decimal, InvalidOperation
+    relative = text.startswith('+')
+    try:
+        value = Decimal(text[1:] if relative else text)
+    except InvalidOperation:
+        raise BagError(f'a time must be seconds since the epoch or +SECONDS after the '
+                       f"bag's start, got {text!r}") from None
+    if not value.is_finite():
+        raise BagError(f'a time must be finite, got {text!r}')
+    ns = int((value * 10**9).to_integral_value())
+    return start_ns + ns if relative else ns
+
+
+class Window:
+    """
+    A time window of a run (``--start`` / ``--end``): outputs whose bag time is in it.
+
+    The engine still runs from the bag's start (attitude, continuity, RPY turns, history
+    are those of the whole run); only what is written is restricted, so a window is the
+    full run's output restricted to ``start <= bag time <= end``, both inclusive. Bounds
+    are seconds since the epoch or ``+S`` after the bag's start; None: open.
+    """
+
+    def __init__(self, start=None, end=None):
+        self.start_text, self.end_text = start, end
+        self.start = self.end = None
+
+    @property
+    def whole(self):
+        """Return whether no bound is set."""
+        return self.start_text is None and self.end_text is None
+
+    def resolve(self, reader):
+        """Fix the bounds for one bag; BagError if the window misses the bag."""
+        first, last = reader.start_time, max(reader.end_time - 1, reader.start_time)
+        self.start = None if self.start_text is None else _instant(self.start_text, first)
+        self.end = None if self.end_text is None else _instant(self.end_text, first)
+        if self.start is not None and self.end is not None and self.start > self.end:
+            raise BagError(f'the window ends before it starts: {seconds_text(self.start)} '
+                           f'> {seconds_text(self.end)} s')
+        lo = first if self.start is None else self.start
+        hi = last if self.end is None else self.end
+        if hi < first or lo > last:
+            raise BagError(f'{reader.path}: the window [{seconds_text(lo)}, '
+                           f'{seconds_text(hi)}] s is outside the bag ([{seconds_text(first)}, '
+                           f'{seconds_text(last)}] s); nothing written')
+        return self
+
+    def mask(self, bag_ns):
+        """Return which of the bag times (int ns) are in the window, a bool array."""
+        t = np.asarray(bag_ns, dtype=np.int64)
+        keep = np.ones(t.shape, dtype=bool)
+        if self.start is not None:
+            keep &= t >= self.start
+        if self.end is not None:
+            keep &= t <= self.end
+        return keep
+
+    def rows(self, rows):
+        """Return writer Rows restricted to the window (None when none is left)."""
+        keep = self.mask(rows.bag_ns)
+        if keep.all():
+            return rows
+        if not keep.any():
+            return None
+        return Rows(rows.names, rows.bag_ns[keep], tuple(part[keep] for part in rows.parts),
+                    None if rows.rank is None else rows.rank[keep])
+
+
 @dataclass
 class Summary:
     """What a run did: messages read, written, rejected (by topic and reason), time jumps."""
@@ -120,7 +198,7 @@ def run(reader, topics, settings, on_batch, progress=None, required=(), prepare=
 
 
 def process(in_path, out_path, settings, *, topics=None, storage=None, force=False,
-            progress=None, smooth=False):
+            progress=None, smooth=False, window=None):
     """
     Process a bag like attitude_node would and write its outputs to a new bag.
 
@@ -144,6 +222,9 @@ def process(in_path, out_path, settings, *, topics=None, storage=None, force=Fal
         non-causal variant (forward and backward over the whole run: see
         ``fusion.Fusion.smoothed``), not the live stream. A first pass reads the bag to
         record what the filter is given; the second writes the outputs.
+    window : Window, optional
+        Write only the outputs in this time window (the run still starts at the bag's
+        start).
 
     Returns
     -------
@@ -158,6 +239,7 @@ def process(in_path, out_path, settings, *, topics=None, storage=None, force=Fal
     bar = None
     policy = OutputPolicy(settings)
     try:
+        window = (window or Window()).resolve(reader)
         bar = progress(reading.message_total(reader, topics)) if progress else None
         names = [o.name for o in OUTPUTS if o.name in policy.names]
         with output_bag(out_path, storage or reading.storage_of(in_path), names) as sink:
@@ -167,11 +249,13 @@ def process(in_path, out_path, settings, *, topics=None, storage=None, force=Fal
                 # the same serialized messages attitude_node publishes, in its order
                 at = bag_ns[batch.index]
                 groups = policy.rows(batch, at, sources)
-                sink.add([Rows(g.names, at[g.rows], g.parts, rank)
-                          for g, rank in zip(groups, _ranks(groups))])
-                for g in groups:
-                    for name in g.names:
-                        written[OUTPUT_TOPICS[name]] += len(g.rows)
+                rows = [window.rows(Rows(g.names, at[g.rows], g.parts, rank))
+                        for g, rank in zip(groups, _ranks(groups))]
+                rows = [r for r in rows if r is not None]
+                sink.add(rows)
+                for r in rows:
+                    for name in r.names:
+                        written[OUTPUT_TOPICS[name]] += len(r.bag_ns)
 
             summary = run(reader, topics, settings, on_batch, bar, required, prepare)
             summary.written = written
@@ -319,21 +403,29 @@ def _finish(partial, out_path):
     partial.rename(out_path)
 
 
-def attitude_stream(in_path, settings, topics=None):
+def attitude_stream(in_path, settings, topics=None, window=None):
     """
     Return the recorded inputs and the node's outputs of a bag, as arrays (for plots).
 
     Returns
     -------
     dict with 't0' (ns), 'summary', 'inputs' {topic: (times_s, quaternions (N, 4))} of
-    recorded absolute attitudes, and 'times_s' (bag time since the start), 'stamps_ns'
-    (their stamps), 'attitude' (N, 4), 'rpy' (N, 3) of the attitude outputs.
+    recorded absolute attitudes, and 'times_s' (bag time since the start), 'bag_ns' (the
+    bag times, ns), 'stamps_ns' (their stamps), 'attitude' (N, 4), 'rpy' (N, 3) of the
+    attitude outputs. ``window`` (a Window), if given, is resolved for this bag first
+    (BagError if it misses it); the caller restricts what it writes with it.
 
     """
     required = set((topics or {}).values())
     topics = {**DEFAULT_INPUT_TOPICS, **(topics or {})}
     reader = reading.open_reader(in_path)
-    times, stamps, att, rpy = [], [], [], []
+    if window is not None:
+        try:
+            window.resolve(reader)
+        except BagError:
+            reader.close()
+            raise
+    times, stamps, att, rpy, bag_times = [], [], [], [], []
     recorded = {}
     t0 = reader.start_time
     # the absolute attitudes as recorded, decoded from the run's own messages
@@ -344,6 +436,7 @@ def attitude_stream(in_path, settings, topics=None):
         rows = ~batch.is_vector
         stamps.append(batch.stamps[rows])
         times.append((bag_ns[batch.index[rows]] - t0) * 1e-9)
+        bag_times.append(bag_ns[batch.index[rows]])
         att.append(batch.attitude[rows])
         rpy.append(batch.rpy[rows])
         for k, name in enumerate(sources.names):
@@ -366,6 +459,7 @@ def attitude_stream(in_path, settings, topics=None):
         'inputs': {k: (np.array(v[0]), np.array(v[1], dtype=float).reshape(-1, 4))
                    for k, v in recorded.items()},
         'times_s': np.concatenate(times) if times else np.empty(0),
+        'bag_ns': np.concatenate(bag_times) if bag_times else np.empty(0, dtype=np.int64),
         'stamps_ns': np.concatenate(stamps) if stamps else np.empty(0, dtype=np.int64),
         'attitude': np.concatenate(att) if att else np.empty((0, 4)),
         'rpy': np.concatenate(rpy) if rpy else np.empty((0, 3)),

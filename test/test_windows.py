@@ -1,0 +1,112 @@
+"""--start / --end: a window of a run is the full run's output restricted to it."""
+
+from bag_factory import tumble_records, write_bag
+from helpers import tool
+import pytest
+from rosbags.rosbag2 import Reader
+
+MS = 10**6
+SEC = 10**9
+
+
+def raw_bag(path):
+    """Return {topic: [(bag_ns, bytes)]} of a bag, the bytes as written."""
+    out = {}
+    with Reader(path) as reader:
+        for conn, t, raw in reader.messages():
+            out.setdefault(conn.topic, []).append((t, bytes(raw)))
+    return out
+
+
+def secs(ns):
+    """Return ns as exact decimal seconds."""
+    return f'{ns // SEC}.{ns % SEC:09d}'
+
+
+def restricted(full, lo, hi):
+    return {topic: [(t, raw) for t, raw in rows if lo <= t <= hi]
+            for topic, rows in full.items()}
+
+
+@pytest.fixture(scope='module')
+def bag(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp('window')
+    records, _ = tumble_records(n=400)                   # bad messages and a time jump
+    return write_bag(tmp / 'bag', records), min(t for _, t, _ in records)
+
+
+def test_process_in_a_window_is_the_full_run_restricted_to_it(tmp_path, bag):
+    path, first = bag
+    params = ['-p', 'publish_tf:=true', '-p', 'publish_imu:=true']
+    assert tool('process', path, tmp_path / 'full', *params).returncode == 0
+    full = raw_bag(tmp_path / 'full')
+    times = sorted({t for rows in full.values() for t, _ in rows})
+    # bounds exactly at outputs' bag times: both inclusive; relative and absolute forms
+    lo, hi = times[len(times) // 4], times[3 * len(times) // 4]
+    for start, end in (('+' + secs(lo - first), secs(hi)), (secs(lo), '+' + secs(hi - first))):
+        out = tmp_path / f'win_{start}'
+        run = tool('process', path, out, *params, '--start', start, '--end', end)
+        assert run.returncode == 0, run.stderr
+        got, want = raw_bag(out), restricted(full, lo, hi)
+        assert {k: v for k, v in got.items() if v} == {k: v for k, v in want.items() if v}
+        assert got['/attitude'][0][0] == lo and got['/attitude'][-1][0] == hi
+    # only a start, only an end
+    run = tool('process', path, tmp_path / 'tail', '--start', '+' + secs(lo - first))
+    assert run.returncode == 0
+    assert raw_bag(tmp_path / 'tail')['/attitude'] == restricted(
+        raw_bag(tmp_path / 'full'), lo, times[-1])['/attitude']
+
+
+def test_export_and_resample_in_a_window(tmp_path, bag):
+    path, first = bag
+    assert tool('process', path, tmp_path / 'full').returncode == 0
+    attitude = raw_bag(tmp_path / 'full')['/attitude']
+    lo, hi = attitude[50][0], attitude[250][0]
+    window = ['--start', secs(lo), '--end', secs(hi)]
+    for fmt in ('csv', 'tum'):
+        assert tool('export', path, '-o', tmp_path / f'full.{fmt}', '--format',
+                    fmt).returncode == 0
+        run = tool('export', path, '-o', tmp_path / f'win.{fmt}', '--format', fmt, *window)
+        assert run.returncode == 0, run.stderr
+        full_rows = (tmp_path / f'full.{fmt}').read_text().splitlines()
+        win_rows = (tmp_path / f'win.{fmt}').read_text().splitlines()
+        keep = [k for k, (t, _) in enumerate(attitude) if lo <= t <= hi]
+        assert win_rows == [full_rows[0]] + [full_rows[1 + k] for k in keep]
+    assert tool('resample', path, tmp_path / 'rfull', '--rate', '50').returncode == 0
+    run = tool('resample', path, tmp_path / 'rwin', '--rate', '50', *window)
+    assert run.returncode == 0, run.stderr
+    full = raw_bag(tmp_path / 'rfull')
+    assert raw_bag(tmp_path / 'rwin') == restricted(full, lo, hi)
+
+
+def test_a_window_outside_the_bag_or_a_bad_time_is_one_line(tmp_path, bag):
+    path, first = bag
+    for window in (['--start', '+1000'], ['--end', '1.5'], ['--start', '+2', '--end', '+1'],
+                   ['--start', 'soon'], ['--end', 'nan']):
+        for command in (['process', path, tmp_path / 'out'],
+                        ['export', path, '-o', tmp_path / 'out.csv'],
+                        ['resample', path, tmp_path / 'out', '--rate', '10']):
+            run = tool(*command, *window)
+            assert run.returncode == 2, (command, window, run.stderr)
+            assert run.stderr.count('\n') == 1 and 'Traceback' not in run.stderr
+            assert not (tmp_path / 'out').exists() and not (tmp_path / 'out.csv').exists()
+    run = tool('process', path, tmp_path / 'out', '--start', '+1000')
+    assert 'outside the bag' in run.stderr
+
+
+def test_many_bags_take_the_window_each(tmp_path, bag):
+    path, first = bag
+    assert tool('process', path, tmp_path / 'full').returncode == 0
+    full = raw_bag(tmp_path / 'full')
+    import shutil
+    (tmp_path / 'in').mkdir()
+    for name in ('a', 'b'):
+        shutil.copytree(path, tmp_path / 'in' / name)
+    run = tool('process', tmp_path / 'in', tmp_path / 'outs', '--start', '+0.5', '--end',
+               '+2.5', '--jobs', '2')
+    assert run.returncode == 0, run.stderr
+    want = {k: v for k, v in restricted(full, first + SEC // 2, first + 5 * SEC // 2).items()
+            if v}
+    for name in ('a', 'b'):
+        got = raw_bag(tmp_path / 'outs' / name)
+        assert {k: v for k, v in got.items() if v} == want
