@@ -67,6 +67,16 @@ def _window(args):
     return Window(args.start, args.end)
 
 
+def _count(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'not a whole number: {text!r}') from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f'must be >= 1, got {text}')
+    return value
+
+
 def _rate(text):
     try:
         value = float(text)
@@ -140,6 +150,12 @@ def build_parser():
     r.add_argument('--wait-subscribers', type=_rate, default=0.0, metavar='SECONDS',
                    help='first wait up to SECONDS for a subscriber on every topic '
                    '(and on /clock with --clock)')
+    r.add_argument('--loop', type=_count, default=1, metavar='N',
+                   help='play the bag N times (each pass restarts the bag time)')
+    r.add_argument('--start-offset', type=_rate, default=0.0, metavar='SECONDS',
+                   help="start SECONDS of bag time after the bag's start")
+    r.add_argument('--remap', action='append', default=[], metavar='FROM:=TO',
+                   help='publish topic FROM on TO (repeatable)')
     _add_output_options(r)
 
     e = sub.add_parser('export', help='the attitude stream of a bag as CSV',
@@ -328,9 +344,12 @@ def _run(argv):
             say(f'wrote {args.out_bag}: {n} attitudes at {args.rate:g} Hz')
         elif args.command == 'replay':
             from .bag.replay import replay
+            from .bag.replay import parse_remap
             count = replay(args.in_bag, rate=args.rate, clock=args.clock, topics=args.topics,
                            wait_subscribers=args.wait_subscribers,
-                           progress=_progress_factory(args), log=say)
+                           progress=_progress_factory(args), log=say, loop=args.loop,
+                           start_offset=args.start_offset,
+                           remap=[parse_remap(text) for text in args.remap])
             say(f'published {count} messages')
         elif args.command == 'compare':
             from .bag import compare

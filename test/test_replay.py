@@ -264,3 +264,43 @@ def test_replay_of_a_damaged_bag_is_one_line(tmp_path, storage):
     assert any(reason in run.stderr for reason in (
         'not a readable rosbag2 bag', 'corrupt or truncated',
         'read fewer messages than metadata.yaml counts'))
+
+
+def test_replay_loop_start_offset_and_remap(tmp_path, start_node, make_client):
+    # --loop 3: three times the messages, and the node sees two time jumps (each pass
+    # restarts the bag time); --remap: the recorded topic arrives on the new name;
+    # --start-offset: only the messages from that bag time on
+    from diagnostic_msgs.msg import DiagnosticArray
+    from quat_tools import core
+    from ros_harness import diagnostics_values
+    ns = unique_namespace('loop')
+    records = [('/recorded/orientation', SEC + k * 10**7,
+                quaternion(core.from_axis_angle([0.0, 0.0, 1.0], 0.01 * k), 10 * SEC + k * 10**7))
+               for k in range(200)]
+    bag = write_bag(tmp_path / 'bag', records,
+                    types={'/recorded/orientation': 'geometry_msgs/msg/QuaternionStamped'})
+    node = start_node(namespace=ns)
+    client = make_client(ns, inputs=[], outputs=['attitude'])
+    seen = []
+    client.node.create_subscription(DiagnosticArray, '/diagnostics', seen.append, 10)
+    client.wait_for_node()
+    proc = start_replay(bag, '--rate', '0', '--start-offset', '1.5', '--remap',
+                        f'/recorded/orientation:={ns}/orientation', '--wait-subscribers', '30')
+    assert 'published 50 messages' in finish(proc, client)
+    live = client.wait_for('attitude', 50)
+    assert [stamp_ns(m) for m in live] == [10 * SEC + k * 10**7 for k in range(150, 200)]
+    proc = start_replay(bag, '--rate', '0', '--loop', '3', '--remap',
+                        f'/recorded/orientation:={ns}/orientation', '--wait-subscribers', '30')
+    assert 'published 600 messages' in finish(proc, client)
+    live = client.wait_for('attitude', 650)
+    # each pass starts the stamps again: a time jump (the first after the offset's run)
+    client.spin_until(lambda: diagnostics_values(seen, ns).get('time jumps') == '3',
+                      timeout=15, what='three time jumps')
+    assert [stamp_ns(m) for m in live[50:]] == [10 * SEC + k * 10**7 for k in range(200)] * 3
+    assert node.stop() == 0
+    bad = subprocess.run([TOOL, 'replay', str(bag), '--remap', 'nothing'], capture_output=True,
+                         text=True, timeout=60, env=ros_env())
+    assert bad.returncode == 2 and bad.stderr.count('\n') == 1, bad.stderr
+    bad = subprocess.run([TOOL, 'replay', str(bag), '--loop', '0'], capture_output=True,
+                         text=True, timeout=60, env=ros_env())
+    assert bad.returncode == 2 and 'must be >= 1' in bad.stderr

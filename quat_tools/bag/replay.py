@@ -25,8 +25,16 @@ def message_class(msgtype):
         raise BagError(f'message type {msgtype} is not available to rclpy here') from None
 
 
+def parse_remap(text):
+    """Return (from, to) of a ``FROM:=TO`` topic remapping, as ros2 bag play takes it."""
+    source, sep, target = text.partition(':=')
+    if not sep or not source or not target:
+        raise BagError(f'a remapping is FROM:=TO, got {text!r}')
+    return source, target
+
+
 def replay(in_path, *, rate=1.0, clock=False, topics=None, wait_subscribers=0.0,
-           progress=None, log=print):
+           progress=None, log=print, loop=1, start_offset=0.0, remap=()):
     """
     Publish the bag's messages; return the number published.
 
@@ -47,6 +55,13 @@ def replay(in_path, *, rate=1.0, clock=False, topics=None, wait_subscribers=0.0,
         progress(total) returning an object with update(n) and close().
     log : callable
         Where to say what happens.
+    loop : int
+        Play the bag this many times; each pass restarts the bag time (a node sees the
+        stamps go back: one time jump per pass after the first).
+    start_offset : float
+        Start this many seconds of bag time after the bag's start (each pass).
+    remap : sequence of (str, str)
+        Publish the messages of topic FROM on TO (``--remap FROM:=TO``).
 
     """
     rclpy = need('rclpy')
@@ -55,6 +70,10 @@ def replay(in_path, *, rate=1.0, clock=False, topics=None, wait_subscribers=0.0,
     Clock = need('rosgraph_msgs.msg').Clock
     if rate < 0:
         raise ValueError(f'rate must be >= 0, got {rate}')
+    if loop < 1 or start_offset < 0:
+        raise ValueError(f'loop must be >= 1 and start_offset >= 0, got {loop}, '
+                         f'{start_offset}')
+    renamed = dict(remap)
     reader = open_reader(in_path)
     try:
         conns = [c for c in reader.connections if topics is None or c.topic in topics]
@@ -90,8 +109,12 @@ def replay(in_path, *, rate=1.0, clock=False, topics=None, wait_subscribers=0.0,
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         node = rclpy.create_node('attitude_tool_replay')
         try:
+            missing = sorted(set(renamed) - set(classes))
+            if missing:
+                raise BagError(f'--remap of topics not replayed from this bag: {missing}')
             pubs = {topic: node.create_publisher(
-                        cls, topic, latched if topic in latched_topics else qos)
+                        cls, renamed.get(topic, topic),
+                        latched if topic in latched_topics else qos)
                     for topic, cls in classes.items()}
             clock_pub = node.create_publisher(Clock, '/clock', qos) if clock else None
             waited = list(pubs.values()) + ([clock_pub] if clock_pub else [])
@@ -99,31 +122,36 @@ def replay(in_path, *, rate=1.0, clock=False, topics=None, wait_subscribers=0.0,
             while wait_subscribers and time.monotonic() < deadline and not all(
                     p.get_subscription_count() for p in waited):
                 time.sleep(0.01)
-            total = sum(c.msgcount for c in conns)
+            total = sum(c.msgcount for c in conns) * loop
             bar = progress(total) if progress else None
             count = 0
-            read = Counter()
-            start_wall = time.monotonic()
-            start_bag = None
             tick = Clock()
+            first = reader.start_time + int(round(start_offset * 1e9))
             try:
-                for conn, bag_ns, raw in reading.checked(reader,
-                                                         reading.messages(reader, conns)):
-                    if start_bag is None:
-                        start_bag = bag_ns
-                    if rate:
-                        due = start_wall + (bag_ns - start_bag) * 1e-9 / rate
-                        pause = due - time.monotonic()
-                        if pause > 0:
-                            time.sleep(pause)
-                    if clock_pub is not None:
-                        tick.clock.sec, tick.clock.nanosec = divmod(bag_ns, 10**9)
-                        clock_pub.publish(tick)
-                    pubs[conn.topic].publish(bytes(raw))
-                    count += 1
-                    read[conn.id] += 1
-                    if bar is not None:
-                        bar.update(1)
+                for _ in range(loop):
+                    read = Counter()
+                    start_wall = time.monotonic()
+                    start_bag = None
+                    for conn, bag_ns, raw in reading.checked(reader,
+                                                             reading.messages(reader, conns)):
+                        read[conn.id] += 1
+                        if bar is not None:
+                            bar.update(1)
+                        if bag_ns < first:
+                            continue              # before --start-offset: read, not sent
+                        if start_bag is None:
+                            start_bag = bag_ns
+                        if rate:
+                            due = start_wall + (bag_ns - start_bag) * 1e-9 / rate
+                            pause = due - time.monotonic()
+                            if pause > 0:
+                                time.sleep(pause)
+                        if clock_pub is not None:
+                            tick.clock.sec, tick.clock.nanosec = divmod(bag_ns, 10**9)
+                            clock_pub.publish(tick)
+                        pubs[conn.topic].publish(bytes(raw))
+                        count += 1
+                    reading.check_counts(reader, {c.id: read[c.id] for c in conns})
             finally:
                 if bar is not None:
                     bar.close()               # its last line ends before anything else
@@ -131,7 +159,6 @@ def replay(in_path, *, rate=1.0, clock=False, topics=None, wait_subscribers=0.0,
                 if pub is not None and pub.get_subscription_count() and not pub.wait_for_all_acked(
                         Duration(seconds=30)):
                     log(f'replay: {topic}: not every message was acknowledged in 30 s')
-            reading.check_counts(reader, {c.id: read[c.id] for c in conns})
             return count
         finally:
             node.destroy_node()
