@@ -133,6 +133,9 @@ def build_parser():
     _add_window_options(p)
     p.add_argument('--storage', choices=STORAGES, help='output storage (default: as the input)')
     p.add_argument('--force', action='store_true', help='replace an existing OUT_BAG')
+    p.add_argument('--keep-inputs', action='store_true',
+                   help='also write every input message unchanged (topic, type, bag time, '
+                   'bytes): the recorded and the processed streams in one bag')
     p.add_argument('--smooth', action='store_true',
                    help='imu_mode fused: the best attitude the recording allows, forward '
                    'and backward (not the live stream)')
@@ -281,7 +284,7 @@ def _process(args, say):
         summary = process(inputs[0], out, settings, topics=_topics(args),
                           storage=args.storage, force=args.force,
                           progress=_progress_factory(args), smooth=args.smooth,
-                          window=_window(args))
+                          window=_window(args), keep_inputs=args.keep_inputs)
         for line in summary.lines():
             say(line)
         say(f'wrote {out}')
@@ -305,7 +308,8 @@ def _process(args, say):
         outcomes = many.process_many(pairs, settings, topics=_topics(args),
                                      storage=args.storage, force=args.force,
                                      jobs=args.jobs, on_outcome=report, smooth=args.smooth,
-                                     window=(args.start, args.end))
+                                     window=(args.start, args.end),
+                                     keep_inputs=args.keep_inputs)
     finally:
         if created and not any(out.iterdir()):
             out.rmdir()                          # nothing succeeded: no output folder

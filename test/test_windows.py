@@ -28,11 +28,11 @@ def restricted(full, lo, hi):
             for topic, rows in full.items()}
 
 
-@pytest.fixture(scope='module')
-def bag(tmp_path_factory):
+@pytest.fixture(scope='module', params=['sqlite3', 'mcap'])
+def bag(tmp_path_factory, request):
     tmp = tmp_path_factory.mktemp('window')
     records, _ = tumble_records(n=400)                   # bad messages and a time jump
-    return write_bag(tmp / 'bag', records), min(t for _, t, _ in records)
+    return write_bag(tmp / 'bag', records, request.param), min(t for _, t, _ in records)
 
 
 def test_process_in_a_window_is_the_full_run_restricted_to_it(tmp_path, bag):
@@ -110,3 +110,47 @@ def test_many_bags_take_the_window_each(tmp_path, bag):
     for name in ('a', 'b'):
         got = raw_bag(tmp_path / 'outs' / name)
         assert {k: v for k, v in got.items() if v} == want
+
+
+@pytest.mark.parametrize('storage', ['sqlite3', 'mcap'])
+def test_keep_inputs_copies_every_input_message_unchanged(tmp_path, storage):
+    # topic, type, count, bag times and bytes, read back by rosbags and by the mcap reader
+    records, _ = tumble_records(n=300)                   # bad messages included
+    path = write_bag(tmp_path / 'bag', records, storage)
+    run = tool('process', path, tmp_path / 'out', '--keep-inputs', '-p', 'publish_tf:=true')
+    assert run.returncode == 0, run.stderr
+    # and in a window: the inputs and outputs of the window, from the bag's start
+    first = min(t for _, t, _ in records)
+    run = tool('process', path, tmp_path / 'win', '--keep-inputs', '-p', 'publish_tf:=true',
+               '--start', '+1', '--end', '+2')
+    assert run.returncode == 0, run.stderr
+    windowed = raw_bag(tmp_path / 'win')
+    recorded, got = raw_bag(path), raw_bag(tmp_path / 'out')
+    for topic, rows in recorded.items():
+        assert got[topic] == rows, topic
+    with Reader(path) as a, Reader(tmp_path / 'out') as b:
+        types_in = {c.topic: c.msgtype for c in a.connections}
+        types_out = {c.topic: c.msgtype for c in b.connections}
+    assert {t: types_out[t] for t in types_in} == types_in
+    assert assert_outputs_unchanged(tmp_path, path, got)
+    want = {k: v for k, v in restricted(got, first + SEC, first + 2 * SEC).items() if v}
+    assert {k: v for k, v in windowed.items() if v} == want
+    if storage == 'mcap':
+        from mcap.reader import make_reader
+        files = sorted((tmp_path / 'out').glob('*.mcap'))
+        seen = {}
+        for f in files:
+            with open(f, 'rb') as stream:
+                for _, channel, message in make_reader(stream).iter_messages(
+                        log_time_order=False):
+                    seen.setdefault(channel.topic, []).append((message.log_time,
+                                                               bytes(message.data)))
+        for topic, rows in recorded.items():
+            assert sorted(seen[topic]) == sorted(rows), topic
+
+
+def assert_outputs_unchanged(tmp_path, path, got):
+    """Return whether the outputs beside the kept inputs are those of a run without them."""
+    assert tool('process', path, tmp_path / 'plain', '-p', 'publish_tf:=true').returncode == 0
+    plain = raw_bag(tmp_path / 'plain')
+    return all(got[topic] == rows for topic, rows in plain.items())

@@ -86,11 +86,13 @@ def plan(bags, out_dir):
     return [(bag, out) for out, bag in outs.items()]
 
 
-def _one(bag, out, settings, topics, storage, force, smooth=False, window=None):
+def _one(bag, out, settings, topics, storage, force, smooth=False, window=None,
+         keep_inputs=False):
     from .processing import process, Window
     try:
         summary = process(bag, out, settings, topics=topics, storage=storage, force=force,
-                          smooth=smooth, window=Window(*(window or (None, None))))
+                          smooth=smooth, window=Window(*(window or (None, None))),
+                          keep_inputs=keep_inputs)
     except BagError as exc:
         return Outcome(bag, out, error=str(exc))
     rejected = sum(sum(r.values()) for r in summary.rejected.values())
@@ -122,7 +124,7 @@ def _worker(tasks, results, args):
 
 
 def process_many(pairs, settings, *, topics=None, storage=None, force=False, jobs=None,
-                 on_outcome=None, smooth=False, window=None):
+                 on_outcome=None, smooth=False, window=None, keep_inputs=False):
     """
     Process (bag, output) pairs in up to ``jobs`` worker processes; return the Outcomes.
 
@@ -131,7 +133,7 @@ def process_many(pairs, settings, *, topics=None, storage=None, force=False, job
     ``--start`` / ``--end`` (processing.Window), resolved for each bag.
     """
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(pairs)))
-    args = (settings, topics, storage, force, smooth, window)
+    args = (settings, topics, storage, force, smooth, window, keep_inputs)
     outcomes = [None] * len(pairs)
     if jobs == 1:
         for k, (bag, out) in enumerate(pairs):

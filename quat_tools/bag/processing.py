@@ -198,7 +198,7 @@ def run(reader, topics, settings, on_batch, progress=None, required=(), prepare=
 
 
 def process(in_path, out_path, settings, *, topics=None, storage=None, force=False,
-            progress=None, smooth=False, window=None):
+            progress=None, smooth=False, window=None, keep_inputs=False):
     """
     Process a bag like attitude_node would and write its outputs to a new bag.
 
@@ -225,6 +225,10 @@ def process(in_path, out_path, settings, *, topics=None, storage=None, force=Fal
     window : Window, optional
         Write only the outputs in this time window (the run still starts at the bag's
         start).
+    keep_inputs : bool
+        Also write every input message read, unchanged (its topic, type, bag time and
+        bytes; in the window if one is given), each before the outputs it gave: the
+        recorded and the processed streams in one bag.
 
     Returns
     -------
@@ -242,20 +246,27 @@ def process(in_path, out_path, settings, *, topics=None, storage=None, force=Fal
         window = (window or Window()).resolve(reader)
         bar = progress(reading.message_total(reader, topics)) if progress else None
         names = [o.name for o in OUTPUTS if o.name in policy.names]
-        with output_bag(out_path, storage or reading.storage_of(in_path), names) as sink:
+        kept = _kept_inputs(reader, topics, required) if keep_inputs else {}
+        with output_bag(out_path, storage or reading.storage_of(in_path), names,
+                        kept) as sink:
             written = Counter()
 
             def on_batch(batch, bag_ns, sources):
                 # the same serialized messages attitude_node publishes, in its order
                 at = bag_ns[batch.index]
                 groups = policy.rows(batch, at, sources)
-                rows = [window.rows(Rows(g.names, at[g.rows], g.parts, rank))
+                rows = [Rows(g.names, at[g.rows], g.parts, rank)
                         for g, rank in zip(groups, _ranks(groups))]
-                rows = [r for r in rows if r is not None]
+                if kept:
+                    rows = _with_inputs(_input_rows(bag_ns, sources, topics), rows,
+                                        [batch.index[g.rows] for g in groups])
+                if not window.whole:
+                    rows = _reranked([r for r in (window.rows(r) for r in rows)
+                                      if r is not None])
                 sink.add(rows)
                 for r in rows:
                     for name in r.names:
-                        written[OUTPUT_TOPICS[name]] += len(r.bag_ns)
+                        written[OUTPUT_TOPICS.get(name, name)] += len(r.bag_ns)
 
             summary = run(reader, topics, settings, on_batch, bar, required, prepare)
             summary.written = written
@@ -310,9 +321,12 @@ def _check_output(in_path, out_path, force):
 
 
 @contextmanager
-def output_bag(out_path, storage, names):
+def output_bag(out_path, storage, names, inputs=None):
     """
     Write a new bag of the given outputs: yield a BagWriter; the bag appears at the end.
+
+    ``inputs``: {topic: msgtype} of input topics written beside them (their rows name
+    the topic).
 
     The bag is written under a temporary name beside out_path and moved into place (an
     existing out_path replaced) when the block ends without an error; on any error or
@@ -331,6 +345,8 @@ def output_bag(out_path, storage, names):
         with rosbag2.Writer(partial, version=9, storage_plugin=plugin) as writer:
             conns = {name: writer.add_connection(OUTPUT_TOPICS[name], BY_NAME[name].msgtype,
                                                  typestore=store) for name in names}
+            conns.update({topic: writer.add_connection(topic, msgtype, typestore=store)
+                          for topic, msgtype in (inputs or {}).items()})
             sink = BagWriter(writer, conns)
             yield sink
             sink.flush()
@@ -364,6 +380,66 @@ def output_file(out_path, what, suffix=''):
     finally:
         if partial.exists():
             partial.unlink()
+
+
+def _reranked(rows):
+    """Return Rows whose ranks, some of them left out, are made 0..n-1 again in order."""
+    if len(rows) < 2:
+        return [r._replace(rank=None) for r in rows]
+    rank = np.concatenate([r.ranks() for r in rows])
+    new = np.empty(len(rank), dtype=np.int64)
+    new[np.argsort(rank, kind='stable')] = np.arange(len(rank))
+    bounds = np.cumsum([0] + [len(r.bag_ns) for r in rows])
+    return [r._replace(rank=new[lo:hi]) for r, lo, hi in zip(rows, bounds[:-1], bounds[1:])]
+
+
+def _kept_inputs(reader, topics, required):
+    """
+    Return {topic: msgtype} of the input topics to copy (--keep-inputs).
+
+    Refused (BagError) where an input topic is also an output's: one bag cannot hold both.
+    """
+    kept = {c.topic: c.msgtype for c in reading.input_connections(reader, topics, required)}
+    clash = sorted(set(kept) & set(OUTPUT_TOPICS.values()))
+    if clash:
+        raise BagError(f'--keep-inputs: the input topics {clash} are also output topics; '
+                       'map the inputs from other names')
+    return kept
+
+
+def _input_rows(bag_ns, sources, topics):
+    """
+    Return the input messages of a block as writer Rows (their topics as names).
+
+    One group per topic and length (the rows of a group are of one length); each
+    message ranks before every output of the block (outputs rank from 0), in its order.
+    """
+    n = len(sources.raws)
+    keys = [(topics[name], len(raw)) for name, raw in zip(sources.names, sources.raws)]
+    rows = []
+    for topic, size in sorted(set(keys)):
+        at = np.array([k for k in range(n) if keys[k] == (topic, size)], dtype=np.int64)
+        data = np.frombuffer(b''.join(bytes(sources.raws[k]) for k in at),
+                             dtype=np.uint8).reshape(len(at), size)
+        rows.append(Rows((topic,), bag_ns[at], (data,), at))     # rank: message index
+    return rows
+
+
+def _with_inputs(inputs, outputs, messages):
+    """
+    Return the input and output Rows of a block, ranked together: each message, then its outputs.
+
+    ``inputs`` rank by message index; ``messages[j]`` is the message index of each row of
+    ``outputs[j]`` (ranked among the outputs). The ranks become one order 0..n-1.
+    """
+    groups = inputs + outputs
+    message = np.concatenate([g.rank for g in inputs] + list(messages))
+    after = np.concatenate([np.full(len(g.rank), -1) for g in inputs]
+                           + [g.rank for g in outputs])
+    rank = np.empty(len(message), dtype=np.int64)
+    rank[np.lexsort((after, message))] = np.arange(len(message))
+    bounds = np.cumsum([0] + [len(g.bag_ns) for g in groups])
+    return [g._replace(rank=rank[lo:hi]) for g, lo, hi in zip(groups, bounds[:-1], bounds[1:])]
 
 
 def _ranks(groups):
