@@ -67,16 +67,6 @@ def _window(args):
     return Window(args.start, args.end)
 
 
-def _count(text):
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'not a whole number: {text!r}') from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f'must be >= 1, got {text}')
-    return value
-
-
 def _rate(text):
     try:
         value = float(text)
@@ -94,7 +84,7 @@ def _positive(text):
     return value
 
 
-def _jobs(text):
+def _count(text):
     try:
         value = int(text)
     except ValueError:
@@ -127,7 +117,7 @@ def build_parser():
                        'goes to OUT_DIR/<its name>, in parallel worker processes.')
     p.add_argument('paths', nargs='+', metavar='IN_BAG... OUT',
                    help='IN_BAG OUT_BAG, or IN_BAG_OR_FOLDER... OUT_DIR')
-    p.add_argument('--jobs', type=_jobs, default=None, metavar='N',
+    p.add_argument('--jobs', type=_count, default=None, metavar='N',
                    help='worker processes for several bags (default: the number of cores)')
     _add_input_options(p)
     _add_window_options(p)
