@@ -54,6 +54,8 @@ setup(
         'bags': ['rosbags>=0.11,<0.12', 'tqdm', 'matplotlib'],
         # imu_mode fused: VQF (C++ core), chosen by measurement on BROAD (BENCHMARKS.md)
         'fusion': ['vqf>=2.1,<3'],
+        # process --scheduler: one task per bag on a running dask.distributed cluster
+        'cluster': ['dask[distributed]>=2024.1'],
     },
     zip_safe=True,
     maintainer='quat_tools maintainers',

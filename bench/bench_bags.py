@@ -120,9 +120,17 @@ def main(argv=None):
     parser.add_argument('-n', type=int, default=10**6, help='messages (default 1e6)')
     parser.add_argument('--storage', choices=(*reading.STORAGES, 'both'), default='both')
     parser.add_argument('--repeat', type=int, default=3, help='runs of each side (best)')
+    parser.add_argument('--cluster', action='store_true',
+                        help='only the many bags: --jobs against --scheduler')
     args = parser.parse_args(argv)
     storages = reading.STORAGES if args.storage == 'both' else (args.storage,)
     work = Path(tempfile.mkdtemp(prefix='quat_tools_bench_'))
+    if args.cluster:
+        try:
+            bench_cluster(work, storages[0], args.repeat)
+        finally:
+            shutil.rmtree(work, ignore_errors=True)
+        return
     try:
         plain, tf_imu = Settings(), Settings(publish_tf=True, publish_imu=True)
         latest = Settings(vector_timing='latest')
@@ -161,6 +169,7 @@ def main(argv=None):
                   f'{count / t_proc:10.0f} msg/s ({t_proc:.2f} s)')
             print(f'{name}: ratio process / read-only: {t_read / t_proc:.2f} (goal >= 0.8)')
         bench_jobs(work, work / f'in_{storages[0]}_orientation', args.repeat)
+        bench_cluster(work, storages[0], args.repeat)
         bench_memory(work, args.n, storages[0])
     finally:
         shutil.rmtree(work, ignore_errors=True)
@@ -188,6 +197,67 @@ def bench_jobs(work, bag, repeat):
         print(f'two bags ({total} messages): process --jobs {jobs}: {seconds:.2f} s')
     print(f'two bags: ratio --jobs 2 / --jobs 1: {best[1] / best[2]:.2f} (goal >= 1.4 on 2 '
           f'cores; {os.cpu_count()} here)')
+
+
+def bench_cluster(work, storage, repeat, bags=8, n=250_000):
+    """
+    Process 8 bags of 2.5e5 messages with --jobs 1, --jobs 2 and on a dask cluster.
+
+    The cluster: --scheduler with two dask workers on loopback (one thread each). Goals:
+    the cluster >= 0.9x --jobs 2, --jobs 2 >= 1.4x --jobs 1.
+    """
+    import json
+    import subprocess
+    import sys
+    folder = work / 'fleet'
+    folder.mkdir()
+    write_input(folder / 'bag0', n, storage)
+    for k in range(1, bags):
+        shutil.copytree(folder / 'bag0', folder / f'bag{k}')
+    dask = str(Path(sys.executable).parent / 'dask')
+    file = work / 'scheduler.json'
+    procs = [subprocess.Popen([dask, 'scheduler', '--host', '127.0.0.1', '--port', '0',
+                               '--scheduler-file', str(file), '--no-dashboard'],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        deadline = time.monotonic() + 60
+        while not file.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(0.2)
+        address = json.loads(file.read_text())['address']
+        procs += [subprocess.Popen([dask, 'worker', '--scheduler-file', str(file),
+                                    '--nthreads', '1', '--no-nanny', '--host', '127.0.0.1',
+                                    '--no-dashboard'], stdout=subprocess.DEVNULL,
+                                   stderr=subprocess.DEVNULL) for _ in range(2)]
+        from distributed import Client
+        with Client(address, timeout=30) as client:
+            client.wait_for_workers(2, timeout=60)
+        out = work / 'fleet_out'
+        pairs = many.plan(many.expand([folder]), out)
+        best = {}
+        for _ in range(repeat):
+            for side, kwargs in (('--jobs 1', {'jobs': 1}), ('--jobs 2', {'jobs': 2}),
+                                 ('--scheduler', {'scheduler': address})):
+                out.mkdir()
+                start = time.perf_counter()
+                outcomes = many.process_many(pairs, Settings(), **kwargs)
+                best[side] = min(best.get(side, float('inf')), time.perf_counter() - start)
+                assert not any(o.error for o in outcomes), outcomes
+                shutil.rmtree(out)
+        for side, seconds in best.items():
+            print(f'{bags} bags of {n} messages: process {side}: {seconds:.2f} s')
+        print(f'{bags} bags: ratio --scheduler (2 dask workers) / --jobs 2: '
+              f"{best['--jobs 2'] / best['--scheduler']:.2f} (goal >= 0.9); --jobs 2 / "
+              f"--jobs 1: {best['--jobs 1'] / best['--jobs 2']:.2f} (goal >= 1.4; "
+              f'{os.cpu_count()} cores here)')
+    finally:
+        for proc in procs:                        # by pid, the ones started here
+            proc.terminate()
+        for proc in procs:
+            try:
+                proc.wait(20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
 
 
 MEASURE = """

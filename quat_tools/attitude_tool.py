@@ -123,6 +123,10 @@ def build_parser():
     _add_window_options(p)
     p.add_argument('--storage', choices=STORAGES, help='output storage (default: as the input)')
     p.add_argument('--force', action='store_true', help='replace an existing OUT_BAG')
+    p.add_argument('--scheduler', metavar='ADDRESS',
+                   help='process the bags as one task each on this running dask.distributed '
+                   "scheduler (tcp://host:8786; paths every worker sees); the 'cluster' "
+                   'extra')
     p.add_argument('--keep-inputs', action='store_true',
                    help='also write every input message unchanged (topic, type, bag time, '
                    'bytes): the recorded and the processed streams in one bag')
@@ -269,7 +273,7 @@ def _process(args, say):
                        'IN_BAG_OR_FOLDER... OUT_DIR')
     *inputs, out = args.paths
     settings = _settings(args)
-    if len(inputs) == 1 and many.is_bag(inputs[0]):
+    if len(inputs) == 1 and many.is_bag(inputs[0]) and args.scheduler is None:
         from .bag.processing import process
         summary = process(inputs[0], out, settings, topics=_topics(args),
                           storage=args.storage, force=args.force,
@@ -292,14 +296,16 @@ def _process(args, say):
         if o.error:
             print(f'{o.bag}: failed: {o.error}', file=sys.stderr, flush=True)
         else:
+            on = f' (worker {o.worker})' if o.worker else ''
             say(f'{o.bag}: read {o.read}, wrote {o.written}, rejected {o.rejected} '
-                f'messages -> {o.out}', flush=True)
+                f'messages -> {o.out}{on}', flush=True)
     try:
         outcomes = many.process_many(pairs, settings, topics=_topics(args),
                                      storage=args.storage, force=args.force,
                                      jobs=args.jobs, on_outcome=report, smooth=args.smooth,
                                      window=(args.start, args.end),
-                                     keep_inputs=args.keep_inputs)
+                                     keep_inputs=args.keep_inputs,
+                                     scheduler=args.scheduler)
     finally:
         if created and not any(out.iterdir()):
             out.rmdir()                          # nothing succeeded: no output folder

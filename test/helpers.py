@@ -24,31 +24,35 @@ def tool(*args, timeout=300):
                           timeout=timeout, env=ros_env())
 
 
-_BLOCK_TF2 = """
+_BLOCK = """
 import importlib.abc
 import sys
 
 
-class _NoTf2(importlib.abc.MetaPathFinder):
+class _Blocked(importlib.abc.MetaPathFinder):
     def find_spec(self, name, path=None, target=None):
-        if name == 'tf2_msgs' or name.startswith('tf2_msgs.'):
-            raise ModuleNotFoundError(f'No module named {name!r}', name=name)
+        if name == {package!r} or name.startswith({package!r} + '.'):
+            raise ModuleNotFoundError(f'No module named {{name!r}}', name=name)
         return None
 
 
-sys.meta_path.insert(0, _NoTf2())
+sys.meta_path.insert(0, _Blocked())
 """
 
 
-def without_tf2_msgs(folder):
+def without(folder, package):
     """
-    Return a PYTHONPATH entry under which tf2_msgs cannot be imported.
+    Return a PYTHONPATH entry under which package cannot be imported.
 
-    A sitecustomize.py in folder blocks it, as on a machine where tools/build_tf2_msgs.py
-    found no compiler.
+    A sitecustomize.py in folder blocks it, as on a machine where it is not installed.
     """
-    (Path(folder) / 'sitecustomize.py').write_text(_BLOCK_TF2)
+    (Path(folder) / 'sitecustomize.py').write_text(_BLOCK.format(package=package))
     return str(folder)
+
+
+def without_tf2_msgs(folder):
+    """Return a PYTHONPATH entry without tf2_msgs (tools/build_tf2_msgs.py found no compiler)."""
+    return without(folder, 'tf2_msgs')
 
 
 def interrupt(proc, started, sig, delay, timeout=60):

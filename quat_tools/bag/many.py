@@ -34,6 +34,7 @@ class Outcome:
     read: int = 0
     written: int = 0
     rejected: int = 0
+    worker: str = ''                # the dask worker that ran it (--scheduler), else ''
 
 
 def is_bag(path):
@@ -124,7 +125,8 @@ def _worker(tasks, results, args):
 
 
 def process_many(pairs, settings, *, topics=None, storage=None, force=False, jobs=None,
-                 on_outcome=None, smooth=False, window=None, keep_inputs=False):
+                 on_outcome=None, smooth=False, window=None, keep_inputs=False,
+                 scheduler=None):
     """
     Process (bag, output) pairs in up to ``jobs`` worker processes; return the Outcomes.
 
@@ -134,6 +136,8 @@ def process_many(pairs, settings, *, topics=None, storage=None, force=False, job
     """
     jobs = max(1, min(jobs or os.cpu_count() or 1, len(pairs)))
     args = (settings, topics, storage, force, smooth, window, keep_inputs)
+    if scheduler is not None:
+        return _on_cluster(pairs, args, scheduler, on_outcome)
     outcomes = [None] * len(pairs)
     if jobs == 1:
         for k, (bag, out) in enumerate(pairs):
@@ -178,4 +182,62 @@ def process_many(pairs, settings, *, topics=None, storage=None, force=False, job
             if w.is_alive():
                 w.kill()
                 w.join()
+    return outcomes
+
+
+# -- a dask.distributed cluster (--scheduler) ---------------------------------------------
+
+CLUSTER_EXTRA = "pip install 'quat_tools[cluster]'"
+CONNECT_TIMEOUT_S = 10
+RETRIES = 2                         # a bag whose worker died runs again on another
+
+
+def _task(bag, out, *args):
+    """Process one bag on a dask worker (the same call as a bag alone); add the worker."""
+    from distributed import get_worker
+    outcome = _one(bag, out, *args)
+    outcome.worker = get_worker().address
+    return outcome
+
+
+def _on_cluster(pairs, args, address, on_outcome):
+    """
+    Process the pairs as one task per bag on the dask scheduler at address.
+
+    Each task is ``_one`` on a worker (bags and outputs are paths every worker sees); a
+    task whose worker dies runs again (RETRIES), and one that still fails is that bag's
+    failure, never lost. Interrupted, the tasks are cancelled.
+    """
+    try:
+        from distributed import as_completed, Client
+    except ImportError:
+        raise BagError(f'--scheduler needs dask.distributed: {CLUSTER_EXTRA}') from None
+    try:
+        client = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as exc:
+        raise BagError(f'cannot reach the dask scheduler at {address}: '
+                       f'{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}'
+                       ) from None
+    outcomes = [None] * len(pairs)
+    futures = {}
+    try:
+        for k, (bag, out) in enumerate(pairs):
+            futures[client.submit(_task, bag, out, *args, pure=False, retries=RETRIES)] = k
+        for future in as_completed(list(futures), loop=client.loop):
+            k = futures[future]
+            bag, out = pairs[k]
+            try:
+                outcome = future.result()
+            except Exception as exc:        # the task's own errors are Outcomes already
+                why = str(exc).splitlines()[0] if str(exc) else ''
+                outcome = Outcome(bag, out, error=f'{type(exc).__name__} on the cluster'
+                                  f'{": " + why if why else ""}')
+            outcomes[k] = outcome
+            if on_outcome:
+                on_outcome(outcome)
+    except BaseException:
+        client.cancel(list(futures), force=True)
+        raise
+    finally:
+        client.close()
     return outcomes
