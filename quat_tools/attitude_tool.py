@@ -192,6 +192,7 @@ def build_parser():
     f.add_argument('-o', '--output', required=True, metavar='FILE.png')
     f.add_argument('--force', action='store_true', help='replace an existing FILE.png')
     _add_input_options(f)
+    _add_window_options(f)
     _add_output_options(f, progress=False)
 
     c = sub.add_parser('compare', help='the error of an attitude stream against a reference',
@@ -203,6 +204,7 @@ def build_parser():
     c.add_argument('est_bag', metavar='EST_BAG')
     c.add_argument('ref_bag', metavar='REF_BAG')
     c.add_argument('--topic', default='/attitude', help='the estimate (default /attitude)')
+    _add_window_options(c)            # of EST_BAG's bag time: the estimates compared
     c.add_argument('--ref-topic', help="the reference (default: the estimate's topic)")
     c.add_argument('--frames', nargs=2, metavar=('PARENT', 'CHILD'),
                    default=('world', 'base_link'),
@@ -353,7 +355,8 @@ def _run(argv):
             say(f'published {count} messages')
         elif args.command == 'compare':
             from .bag import compare
-            est = compare.read_attitudes(args.est_bag, args.topic, args.frames)
+            est = compare.read_attitudes(args.est_bag, args.topic, args.frames,
+                                         window=_window(args))
             ref = compare.read_attitudes(args.ref_bag, args.ref_topic or args.topic,
                                          args.frames)
             result = compare.compare(est, ref, args.time_offset, args.max_gap,
@@ -367,7 +370,8 @@ def _run(argv):
             out = Path(args.output)
             if out.exists() and not args.force:
                 raise BagError(f'{out}: exists; not overwritten without --force')
-            data = plot(args.in_bag, out, settings, topics=_topics(args))
+            data = plot(args.in_bag, out, settings, topics=_topics(args),
+                        window=_window(args))
             say(f"wrote {out}: {len(data['times_s'])} attitudes, "
                 f"{sum(len(t) for t, _ in data['inputs'].values())} recorded")
     except ParameterError as exc:

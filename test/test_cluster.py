@@ -137,3 +137,30 @@ def test_an_unreachable_scheduler_or_no_dask_is_one_line(tmp_path):
     assert run.returncode == 2 and run.stderr.count('\n') == 1, run.stderr
     assert "pip install 'quat_tools[cluster]'" in run.stderr
     assert not (tmp_path / 'out').exists()
+
+
+def test_ctrl_c_cancels_the_tasks_and_leaves_no_partial_output(tmp_path, cluster):
+    folder = bags(tmp_path / 'in', count=8, n=3000)
+    out = tmp_path / 'out'
+    proc = subprocess.Popen([str(BIN / 'attitude_tool'), 'process', str(folder), str(out),
+                             '--scheduler', cluster.address],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    first = proc.stdout.readline()
+    assert ' -> ' in first, first
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert err.count('\n') == 1 and 'interrupted' in err and 'Traceback' not in err
+    # the tasks not started are cancelled; one already running on a worker ends there:
+    # whatever is in the folder once the workers are idle is a whole bag, nothing partial
+    from distributed import Client
+    with Client(cluster.address, timeout=30) as client:
+        deadline = time.monotonic() + 120
+        while any(client.processing().values()):
+            assert time.monotonic() < deadline, 'the workers did not become idle'
+            time.sleep(0.2)
+    left = sorted(p.name for p in out.iterdir()) if out.exists() else []
+    assert not [name for name in left if 'partial' in name], left
+    assert len(left) < 8                              # some were cancelled
+    for name in left:
+        assert raw_bag(out / name)['/attitude']

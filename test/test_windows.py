@@ -154,3 +154,35 @@ def assert_outputs_unchanged(tmp_path, path, got):
     assert tool('process', path, tmp_path / 'plain', '-p', 'publish_tf:=true').returncode == 0
     plain = raw_bag(tmp_path / 'plain')
     return all(got[topic] == rows for topic, rows in plain.items())
+
+
+def test_plot_and_compare_in_a_window(tmp_path, bag):
+    # plot: the stream it draws restricted by bag time; compare: only the estimates of
+    # EST_BAG's window are compared
+    import json
+    from quat_tools.bag import compare, plot, processing
+    from quat_tools.parameters import Settings
+    path, first = bag
+    lo, hi = first + SEC, first + 2 * SEC
+    full = plot.plot(path, tmp_path / 'full.png', Settings())
+    window = processing.Window('+1', '+2')
+    part = plot.plot(path, tmp_path / 'part.png', Settings(), window=window)
+    keep = (full['bag_ns'] >= lo) & (full['bag_ns'] <= hi)
+    assert 0 < keep.sum() < len(keep)
+    for key in ('stamps_ns', 'attitude', 'rpy', 'bag_ns'):
+        assert (part[key] == full[key][keep]).all(), key
+    run = tool('plot', path, '-o', tmp_path / 'cli.png', '--start', '+1', '--end', '+2')
+    assert run.returncode == 0, run.stderr
+    assert tool('process', path, tmp_path / 'est').returncode == 0
+    est_all = compare.read_attitudes(tmp_path / 'est', '/attitude')
+    est = compare.read_attitudes(tmp_path / 'est', '/attitude',
+                                 window=processing.Window('+1', '+2'))
+    assert 0 < len(est[0]) < len(est_all[0])
+    raw = raw_bag(tmp_path / 'est')['/attitude']
+    assert len(est[0]) == sum(lo <= t <= hi for t, _ in raw)
+    run = tool('compare', tmp_path / 'est', tmp_path / 'est', '--start', '+1', '--end', '+2',
+               '--json', tmp_path / 'e.json', '--max-gap', '10')
+    assert run.returncode == 0, run.stderr
+    assert json.loads((tmp_path / 'e.json').read_text())['count'] == len(est[0])
+    run = tool('compare', tmp_path / 'est', tmp_path / 'est', '--start', '+100')
+    assert run.returncode == 2 and 'outside the bag' in run.stderr

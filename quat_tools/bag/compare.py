@@ -32,10 +32,16 @@ from ..parameters import Settings
 KEYS = ('total', 'heading', 'inclination')
 
 
-def read_attitudes(path, topic, frames=('world', 'base_link')):
-    """Return (stamps ns (N,), quaternions (N, 4)) of an attitude topic of a bag, by stamp."""
+def read_attitudes(path, topic, frames=('world', 'base_link'), window=None):
+    """
+    Return (stamps ns (N,), quaternions (N, 4)) of an attitude topic of a bag, by stamp.
+
+    window (processing.Window): only the messages whose bag time is in it.
+    """
     reader = reading.open_reader(path)
     try:
+        if window is not None:
+            window.resolve(reader)
         conns = [c for c in reader.connections if c.topic == topic]
         if not conns:
             raise BagError(f'{path}: no topic {topic}; it has '
@@ -48,7 +54,9 @@ def read_attitudes(path, topic, frames=('world', 'base_link')):
                             body_frame=frames[1])
         recorded = INPUTS['orientation'].recorded
         stamps, qs = [], []
-        for _, _, raw in reading.messages(reader, conns):
+        for _, bag_ns, raw in reading.messages(reader, conns):
+            if window is not None and not window.mask(bag_ns):
+                continue
             try:
                 stamp, q = recorded(raw, settings)
             except (Ignored, ValueError):

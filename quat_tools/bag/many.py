@@ -11,6 +11,7 @@ run does.
 """
 
 from dataclasses import dataclass
+import logging
 import multiprocessing
 import os
 from pathlib import Path
@@ -88,12 +89,12 @@ def plan(bags, out_dir):
 
 
 def _one(bag, out, settings, topics, storage, force, smooth=False, window=None,
-         keep_inputs=False):
+         keep_inputs=False, progress=None):
     from .processing import process, Window
     try:
         summary = process(bag, out, settings, topics=topics, storage=storage, force=force,
                           smooth=smooth, window=Window(*(window or (None, None))),
-                          keep_inputs=keep_inputs)
+                          keep_inputs=keep_inputs, progress=progress)
     except BagError as exc:
         return Outcome(bag, out, error=str(exc))
     rejected = sum(sum(r.values()) for r in summary.rejected.values())
@@ -190,12 +191,41 @@ def process_many(pairs, settings, *, topics=None, storage=None, force=False, job
 CLUSTER_EXTRA = "pip install 'quat_tools[cluster]'"
 CONNECT_TIMEOUT_S = 10
 RETRIES = 2                         # a bag whose worker died runs again on another
+STOP_TIMEOUT_S = 30                 # interrupted: how long the running tasks get to stop
 
 
-def _task(bag, out, *args):
-    """Process one bag on a dask worker (the same call as a bag alone); add the worker."""
-    from distributed import get_worker
-    outcome = _one(bag, out, *args)
+class Cancelled(BaseException):
+    """The run was interrupted (Ctrl-C on the client): a task stops and cleans up."""
+
+
+class _StopCheck:
+    """A progress object for process(): between blocks, stop if the run was interrupted."""
+
+    def __init__(self, event):
+        self.event = event
+
+    def __call__(self, total):
+        return self
+
+    def update(self, n):
+        if self.event.is_set():
+            raise Cancelled()             # process() removes its partial output
+
+    def close(self):
+        pass
+
+
+def _task(bag, out, stop, *args):
+    """
+    Process one bag on a dask worker (the same call as a bag alone); add the worker.
+
+    stop: the name of the run's distributed Event; once it is set the task ends at the
+    next block, its partial output removed, as an interrupted run does.
+    """
+    from distributed import Event, get_worker
+    check = _StopCheck(Event(stop))
+    check.update(0)                       # interrupted before it started: nothing to do
+    outcome = _one(bag, out, *args, progress=check)
     outcome.worker = get_worker().address
     return outcome
 
@@ -206,10 +236,12 @@ def _on_cluster(pairs, args, address, on_outcome):
 
     Each task is ``_one`` on a worker (bags and outputs are paths every worker sees); a
     task whose worker dies runs again (RETRIES), and one that still fails is that bag's
-    failure, never lost. Interrupted, the tasks are cancelled.
+    failure, never lost. Interrupted, every task is told to stop (a distributed Event it
+    checks before it starts and between blocks) and removes its partial output, as an
+    interrupted run here does, before the client returns (STOP_TIMEOUT_S at most).
     """
     try:
-        from distributed import as_completed, Client
+        from distributed import as_completed, Client, Event, wait
     except ImportError:
         raise BagError(f'--scheduler needs dask.distributed: {CLUSTER_EXTRA}') from None
     try:
@@ -220,9 +252,20 @@ def _on_cluster(pairs, args, address, on_outcome):
                        ) from None
     outcomes = [None] * len(pairs)
     futures = {}
+    # every bag's fate is reported here, one line each: the client's own log (a worker
+    # lost, a Ctrl-C met inside its event loop) would only repeat it as tracebacks
+    quiet = [logging.getLogger(name) for name in ['distributed', 'tornado', *(
+        name for name in logging.root.manager.loggerDict
+        if name.startswith(('distributed.', 'tornado.')))]]
+    levels = [log.level for log in quiet]
+    for log in quiet:
+        log.setLevel(logging.CRITICAL)
+    stop = f'quat_tools-stop-{os.getpid()}-{id(futures)}'
     try:
+        stopping = Event(stop, client=client)
         for k, (bag, out) in enumerate(pairs):
-            futures[client.submit(_task, bag, out, *args, pure=False, retries=RETRIES)] = k
+            futures[client.submit(_task, bag, out, stop, *args, pure=False,
+                                  retries=RETRIES)] = k
         for future in as_completed(list(futures), loop=client.loop):
             k = futures[future]
             bag, out = pairs[k]
@@ -236,8 +279,17 @@ def _on_cluster(pairs, args, address, on_outcome):
             if on_outcome:
                 on_outcome(outcome)
     except BaseException:
-        client.cancel(list(futures), force=True)
+        # not cancelled (a running task's thread cannot be stopped from here): told to
+        # stop, each task ends at its next block or at once, removing its partial output
+        stopping.set()
+        try:
+            with client.as_current():
+                wait(list(futures), timeout=STOP_TIMEOUT_S)
+        except Exception:
+            pass
         raise
     finally:
         client.close()
+        for log, level in zip(quiet, levels):
+            log.setLevel(level)
     return outcomes

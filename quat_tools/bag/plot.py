@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from .processing import attitude_stream, output_file
+from .processing import attitude_stream, in_window, output_file
 from .reading import need
 
 COMPONENTS = ('w', 'x', 'y', 'z')
@@ -41,15 +41,17 @@ def _legend(ax, **kw):
                   fontsize='small', **kw)
 
 
-def plot(in_path, out_png, settings, *, topics=None, title=None):
+def plot(in_path, out_png, settings, *, topics=None, title=None, window=None):
     """
     Write a PNG: input quaternion components, the continuous output, continuous RPY.
 
     settings: quat_tools.parameters.Settings. Returns the stream dict of
-    ``processing.attitude_stream``.
+    ``processing.attitude_stream`` (with a window, processing.Window: restricted to it).
     """
     need('matplotlib')
-    data = attitude_stream(in_path, settings, topics)
+    data = attitude_stream(in_path, settings, topics, window)
+    if window is not None and not window.whole:
+        data = in_window(data, window)
     fig = figure(data, title or f'attitude of {in_path}')
     from matplotlib import pyplot as plt
     try:

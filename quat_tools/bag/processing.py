@@ -393,6 +393,19 @@ def _reranked(rows):
     return [r._replace(rank=new[lo:hi]) for r, lo, hi in zip(rows, bounds[:-1], bounds[1:])]
 
 
+def in_window(data, window):
+    """Return an attitude_stream dict restricted to a (resolved) Window, by bag time."""
+    keep = window.mask(data['bag_ns'])
+    columns = ('times_s', 'bag_ns', 'stamps_ns', 'attitude', 'rpy')
+    out = {**data, **{k: data[k][keep] for k in columns}}
+    inputs = {}
+    for topic, (times, qs) in data['inputs'].items():
+        inside = window.mask(data['t0'] + np.round(times * 1e9).astype(np.int64))
+        inputs[topic] = (times[inside], qs[inside])
+    out['inputs'] = inputs
+    return out
+
+
 def _kept_inputs(reader, topics, required):
     """
     Return {topic: msgtype} of the input topics to copy (--keep-inputs).
