@@ -13,20 +13,11 @@ import subprocess
 import sys
 import time
 
-from bag_factory import tumble_records, write_bag
+from bag_factory import raw_bag, tumble_records, write_bag
 from helpers import BIN, tool, without
 import pytest
-from rosbags.rosbag2 import Reader
 
 DASK = str(Path(sys.executable).parent / 'dask')
-
-
-def raw_bag(path):
-    out = {}
-    with Reader(path) as reader:
-        for conn, t, raw in reader.messages():
-            out.setdefault(conn.topic, []).append((t, bytes(raw)))
-    return out
 
 
 class Cluster:
@@ -127,6 +118,9 @@ def test_an_unreachable_scheduler_or_no_dask_is_one_line(tmp_path):
     assert run.returncode == 2
     assert run.stderr.count('\n') == 1 and 'tcp://127.0.0.1:9' in run.stderr, run.stderr
     assert not (tmp_path / 'out').exists()
+    run = tool('process', folder, tmp_path / 'out', '--scheduler', 'notanaddress')
+    assert run.returncode == 2 and run.stderr.count('\n') == 1, run.stderr
+    assert "'notanaddress'" in run.stderr and not (tmp_path / 'out').exists()
     (tmp_path / 'block').mkdir()
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         [without(tmp_path / 'block', 'distributed')]

@@ -244,6 +244,14 @@ def _on_cluster(pairs, args, address, on_outcome):
         from distributed import as_completed, Client, Event, wait
     except ImportError:
         raise BagError(f'--scheduler needs dask.distributed: {CLUSTER_EXTRA}') from None
+    from distributed.comm.addressing import parse_address, parse_host_port
+    try:
+        # a malformed address first: a Client that fails inside its constructor prints
+        # a traceback when it is collected at exit
+        parse_host_port(parse_address(address)[1])
+    except ValueError as exc:
+        raise BagError(f'not a dask scheduler address (tcp://host:port): {address!r}: '
+                       f'{exc}') from None
     try:
         client = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
     except (OSError, TimeoutError, ValueError) as exc:
