@@ -119,6 +119,9 @@ class AttitudeNode(LifecycleNodeMixin, Node):
             self.declare_parameter(p.name, _ros_value(p.default), descriptor(p))
         self._settings = None           # None: unconfigured (no subscription, no output)
         self._active = False
+        # what _configure creates, for _deconfigure to destroy (as far as it got)
+        self._publishers_made, self._subscriptions_by_topic = [], {}
+        self._services_made, self._timers_made, self._jump_handle = [], [], None
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._after_set_parameters)
         self._managed = self.get_parameter('lifecycle').value is True
@@ -155,7 +158,6 @@ class AttitudeNode(LifecycleNodeMixin, Node):
         # one of a message package that is not installed (tf2_msgs) only if it is on
         self._output_publishers = {}
         self._missing_outputs = {}
-        self._publishers_made = []
         for o in OUTPUTS:
             try:
                 cls = message_class(o.msgtype, f'{o.switch or o.name}')
@@ -174,7 +176,6 @@ class AttitudeNode(LifecycleNodeMixin, Node):
         # Inputs are taken serialized and decoded by the engine (quat_tools.conversions):
         # several times cheaper than rclpy's conversion of message objects.
         self._input_callbacks = {name: self._input_callback(name) for name in INPUTS}
-        self._subscriptions_by_topic = {}
         for name, source in INPUTS.items():
             if not source.subscribed(self._settings):
                 continue
@@ -216,15 +217,15 @@ class AttitudeNode(LifecycleNodeMixin, Node):
 
     def _deconfigure(self):
         """Destroy what _configure created (as far as it got); the node is unconfigured."""
-        for publisher in getattr(self, '_publishers_made', ()):
+        for publisher in self._publishers_made:
             self.destroy_publisher(publisher)
-        for subscription in getattr(self, '_subscriptions_by_topic', {}).values():
+        for subscription in self._subscriptions_by_topic.values():
             self.destroy_subscription(subscription)
-        for service in getattr(self, '_services_made', ()):
+        for service in self._services_made:
             self.destroy_service(service)
-        for timer in getattr(self, '_timers_made', ()):
+        for timer in self._timers_made:
             self.destroy_timer(timer)
-        if getattr(self, '_jump_handle', None) is not None:
+        if self._jump_handle is not None:
             self._jump_handle.unregister()
         self._publishers_made, self._subscriptions_by_topic = [], {}
         self._services_made, self._timers_made, self._jump_handle = [], [], None
@@ -335,7 +336,6 @@ class AttitudeNode(LifecycleNodeMixin, Node):
         feed = self._engine.feed
         now = self._now_ns
         publish = self._publish
-
         inactive = self._inactive
 
         def callback(raw):

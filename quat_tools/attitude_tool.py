@@ -96,6 +96,7 @@ def _count(text):
 
 def build_parser():
     """Return the argument parser of attitude_tool."""
+    from .bag.export import FORMATS
     from .bag.reading import STORAGES
     parser = argparse.ArgumentParser(
         prog='attitude_tool', description='attitude_node on rosbag2 recordings.')
@@ -164,7 +165,7 @@ def build_parser():
     e.add_argument('-o', '--output', required=True, metavar='FILE.csv')
     e.add_argument('--degrees', action='store_true',
                    help='roll, pitch, yaw in deg and wx, wy, wz in deg/s (default rad)')
-    e.add_argument('--format', choices=('csv', 'tum'), default='csv',
+    e.add_argument('--format', choices=FORMATS, default='csv',
                    help='csv (default) or tum: "stamp tx ty tz qx qy qz qw" lines, the '
                    'trajectory format evo reads (zero translation)')
     e.add_argument('--force', action='store_true', help='replace an existing FILE.csv')
@@ -345,8 +346,7 @@ def _run(argv):
                          window=_window(args))
             say(f'wrote {args.out_bag}: {n} attitudes at {args.rate:g} Hz')
         elif args.command == 'replay':
-            from .bag.replay import replay
-            from .bag.replay import parse_remap
+            from .bag.replay import parse_remap, replay
             count = replay(args.in_bag, rate=args.rate, clock=args.clock, topics=args.topics,
                            wait_subscribers=args.wait_subscribers,
                            progress=_progress_factory(args), log=say, loop=args.loop,

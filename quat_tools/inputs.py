@@ -117,6 +117,12 @@ def dt_fits(dt, max_dt):
 
 # -- the inputs ---------------------------------------------------------------------------
 
+def per_message(n):
+    """Return the Block of n messages none of which is plain: feed() takes each alone."""
+    zeros = np.zeros(n, dtype=np.int64)
+    return Block(zeros, np.zeros((n, 4)), np.zeros(n, dtype=bool), zeros)
+
+
 class Input:
     """The interface of an input kind (see the module docstring)."""
 
@@ -277,10 +283,8 @@ class Orientation(Input):
 
     def decode_rows(self, raws, times_ns, settings, tracker):
         msgtype = ORIENTATION_TYPES[settings.orientation_type]
-        if msgtype == TF_MESSAGE:                 # message by message (feed)
-            n = len(raws)
-            zeros = np.zeros(n, dtype=np.int64)
-            return Block(zeros, np.zeros((n, 4)), np.zeros(n, dtype=bool), zeros)
+        if msgtype == TF_MESSAGE:
+            return per_message(len(raws))
         fits, stamps, values = conv.decode_orientation_rows(raws, msgtype)
         return Block(stamps, values, fits & tracker.accepts(values), stamps)
 
@@ -512,9 +516,7 @@ class TfStatic(Input):
         return max((t[0] for t in transforms), default=0), tuple(links), 0
 
     def decode_rows(self, raws, times_ns, settings, tracker):
-        n = len(raws)                            # message by message (feed)
-        zeros = np.zeros(n, dtype=np.int64)
-        return Block(zeros, np.zeros((n, 4)), np.zeros(n, dtype=bool), zeros)
+        return per_message(len(raws))
 
 
 INPUTS = {i.name: i for i in (Orientation(), RotationMatrix(), Increment(), Imu(), Vector(),

@@ -86,6 +86,15 @@ def read_bag(path):
     return out
 
 
+def raw_bag(path):
+    """Return {topic: [(bag_ns, bytes)]} of a bag, the bytes as written."""
+    out = {}
+    with Reader(path) as reader:
+        for conn, t, raw in reader.messages():
+            out.setdefault(conn.topic, []).append((t, bytes(raw)))
+    return out
+
+
 def tumble_records(seed=3, n=300, period_ns=10_000_000, jump=True, bad=True, prefix=''):
     """
     Return the records of a multi-turn tumble and what they should give.

@@ -7,14 +7,13 @@ comes late leaves the messages before it ``no_mounting``; a changed one is refus
 compose as tf2 composes them. The engine's rules per message beside it.
 """
 
-from bag_factory import imu, SEC, tf_static, write_bag
+from bag_factory import imu, raw_bag, SEC, tf_static, write_bag
 from helpers import tool
 import numpy as np
 import pytest
 from quat_tools import conversions as conv, core
 from quat_tools.engine import AttitudeEngine, Rejected
 from quat_tools.parameters import Settings
-from rosbags.rosbag2 import Reader
 from scipy.spatial.transform import Rotation
 
 MS = 10**6
@@ -37,9 +36,7 @@ def imu_records(n=400, start=0, frame='imu_link', mode='angular_velocity'):
 
 def raw_topic(bag, topic):
     """Return [(bag_ns, bytes)] of a topic, the bytes as written."""
-    with Reader(bag) as reader:
-        conns = [c for c in reader.connections if c.topic == topic]
-        return [(t, bytes(raw)) for _, t, raw in reader.messages(connections=conns)]
+    return raw_bag(bag).get(topic, [])
 
 
 def process(tmp_path, name, records, *params):

@@ -8,7 +8,7 @@ import pytest
 from quat_tools import core
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
-from ros_harness import quaternion_msg, stamp_ns, vector_msg
+from ros_harness import diagnostics_values, quaternion_msg, stamp_ns, vector_msg
 
 pytestmark = pytest.mark.ros
 SEC, MS = 10**9, 10**6
@@ -85,11 +85,7 @@ def test_no_vector_lost_to_a_backlog(start_node, make_client):
         c.pub['orientation'].publish(m)
 
     def values():
-        for msg in reversed(seen):
-            for status in msg.status:
-                if status.hardware_id.startswith(node.namespace):
-                    return {kv.key: kv.value for kv in status.values}
-        return {}
+        return diagnostics_values(seen, node.namespace)
 
     def settled():
         v = values()

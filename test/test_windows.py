@@ -1,21 +1,12 @@
 """--start / --end: a window of a run is the full run's output restricted to it."""
 
-from bag_factory import tumble_records, write_bag
+from bag_factory import raw_bag, tumble_records, write_bag
 from helpers import tool
 import pytest
 from rosbags.rosbag2 import Reader
 
 MS = 10**6
 SEC = 10**9
-
-
-def raw_bag(path):
-    """Return {topic: [(bag_ns, bytes)]} of a bag, the bytes as written."""
-    out = {}
-    with Reader(path) as reader:
-        for conn, t, raw in reader.messages():
-            out.setdefault(conn.topic, []).append((t, bytes(raw)))
-    return out
 
 
 def secs(ns):

@@ -382,15 +382,25 @@ def output_file(out_path, what, suffix=''):
             partial.unlink()
 
 
+def _order(sorting):
+    """Return the rank of each row from the order that sorts them (argsort, lexsort)."""
+    rank = np.empty(len(sorting), dtype=np.int64)
+    rank[sorting] = np.arange(len(sorting))
+    return rank
+
+
+def _split(values, sizes):
+    """Return values cut into consecutive pieces of the given sizes."""
+    bounds = np.cumsum([0] + list(sizes))
+    return [values[lo:hi] for lo, hi in zip(bounds[:-1], bounds[1:])]
+
+
 def _reranked(rows):
     """Return Rows whose ranks, some of them left out, are made 0..n-1 again in order."""
     if len(rows) < 2:
         return [r._replace(rank=None) for r in rows]
-    rank = np.concatenate([r.ranks() for r in rows])
-    new = np.empty(len(rank), dtype=np.int64)
-    new[np.argsort(rank, kind='stable')] = np.arange(len(rank))
-    bounds = np.cumsum([0] + [len(r.bag_ns) for r in rows])
-    return [r._replace(rank=new[lo:hi]) for r, lo, hi in zip(rows, bounds[:-1], bounds[1:])]
+    rank = _order(np.argsort(np.concatenate([r.ranks() for r in rows]), kind='stable'))
+    return [r._replace(rank=k) for r, k in zip(rows, _split(rank, [len(r.bag_ns) for r in rows]))]
 
 
 def in_window(data, window):
@@ -449,10 +459,8 @@ def _with_inputs(inputs, outputs, messages):
     message = np.concatenate([g.rank for g in inputs] + list(messages))
     after = np.concatenate([np.full(len(g.rank), -1) for g in inputs]
                            + [g.rank for g in outputs])
-    rank = np.empty(len(message), dtype=np.int64)
-    rank[np.lexsort((after, message))] = np.arange(len(message))
-    bounds = np.cumsum([0] + [len(g.bag_ns) for g in groups])
-    return [g._replace(rank=rank[lo:hi]) for g, lo, hi in zip(groups, bounds[:-1], bounds[1:])]
+    rank = _split(_order(np.lexsort((after, message))), [len(g.bag_ns) for g in groups])
+    return [g._replace(rank=k) for g, k in zip(groups, rank)]
 
 
 def _ranks(groups):
@@ -464,10 +472,7 @@ def _ranks(groups):
     rows = np.concatenate([g.rows for g in groups]) if groups else np.empty(0, np.int64)
     which = np.concatenate([np.full(len(g.rows), k) for k, g in enumerate(groups)]) \
         if groups else np.empty(0, np.int64)
-    rank = np.empty(len(rows), dtype=np.int64)
-    rank[np.lexsort((which, rows))] = np.arange(len(rows))
-    bounds = np.cumsum([0] + [len(g.rows) for g in groups])
-    return [rank[lo:hi] for lo, hi in zip(bounds[:-1], bounds[1:])]
+    return _split(_order(np.lexsort((which, rows))), [len(g.rows) for g in groups])
 
 
 def _check_paths(in_path, out_path):

@@ -8,7 +8,8 @@ import struct
 
 from ..inputs import INPUTS, orientation_type_of
 
-DEFAULT_INPUT_TOPICS = {name: f'/{name}' for name in INPUTS}
+# an input's own absolute topic (/tf_static), else its name under /
+DEFAULT_INPUT_TOPICS = {name: i.topic or f'/{name}' for name, i in INPUTS.items()}
 STORAGES = ('sqlite3', 'mcap')
 # Messages are taken from the reader in blocks of at most READ_BLOCK messages and at most
 # READ_BYTES of serialized data (a block always holds at least one message), so the
