@@ -19,29 +19,39 @@ def main():
     p.add_argument('--start-ns', type=int, required=True)
     p.add_argument('--step-ns', type=int, default=5_000_000)
     p.add_argument('--step', type=float, default=0.01)
+    p.add_argument('--name', default='fault_publisher')
     args = p.parse_args()
+    began = time.monotonic()
+
+    def say(what):
+        # each phase on stdout with its time, so a test that times out can say where
+        print(f'{time.monotonic() - began:.2f} s: {what}', flush=True)
+
     from geometry_msgs.msg import QuaternionStamped
     rclpy.init()
-    node = rclpy.create_node('fault_publisher', namespace=args.ns)
+    node = rclpy.create_node(args.name, namespace=args.ns)
+    say('node created')
     # reliable keep-last, as most drivers publish: a reader killed without a goodbye
     # cannot make this writer block (keep-all would hold history for it until its lease
     # expired); the node's keep-all reader still gets every sample while it lives
     qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                      history=HistoryPolicy.KEEP_LAST, depth=100)
     pub = node.create_publisher(QuaternionStamped, 'increment', qos)
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + 20
     while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
         time.sleep(0.01)
-    print('matched', flush=True)
+    say(f'{pub.get_subscription_count()} subscription(s) matched')
     dq = core.from_axis_angle([0.0, 0.0, 1.0], args.step)
     start = time.monotonic()
     for k in range(args.count):
         while time.monotonic() < start + k / args.rate:
             time.sleep(0.0005)
         pub.publish(quaternion_msg(dq, ns=args.start_ns + k * args.step_ns))
-    pub.wait_for_all_acked(Duration(seconds=30))
+    say(f'{args.count} published')
+    say(f'all acknowledged: {pub.wait_for_all_acked(Duration(seconds=20))}')
     node.destroy_node()
     rclpy.try_shutdown()
+    say('shut down')
 
 
 if __name__ == '__main__':

@@ -3,6 +3,8 @@
 import signal
 import subprocess
 import sys
+import tempfile
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
@@ -15,18 +17,32 @@ SEC = 10**9
 SCRIPT = str(ROOT / 'test' / 'publisher_script.py')
 
 
-def publisher(ns, count, start_ns, rate=200.0, step_ns=5_000_000):
+def publisher(ns, count, start_ns, rate=200.0, step_ns=5_000_000, name='fault_publisher'):
     env = ros_env()
     env['PYTHONPATH'] = str(ROOT / 'test')
-    return subprocess.Popen([sys.executable, SCRIPT, '--ns', ns, '--count', str(count),
+    # its output goes to a file, not a pipe nobody reads while it runs (a full pipe blocks
+    # the writer); finish() shows it when the publisher fails
+    log = tempfile.TemporaryFile(mode='w+')
+    proc = subprocess.Popen([sys.executable, SCRIPT, '--ns', ns, '--count', str(count),
                              '--start-ns', str(start_ns), '--rate', str(rate),
-                             '--step-ns', str(step_ns)],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             '--step-ns', str(step_ns), '--name', name],
+                            env=env, stdout=log, stderr=subprocess.STDOUT, text=True)
+    proc.log = log
+    return proc
 
 
-def finish(proc, client, timeout=60):
-    client.spin_until(lambda: proc.poll() is not None, timeout, 'the publisher to finish')
-    assert proc.returncode == 0, proc.stderr.read()
+def finish(proc, client, timeout=90):
+    """Spin until the publisher exits (its own waits total at most 40 s plus its sending)."""
+    deadline = time.monotonic() + timeout
+    while proc.poll() is None and time.monotonic() < deadline:
+        client.executor.spin_once(timeout_sec=0.05)
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait(10)
+    proc.log.seek(0)
+    output = proc.log.read()
+    proc.log.close()
+    assert proc.returncode == 0, f'the publisher, exit {proc.returncode}:\n{output}'
 
 
 def quats(client):
@@ -62,8 +78,9 @@ def test_two_publishers_on_one_topic(start_node, make_client):
     diagnostics = []
     c.node.create_subscription(DiagnosticArray, '/diagnostics', diagnostics.append, 10)
     # interleaved stamps from two sources: whatever arrives late is stale, and counted
-    a = publisher(node.namespace, 200, 20 * SEC, step_ns=10_000_000)
-    b = publisher(node.namespace, 200, 20 * SEC + 5_000_000, step_ns=10_000_000)
+    a = publisher(node.namespace, 200, 20 * SEC, step_ns=10_000_000, name='publisher_a')
+    b = publisher(node.namespace, 200, 20 * SEC + 5_000_000, step_ns=10_000_000,
+                  name='publisher_b')
     finish(a, c)
     finish(b, c)
 
