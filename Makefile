@@ -42,8 +42,14 @@ lint: $(STAMP)
 demo: $(STAMP)
 	$(PY) -m quat_tools.demo
 
-bench: $(STAMP)
+# the peer libraries of bench_peers.py, for the benchmarks only
+$(VENV)/.bench-stamp: $(STAMP)
+	$(PY) -m pip install --quiet -e '.[bench]'
+	touch $@
+
+bench: $(STAMP) $(VENV)/.bench-stamp
 	$(PY) bench/bench_core.py
+	$(PY) bench/bench_peers.py
 	ROS_DOMAIN_ID=74 $(PY) bench/bench_node.py
 	$(PY) bench/bench_bags.py
 	ROS_DOMAIN_ID=77 $(PY) bench/bench_fusion.py

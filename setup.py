@@ -56,6 +56,8 @@ setup(
         'fusion': ['vqf>=2.1,<3'],
         # process --scheduler: one task per bag on a running dask.distributed cluster
         'cluster': ['dask[distributed]>=2024.1'],
+        # make bench only: the peer libraries timed side by side (bench/bench_peers.py)
+        'bench': ['numpy-quaternion>=2024.0', 'quaternionic>=1.0'],
     },
     zip_safe=True,
     maintainer='quat_tools maintainers',

@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 from quat_tools import core
-from quat_tools.attitude_tool import _jobs            # an integer >= 1, for argparse
+from quat_tools.attitude_tool import _count as _jobs   # an integer >= 1, for argparse
 from quat_tools.core._tracker import RPY_BLOCK
 from scipy.spatial.transform import Rotation
 

@@ -144,3 +144,15 @@ def test_no_import_circle_and_no_private_core_module_outside_the_core():
     private = sorted((m, t) for m, ts in graph.items() for t in ts
                      if '.core._' in t and not m.startswith('quat_tools.core'))
     assert private == []
+
+
+@pytest.mark.parametrize('script', sorted(p.name for p in (ROOT / 'bench').glob('*.py')))
+def test_every_benchmark_starts(script):
+    # make bench is run by hand, not by the suite: a rename in the package must not
+    # leave a benchmark that fails at its imports (bench_core did once)
+    run = subprocess.run([sys.executable, str(ROOT / 'bench' / script), '--help'],
+                         capture_output=True, text=True, timeout=120, cwd=ROOT)
+    missing_extra = run.returncode == 1 and run.stderr.startswith(
+        f'{script[:-3]}: ') and "pip install -e '.[bench]'" in run.stderr
+    assert (run.returncode == 0 and 'usage:' in run.stdout) or missing_extra, run.stderr
+    assert 'Traceback' not in run.stderr

@@ -126,6 +126,52 @@ def as_quaternion(q, name='quaternion'):
     return as_array(q, (4,), name, InvalidQuaternionError)
 
 
+def rows_of(a, width):
+    """
+    Return a as rows, shape (m, width), without changing its memory layout, or None.
+
+    A C-contiguous array or one of two dimensions is a view; any other layout gives
+    None (its reshape would be a copy in another layout, and einsum's sums of squares
+    round by layout: the callers then take the whole array at once, as before).
+    """
+    if a.ndim == 2 or a.flags.c_contiguous:
+        return a.reshape(-1, width)
+    return None
+
+
+def map_rows(kernel, arrays, width, first=None):
+    """
+    Return the rows kernel(*components) of row-aligned arrays, computed block by block.
+
+    The blocks of _BLOCK rows keep every temporary of the kernel in cache; each row is
+    computed with the same operations as on the whole array, so the result is the same
+    bit for bit.
+
+    Parameters
+    ----------
+    kernel : callable
+        Takes one component tuple per array, returns `width` component arrays.
+    arrays : sequence of ndarray
+        Shape (m, k) each, the same m (broadcast views are fine).
+    width : int
+        The number of components the kernel returns.
+    first : callable, optional
+        Applied to each block of the first array before the kernel (a normalization).
+
+    """
+    m = len(arrays[0])
+    out = np.empty((m, width))
+    for lo in range(0, m, _BLOCK):
+        block = slice(lo, lo + _BLOCK)
+        parts = [a[block] for a in arrays]
+        if first is not None:
+            parts[0] = first(parts[0])
+        with np.errstate(over='ignore', invalid='ignore', under='ignore'):
+            for i, c in enumerate(kernel(*map(components, parts))):
+                out[block, i] = c
+    return out
+
+
 def components(a):
     """
     Split an array of shape (..., n) into its n components, each contiguous.
@@ -235,10 +281,36 @@ def normalize(q):
 
     """
     q = as_quaternion(q)
+    rows = rows_of(q, 4)
+    if rows is None:                          # a layout that has no view as rows
+        return _normalized(q, q)
+    out = np.empty(rows.shape)
+    for lo in range(0, len(rows), _BLOCK):    # in cache, row by row as on the whole
+        out[lo:lo + _BLOCK] = _normalized(rows[lo:lo + _BLOCK], q)
+    return out.reshape(q.shape)
+
+
+def unit_rows(q):
+    """
+    Return (rows, first) for map_rows: q's rows and the normalization of each block.
+
+    Bit for bit ``normalize(q).reshape(-1, 4)`` block by block (first is None where q's
+    layout has no view as rows: its rows are then normalized here at once).
+    """
+    rows = rows_of(q, 4)
+    if rows is None:
+        return normalize(q).reshape(-1, 4), None
+    return rows, lambda block: _normalized(block, q)
+
+
+def _normalized(q, whole):
+    """Return q / |q| for rows q, or raise for the first bad row of `whole` (q's array)."""
     u, _ = _scaled(q)
     n = np.sqrt(np.einsum('...i,...i->...', u, u))
     bad = ~(np.isfinite(n) & (n > 0.0))
     if np.any(bad):
+        if whole is not q:                    # the message counts the whole array's rows
+            return _normalized(whole, whole)
         worst = q[bad][0] if q.ndim > 1 else q
         what = 'zero' if np.all(worst == 0.0) else 'non-finite'
         raise InvalidQuaternionError(

@@ -7,7 +7,7 @@ MATH 2.6.2 (R(q) and its inverse), 2.6.3 (vector rotation) and 2.6.4 (Euler para
 import numpy as np
 
 from ._algebra import (_BLOCK, _scaled, _where_text, as_array, as_quaternion, as_real,
-                       canonical, check_setting, components, normalize)
+                       canonical, check_setting, components, map_rows, normalize, unit_rows)
 from ._errors import InvalidInputError, InvalidRotationError
 from ._kernels import euler_parameters, hamilton, rotate_vector, rotation_matrix, rpy_angles
 
@@ -49,11 +49,10 @@ def to_matrix(q, assume_unit=False):
            [ 0.,  0.,  1.]])
 
     """
-    c = components(as_quaternion(q) if assume_unit else normalize(q))
-    out = np.empty(c[0].shape + (9,))
-    for i, entry in enumerate(rotation_matrix(c)):
-        out[..., i] = entry
-    return out.reshape(c[0].shape + (3, 3))
+    q = as_quaternion(q)
+    # normalized block by block, as the entries (elementwise: any layout alike)
+    rows, first = (q.reshape(-1, 4), None) if assume_unit else unit_rows(q)
+    return map_rows(rotation_matrix, [rows], 9, first).reshape(q.shape[:-1] + (3, 3))
 
 
 def _k_weights():
@@ -507,25 +506,34 @@ def rotate(q, v, assume_unit=False):
     array([0., 1., 0.])
 
     """
-    q = as_quaternion(q) if assume_unit else normalize(q)
+    q = as_quaternion(q)
     v = as_vector(v)
-    if not np.all(np.isfinite(v)):
-        raise InvalidInputError('vector has non-finite entries (NaN or Inf)', 'non_finite')
     try:
         batch = np.broadcast_shapes(q.shape[:-1], v.shape[:-1])
     except ValueError:
+        batch = None
+    # q is normalized block by block with the rotation where it is not broadcast (a
+    # bad q is refused first, as by normalize before anything else)
+    fused = not assume_unit and batch == q.shape[:-1] and np.all(np.isfinite(v))
+    if not (assume_unit or fused):
+        q = normalize(q)
+    if not np.all(np.isfinite(v)):
+        raise InvalidInputError('vector has non-finite entries (NaN or Inf)', 'non_finite')
+    if batch is None:
         raise InvalidInputError(f'q of shape {q.shape} and v of shape {v.shape} do not '
-                                'broadcast', 'wrong_shape') from None
-    q = np.broadcast_to(q, batch + (4,))
-    v = np.broadcast_to(v, batch + (3,))
+                                'broadcast', 'wrong_shape')
+    rows, first = unit_rows(q) if fused else (np.broadcast_to(q, batch + (4,)).reshape(-1, 4),
+                                              None)
+    v = np.broadcast_to(v, batch + (3,)).reshape(-1, 3)
+    out = map_rows(rotate_vector, [rows, v], 3, first)
     with np.errstate(over='ignore', invalid='ignore'):
-        out = np.stack(rotate_vector(components(q), components(v)), axis=-1)
-        bad = ~np.isfinite(out).all(axis=-1)
-        if np.any(bad):
+        bad = None if np.isfinite(out).all() else ~np.isfinite(out).all(axis=-1)
+        if bad is not None:
+            q = (normalize(q) if fused else q).reshape(-1, 4)
             # an intermediate overflowed: rotate the directions, then scale back
             scale = np.abs(v[bad]).max(axis=-1, keepdims=True)
             out[bad] = np.stack(rotate_vector(components(q[bad]), components(v[bad] / scale)),
                                 axis=-1) * scale
-    if not np.all(np.isfinite(out)):
+    if bad is not None and not np.all(np.isfinite(out)):
         raise InvalidInputError('the rotated vector overflows float64', 'overflow')
-    return out
+    return out.reshape(batch + (3,))

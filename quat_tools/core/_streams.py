@@ -127,28 +127,34 @@ def make_continuous(qs, previous=None):
     if qs.ndim != 2:
         raise InvalidQuaternionError(f'qs: expected shape (N, 4), got {qs.shape}',
                                      'wrong_shape')
-    _reject_bad_rows(qs, 'qs', InvalidQuaternionError, zero=True)
     if previous is not None:
         previous = as_quaternion(previous, 'previous')
         if previous.shape != (4,):
             raise InvalidQuaternionError(f'previous: expected shape (4,), got '
                                          f'{previous.shape}', 'wrong_shape')
-        _reject_bad_rows(previous[None], 'previous', InvalidQuaternionError, zero=True)
-    c = components(qs)
+    qs = np.ascontiguousarray(qs)
     decide = None
+    # rows near unit norm are finite and nonzero: the one test of the common case
     if not (_near_unit(qs) and (previous is None or _near_unit(previous))):
+        _reject_bad_rows(qs, 'qs', InvalidQuaternionError, zero=True)
+        if previous is not None:
+            _reject_bad_rows(previous[None], 'previous', InvalidQuaternionError, zero=True)
         # the dots are held to TIE as for unit rows: decided on the directions (of rows of
         # norm 1e-160 every dot was a tie, of 1e160 they overflowed); rows as given
-        decide = components(normalize(qs))
+        decide = normalize(qs)
         previous = None if previous is None else normalize(previous)
     if previous is not None:
         previous = tuple(previous.tolist())
-    return _continuous(c, previous, decide=decide).reshape(qs.shape)
+    return _continuous(qs, previous, decide=decide).reshape(qs.shape)
 
 
 def _near_unit(q):
-    """Return whether every row of q has a squared norm within _NEAR_UNIT of 1."""
-    return bool(np.all(np.abs(np.einsum('...i,...i->...', q, q) - 1.0) <= _NEAR_UNIT))
+    """Return whether every row of q has a squared norm within _NEAR_UNIT of 1 (NaN: not)."""
+    with np.errstate(over='ignore', invalid='ignore'):
+        off = np.atleast_1d(np.einsum('...i,...i->...', q, q))
+        off -= 1.0
+        np.abs(off, out=off)
+        return bool(np.all(off <= _NEAR_UNIT))
 
 
 # make_continuous decides on the rows as given where their squared norms are within this
@@ -169,11 +175,11 @@ def _continuous(c, previous=None, scale=None, given=True, decide=None):
 
     Parameters
     ----------
-    c : tuple of 4 ndarray
-        Shape (n,) each, the components w, x, y, z.
+    c : tuple of 4 ndarray, or ndarray
+        Shape (n,) each, the components w, x, y, z; or the rows, shape (n, 4).
     previous : tuple of 4 float, optional
         The last output before the stream (as ``decide``, where that is given).
-    decide : tuple of 4 ndarray, optional
+    decide : tuple of 4 ndarray, or ndarray, optional
         The rows whose dots decide the signs, if not c (make_continuous: c's directions).
     scale : ndarray, optional
         Shape (n,), a positive factor applied to every row on the way (a normalization).
@@ -183,42 +189,57 @@ def _continuous(c, previous=None, scale=None, given=True, decide=None):
         for the row before.
 
     """
-    n = len(c[0])
-    w, x, y, z = c if decide is None else decide
     # The rule of AttitudeTracker, row by row: a candidate is negated when its dot with
     # the output before it is below -TIE. With d_k = dot(row k, row k-1) as given, that
     # output is row k-1 times its sign s_{k-1}, so s_k = -s_{k-1} if d_k < -TIE and
     # s_{k-1} if d_k > TIE; at a tie, +1 for a row as given and s_{k-1} for a product
     # (its candidate is s_{k-1} times the row). Vectorized as parities of the negative
-    # dots counted from the last restart (a tie of a row as given).
-    dots = np.empty(n)
-    dots[1:] = w[1:] * w[:-1]
-    dots[1:] += x[1:] * x[:-1]
-    dots[1:] += y[1:] * y[:-1]
-    dots[1:] += z[1:] * z[:-1]
-    if n:
-        dots[0] = (w[0] * previous[0] + x[0] * previous[1] + y[0] * previous[2]
-                   + z[0] * previous[3]) if previous is not None else 0.0
-    if scale is not None:
-        dots[1:] *= scale[1:] * scale[:-1]
-        dots[:1] *= scale[:1]
-    negatives = np.cumsum(dots < -TIE, dtype=np.int64)
-    if np.ndim(given) == 0 and not given:
-        # products only: no row restarts but the first (whose dot is 0 without a
-        # previous), so the parities count from the start
-        sign = 1.0 - 2.0 * (negatives & 1)
-    else:
-        restarts = (np.abs(dots) <= TIE) & given
-        if n and previous is None:
-            restarts[0] = True
-        restart = np.maximum.accumulate(np.where(restarts, np.arange(n), -1))
-        before = np.where(restart >= 0, negatives[np.maximum(restart, 0)], 0)
-        sign = 1.0 - 2.0 * ((negatives - before) & 1)
-    if scale is not None:
-        sign *= scale
+    # dots counted from the last restart (a tie of a row as given), in blocks of rows
+    # that stay in cache; each block carries on from the sign of the row before it.
+    rows = isinstance(c, np.ndarray)
+    n = len(c) if rows else len(c[0])
+    decide = c if decide is None else decide
+    products_only = np.ndim(given) == 0 and not given
     out = np.empty((n, 4))
-    for k, v in enumerate(c):                 # written in place: no stack of the columns
-        np.multiply(v, sign, out=out[:, k])
+    carry = 1.0                               # the sign of the row before the block
+    for lo in range(0, n, _BLOCK):
+        hi = min(n, lo + _BLOCK)
+        first = max(lo - 1, 0)                # the block with the row before it
+        w, x, y, z = components(decide[first:hi]) if rows else (v[first:hi] for v in decide)
+        m = hi - lo
+        dots = np.empty(m)
+        k = 1 - (lo - first)                  # the first row whose row before is in the slice
+        dots[k:] = w[1:] * w[:-1]
+        dots[k:] += x[1:] * x[:-1]
+        dots[k:] += y[1:] * y[:-1]
+        dots[k:] += z[1:] * z[:-1]
+        if scale is not None:
+            dots[k:] *= scale[lo + k:hi] * scale[lo + k - 1:hi - 1]
+        if k:                                 # row 0 of the stream
+            dots[0] = (w[0] * previous[0] + x[0] * previous[1] + y[0] * previous[2]
+                       + z[0] * previous[3]) if previous is not None else 0.0
+            if scale is not None:
+                dots[0] *= scale[0]
+        negatives = np.cumsum(dots < -TIE, dtype=np.int64)
+        sign = 1.0 - 2.0 * (negatives & 1)
+        restarts = None if products_only else (np.abs(dots) <= TIE) & (
+            given if np.ndim(given) == 0 else given[lo:hi])
+        if k and previous is None and not products_only:
+            restarts[0] = True
+        if restarts is not None and restarts.any():
+            restart = np.maximum.accumulate(np.where(restarts, np.arange(m), -1))
+            after = restart >= 0              # the rows from the block's first restart
+            before = negatives[np.maximum(restart, 0)]
+            sign[after] = 1.0 - 2.0 * ((negatives[after] - before[after]) & 1)
+            sign[~after] *= carry
+        else:
+            sign *= carry
+        carry = float(sign[-1])
+        if scale is not None:
+            sign *= scale[lo:hi]
+        block = c[lo:hi] if rows else None
+        for j in range(4):                    # written in place: no stack of the columns
+            np.multiply(block[:, j] if rows else c[j][lo:hi], sign, out=out[lo:hi, j])
     return out
 
 

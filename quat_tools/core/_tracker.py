@@ -29,6 +29,29 @@ _PACK, _UNPACK, _ONE = _RECORD.pack, _RECORD.unpack, _RECORD.size
 _FLUSH = _ONE * RPY_BLOCK
 
 
+_F64 = np.dtype(np.float64)
+
+
+def _as_floats(value, size, what, error):
+    """
+    Return value as a tuple of `size` Python floats (as _floats), the common kinds first.
+
+    An ndarray row of float64 and a list or tuple of floats or numpy float64 scalars (what
+    ``for q in array:`` gives) take a few hundred nanoseconds; everything else goes
+    through _floats and its checks, with its errors.
+    """
+    kind = type(value)
+    if kind is np.ndarray:
+        if value.dtype == _F64 and value.shape == (size,):
+            return tuple(value.tolist())
+    elif (kind is tuple or kind is list) and len(value) == size:
+        first = type(value[0])                 # size is 3 or 4: every entry looked at
+        if (first is float or first is np.float64) and type(value[1]) is first \
+                and type(value[2]) is first and type(value[size - 1]) is first:
+            return tuple(value) if first is float else tuple(map(float, value))
+    return _floats(value, size, what, error)
+
+
 def _floats(value, size, what, error):
     """Return value as a tuple of `size` Python floats, or raise `error`."""
     if type(value) is np.ndarray:
@@ -73,7 +96,7 @@ def _vector(v, what):
             and type(v[2]) is float:
         x, y, z = v
     else:
-        x, y, z = _floats(v, 3, what, InvalidInputError)
+        x, y, z = _as_floats(v, 3, what, InvalidInputError)
     # 0 * c is 0 for every finite c and NaN for NaN and +-inf
     if x * 0.0 + y * 0.0 + z * 0.0 != 0.0:
         raise InvalidInputError(f'{what} has non-finite entries: {[x, y, z]}', 'non_finite')
@@ -155,9 +178,9 @@ def _checked(q, what, tol, assume_unit=False):
     validated it first (AttitudeTracker.unit_quaternion).
     """
     if assume_unit:
-        return q if type(q) is tuple else _floats(q, 4, what, InvalidQuaternionError)
-    if type(q) is not tuple or len(q) != 4:
-        q = _floats(q, 4, what, InvalidQuaternionError)
+        return q if type(q) is tuple else _as_floats(q, 4, what, InvalidQuaternionError)
+    if type(q) is not tuple or len(q) != 4 or type(q[0]) is not float:
+        q = _as_floats(q, 4, what, InvalidQuaternionError)
     w, x, y, z = q
     try:
         n2 = w * w + x * x + y * y + z * z    # the common case: 4 floats, no conversion
@@ -442,12 +465,19 @@ class AttitudeTracker:
         Validated and normalized as set_attitude's q; returns the new attitude as
         set_attitude does (a tuple for a tuple dq, else ndarray).
         """
-        # a tuple is composed as it is and validated only if the product is refused (for
-        # a unit attitude |q dq| = |dq|), unless its own norm is held to a tolerance
-        if type(dq) is tuple and (assume_unit or self._norm_tolerance is None):
-            out = self._emit(dq, True)
-            if out is not None:
-                return out
+        # 4 floats are composed as they are and validated only if the product is refused
+        # (for a unit attitude |q dq| = |dq|), unless their norm is held to a tolerance;
+        # the other common kinds are made 4 floats first
+        if assume_unit or self._norm_tolerance is None:
+            if type(dq) is tuple:
+                out = self._emit(dq if dq and type(dq[0]) is float else
+                                 _as_floats(dq, 4, 'increment', InvalidQuaternionError), True)
+                if out is not None:
+                    return out
+            else:
+                out = self._emit(_as_floats(dq, 4, 'increment', InvalidQuaternionError), True)
+                if out is not None:
+                    return np.array(out)
         # _checked's direction has squares within _SQUARES: the product is never refused
         tol = None if assume_unit else self._norm_tolerance
         out = self._emit(_checked(dq, 'increment', tol), True)
@@ -611,6 +641,15 @@ class AttitudeTracker:
         Returns the new attitude as set_attitude does (a tuple for a tuple omega, else
         ndarray).
         """
+        kind = type(omega)
+        if type(dt) is float and (kind is not tuple or not omega or type(omega[0]) is not float):
+            try:                               # the common kinds: made 3 floats first
+                floats = _as_floats(omega, 3, 'angular velocity', InvalidInputError)
+            except InvalidInputError:          # _integrate_otherwise says why, dt first
+                floats = None
+            if floats is not None:
+                out = self.integrate_angular_velocity(floats, dt)
+                return out if kind is tuple else np.array(out)
         if type(omega) is tuple and type(dt) is float:
             try:
                 x, y, z = omega
