@@ -156,18 +156,18 @@ def map_rows(kernel, arrays, width, first=None):
     width : int
         The number of components the kernel returns.
     first : callable, optional
-        Applied to each block of the first array before the kernel (a normalization).
+        Gives the components of each block of the first array (a normalization).
 
     """
     m = len(arrays[0])
     out = np.empty((m, width))
     for lo in range(0, m, _BLOCK):
         block = slice(lo, lo + _BLOCK)
-        parts = [a[block] for a in arrays]
+        parts = [components(a[block]) for a in arrays[first is not None:]]
         if first is not None:
-            parts[0] = first(parts[0])
+            parts.insert(0, first(arrays[0][block]))
         with np.errstate(over='ignore', invalid='ignore', under='ignore'):
-            for i, c in enumerate(kernel(*map(components, parts))):
+            for i, c in enumerate(kernel(*parts)):
                 out[block, i] = c
     return out
 
@@ -294,17 +294,30 @@ def unit_rows(q):
     """
     Return (rows, first) for map_rows: q's rows and the normalization of each block.
 
-    Bit for bit ``normalize(q).reshape(-1, 4)`` block by block (first is None where q's
-    layout has no view as rows: its rows are then normalized here at once).
+    Bit for bit the components of ``normalize(q).reshape(-1, 4)``, block by block (first
+    is None where q's layout has no view as rows: its rows are then normalized at once).
     """
     rows = rows_of(q, 4)
     if rows is None:
         return normalize(q).reshape(-1, 4), None
-    return rows, lambda block: _normalized(block, q)
+    return rows, lambda block: _unit_components(block, q)
+
+
+def _unit_components(q, whole):
+    """Return the components of _normalized(q, whole), bit for bit, for rows q."""
+    n2 = np.asarray(np.einsum('...i,...i->...', q, q))
+    if np.all(n2 > _PLAIN_SQUARES[0]) and np.all(n2 < _PLAIN_SQUARES[1]):
+        # _scaled leaves such rows as they are, and _normalized divides them by sqrt(n2)
+        n = np.sqrt(n2)
+        return tuple(np.divide(c, n, out=c) for c in components(q))
+    return components(_normalized(q, whole))
 
 
 def _normalized(q, whole):
     """Return q / |q| for rows q, or raise for the first bad row of `whole` (q's array)."""
+    n2 = np.asarray(np.einsum('...i,...i->...', q, q))
+    if np.all(n2 > _PLAIN_SQUARES[0]) and np.all(n2 < _PLAIN_SQUARES[1]):
+        return q / np.sqrt(n2)[..., None]     # what _scaled leaves as it is, at once
     u, _ = _scaled(q)
     n = np.sqrt(np.einsum('...i,...i->...', u, u))
     bad = ~(np.isfinite(n) & (n > 0.0))
