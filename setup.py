@@ -15,7 +15,12 @@ ROS_WHEELS = [
     'ros-jazzy-lifecycle-msgs',
 ]
 
-TEST_TOOLS = [
+# imu_mode fused: VQF (C++ core), chosen by measurement on BROAD (BENCHMARKS.md)
+FUSION = ['vqf>=2.1,<3']
+# process --scheduler: one task per bag on a running dask.distributed cluster
+CLUSTER = ['dask[distributed]>=2024.1']
+
+TEST_TOOLS = FUSION + CLUSTER + [       # the suite tests fused mode and the cluster path too
     'pytest',
     'scipy',
     'hypothesis',
@@ -52,10 +57,8 @@ setup(
         # bag_writer's bulk paths are written and tested against rosbags 0.11's storage
         # classes; with another rosbags they give way to Writer.write (slower, same bag)
         'bags': ['rosbags>=0.11,<0.12', 'tqdm', 'matplotlib'],
-        # imu_mode fused: VQF (C++ core), chosen by measurement on BROAD (BENCHMARKS.md)
-        'fusion': ['vqf>=2.1,<3'],
-        # process --scheduler: one task per bag on a running dask.distributed cluster
-        'cluster': ['dask[distributed]>=2024.1'],
+        'fusion': FUSION,
+        'cluster': CLUSTER,
         # make bench only: the peer libraries timed side by side (bench/bench_peers.py)
         'bench': ['numpy-quaternion>=2024.0', 'quaternionic>=1.0'],
     },

@@ -222,8 +222,10 @@ def _continuous(c, previous=None, scale=None, given=True, decide=None):
                 dots[0] *= scale[0]
         negatives = np.cumsum(dots < -TIE, dtype=np.int64)
         sign = 1.0 - 2.0 * (negatives & 1)
-        restarts = None if products_only else (np.abs(dots) <= TIE) & (
-            given if np.ndim(given) == 0 else given[lo:hi])
+        restarts = None
+        if not products_only:
+            given_rows = given if np.ndim(given) == 0 else given[lo:hi]
+            restarts = (np.abs(dots) <= TIE) & given_rows
         if k and previous is None and not products_only:
             restarts[0] = True
         if restarts is not None and restarts.any():

@@ -42,7 +42,7 @@ def _as_floats(value, size, what, error):
     """
     kind = type(value)
     if kind is np.ndarray:
-        if value.dtype == _F64 and value.shape == (size,):
+        if (value.dtype is _F64 or value.dtype == _F64) and value.shape == (size,):
             return tuple(value.tolist())
     elif (kind is tuple or kind is list) and len(value) == size:
         first = type(value[0])                 # size is 3 or 4: every entry looked at
