@@ -45,11 +45,27 @@ def _as_floats(value, size, what, error):
         if (value.dtype is _F64 or value.dtype == _F64) and value.shape == (size,):
             return tuple(value.tolist())
     elif (kind is tuple or kind is list) and len(value) == size:
-        first = type(value[0])                 # size is 3 or 4: every entry looked at
-        if (first is float or first is np.float64) and type(value[1]) is first \
-                and type(value[2]) is first and type(value[size - 1]) is first:
-            return tuple(value) if first is float else tuple(map(float, value))
+        # written out for the two sizes the tracker takes (a loop costs twice as much)
+        if size == 4:
+            a, b, c, d = value
+            first = type(a)
+            if type(b) is first and type(c) is first and type(d) is first:
+                if first is float:
+                    return (a, b, c, d)
+                if first is _NP_FLOAT:
+                    return (float(a), float(b), float(c), float(d))
+        elif size == 3:
+            a, b, c = value
+            first = type(a)
+            if type(b) is first and type(c) is first:
+                if first is float:
+                    return (a, b, c)
+                if first is _NP_FLOAT:
+                    return (float(a), float(b), float(c))
     return _floats(value, size, what, error)
+
+
+_NP_FLOAT = np.float64
 
 
 def _floats(value, size, what, error):
@@ -468,16 +484,19 @@ class AttitudeTracker:
         # 4 floats are composed as they are and validated only if the product is refused
         # (for a unit attitude |q dq| = |dq|), unless their norm is held to a tolerance;
         # the other common kinds are made 4 floats first
-        if assume_unit or self._norm_tolerance is None:
-            if type(dq) is tuple:
-                out = self._emit(dq if dq and type(dq[0]) is float else
-                                 _as_floats(dq, 4, 'increment', InvalidQuaternionError), True)
-                if out is not None:
-                    return out
-            else:
-                out = self._emit(_as_floats(dq, 4, 'increment', InvalidQuaternionError), True)
-                if out is not None:
-                    return np.array(out)
+        if type(dq) is tuple and (assume_unit or self._norm_tolerance is None):
+            try:
+                floats = type(dq[0]) is float
+            except IndexError:                 # () : refused by _checked below
+                floats = True
+            out = self._emit(dq if floats else
+                             _as_floats(dq, 4, 'increment', InvalidQuaternionError), True)
+            if out is not None:
+                return out
+        elif assume_unit or self._norm_tolerance is None:
+            out = self._emit(_as_floats(dq, 4, 'increment', InvalidQuaternionError), True)
+            if out is not None:
+                return np.array(out)
         # _checked's direction has squares within _SQUARES: the product is never refused
         tol = None if assume_unit else self._norm_tolerance
         out = self._emit(_checked(dq, 'increment', tol), True)
@@ -641,15 +660,6 @@ class AttitudeTracker:
         Returns the new attitude as set_attitude does (a tuple for a tuple omega, else
         ndarray).
         """
-        kind = type(omega)
-        if type(dt) is float and (kind is not tuple or not omega or type(omega[0]) is not float):
-            try:                               # the common kinds: made 3 floats first
-                floats = _as_floats(omega, 3, 'angular velocity', InvalidInputError)
-            except InvalidInputError:          # _integrate_otherwise says why, dt first
-                floats = None
-            if floats is not None:
-                out = self.integrate_angular_velocity(floats, dt)
-                return out if kind is tuple else np.array(out)
         if type(omega) is tuple and type(dt) is float:
             try:
                 x, y, z = omega
@@ -663,6 +673,15 @@ class AttitudeTracker:
                 half = 0.5 * (rate * dt)
                 s = _sin(half) / rate
                 return self._emit((_cos(half), x * s, y * s, z * s), True)
+        kind = type(omega)
+        if type(dt) is float and (kind is not tuple or (omega and type(omega[0]) is not float)):
+            try:                               # the common kinds: made 3 floats first
+                floats = _as_floats(omega, 3, 'angular velocity', InvalidInputError)
+            except InvalidInputError:          # _integrate_otherwise says why, dt first
+                floats = None
+            if floats is not None:
+                out = self.integrate_angular_velocity(floats, dt)
+                return out if kind is tuple else np.array(out)
         out = self._integrate_otherwise(omega, dt)
         return out if type(omega) is tuple else np.array(out)
 
