@@ -30,7 +30,10 @@ from bench_core import best_times, calls                 # noqa: I100 (after the
 
 
 def peer_cases(n):
-    """Return [(operation, ours, [(peer name, peer function), ...], goal)], inputs built."""
+    """Return [(operation, ours, [(peer name, peer function), ...], goal)], inputs built.
+
+    The goal is the least peer/ours ratio wanted (None: shown, no goal).
+    """
     rng = np.random.default_rng(1)
     rot = Rotation.random(n, random_state=1)
     q = np.ascontiguousarray(rot.as_quat()[:, [3, 0, 1, 2]])
@@ -61,6 +64,10 @@ def peer_cases(n):
          [('quaternionic to_rotation_matrix', lambda: qi_q.to_rotation_matrix),
           ('numpy-quaternion as_rotation_matrix',
            lambda: quaternion.as_rotation_matrix(npq_q))], 1.0),
+        # quaternionic divides by the squared norm but checks nothing (a zero or NaN row
+        # gives NaN entries); ours refuses such rows and scales tiny and huge ones first
+        ('to_matrix(assume_unit=True)', lambda: core.to_matrix(q, assume_unit=True),
+         [('quaternionic to_rotation_matrix', lambda: qi_q.to_rotation_matrix)], None),
         ('rotate vectors', lambda: core.rotate(q, v),
          [('scipy Rotation.apply (Rotation built beforehand)', lambda: rot.apply(v))], 1.0),
         ('to_rpy', lambda: core.to_rpy(q),
@@ -71,11 +78,12 @@ def peer_cases(n):
          [('numpy-quaternion from_rotation_matrix(nonorthogonal=False), no validation',
            lambda: quaternion.from_rotation_matrix(matrices, nonorthogonal=False)),
           ('scipy from_matrix (validating)', lambda: Rotation.from_matrix(matrices))], 1.0),
+        # without the validation on either side (not an operation of the issue's table)
         ('from_matrix(assume_valid=True)', lambda: core.from_matrix(matrices, assume_valid=True),
          [('numpy-quaternion from_rotation_matrix(nonorthogonal=False)',
            lambda: quaternion.from_rotation_matrix(matrices, nonorthogonal=False)),
           ('scipy from_matrix(assume_valid=True)',
-           lambda: Rotation.from_matrix(matrices, assume_valid=True))], 1.0),
+           lambda: Rotation.from_matrix(matrices, assume_valid=True))], None),
     ]
 
 
@@ -110,12 +118,14 @@ def main(argv=None):
         for peer, run in peers:
             (t_peer,) = best_times([run], args.repeats)
             ratio = t_peer / t_ours
+            met = None if goal is None else bool(ratio >= goal)
             results['peers'].append({'operation': name, 'ours_s': t_ours, 'peer': peer,
                                      'peer_s': t_peer, 'ratio': ratio, 'goal': goal,
-                                     'met': bool(ratio >= goal)})
+                                     'met': met})
+            verdict = 'no goal' if goal is None else (
+                f"goal >= {goal:g} {'met' if met else 'NOT MET'}")
             print(f'{name:32} {t_ours * 1e3:8.1f} ms  {peer:70} {t_peer * 1e3:8.1f} ms  '
-                  f'peer/ours {ratio:6.2f}  goal >= {goal:g} '
-                  f"{'met' if ratio >= goal else 'NOT MET'}", flush=True)
+                  f'peer/ours {ratio:6.2f}  {verdict}', flush=True)
 
     m = args.samples
     rng = np.random.default_rng(2)
