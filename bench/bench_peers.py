@@ -30,7 +30,8 @@ from bench_core import best_times, calls                 # noqa: I100 (after the
 
 
 def peer_cases(n):
-    """Return [(operation, ours, [(peer name, peer function), ...], goal)], inputs built.
+    """
+    Return [(operation, ours, [(peer name, peer function), ...], goal)], inputs built.
 
     The goal is the least peer/ours ratio wanted (None: shown, no goal).
     """

@@ -3,10 +3,10 @@
 import doctest
 
 import pytest
-from quat_tools.core import _algebra, _convert, _interp, _streams, _tracker
+from quat_tools.core import _algebra, _convert, _interp, _rpy, _streams, _tracker
 
 
-@pytest.mark.parametrize('module', [_algebra, _convert, _interp, _streams, _tracker],
+@pytest.mark.parametrize('module', [_algebra, _convert, _interp, _rpy, _streams, _tracker],
                          ids=lambda m: m.__name__)
 def test_the_examples_in_the_docstrings(module):
     result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)

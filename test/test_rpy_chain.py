@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from quat_tools import core
-from quat_tools.core import _streams
+from quat_tools.core import _rpy
 from quat_tools.core._kernels import rpy_angles
 
 
@@ -49,7 +49,7 @@ def _state(rng, first, how):
     if how == 'near':        # the row before the stream: the usual continuation
         return (tuple(float(c[0]) + 0.01 for c in first), (1.0, -2.0, 3.0))
     if how == 'other form':  # the row before took the alternative form
-        return (tuple(float(c) for c in _streams.rpy_alternative(*(c[0] for c in first))),
+        return (tuple(float(c) for c in _rpy.rpy_alternative(*(c[0] for c in first))),
                 (0.0, 1.0, -1.0))
     return (tuple(rng.uniform(-3.0, 3.0, size=3)), tuple(map(float, rng.integers(-3, 3, 3))))
 
@@ -62,8 +62,8 @@ def test_rpy_chain_is_the_general_rule_bit_for_bit(kind, how):
         first = _angles(_stream(kind, int(rng.integers(1, 2500)), rng))
         state = _state(rng, first, how)
         restart = None if trial % 3 else rng.random(len(first[0])) < 0.01
-        out, after = _streams.rpy_chain(first, state, restart)
-        ref, ref_after = _streams._rpy_chain(first, state, restart)
+        out, after = _rpy.rpy_chain(first, state, restart)
+        ref, ref_after = _rpy._rpy_chain(first, state, restart)
         assert np.array_equal(out, ref)
         assert after == ref_after
 
@@ -76,9 +76,9 @@ def test_the_common_case_takes_the_shortcut():
     first, state = _angles(qs), None
     for k in range(0, 20000, 4096):
         piece = tuple(c[k:k + 4096] for c in first)
-        assert _streams._one_form_chain(piece, state, None) is not None
-        out, after = _streams.rpy_chain(piece, state)
-        assert np.array_equal(out, _streams._rpy_chain(piece, state, None)[0])
+        assert _rpy._one_form_chain(piece, state, None) is not None
+        out, after = _rpy.rpy_chain(piece, state)
+        assert np.array_equal(out, _rpy._rpy_chain(piece, state, None)[0])
         state = after
     assert state[1][2] == -round(20000 * 0.2 / (2 * math.pi))   # the whole turns of yaw
 
@@ -91,8 +91,8 @@ def test_rpy_chain_step_is_the_general_rule_bit_for_bit(kind):
     state = _state(rng, first, 'far')
     for k in range(1500):
         row = tuple(float(c[k]) for c in first)
-        out, after = _streams.rpy_chain_step(row, state, bool(restart[k]))
-        assert (out, after) == _streams._rpy_step(row, state, bool(restart[k]))
+        out, after = _rpy.rpy_chain_step(row, state, bool(restart[k]))
+        assert (out, after) == _rpy._rpy_step(row, state, bool(restart[k]))
         state = after
 
 
@@ -105,10 +105,10 @@ angle = st.floats(-math.pi, math.pi)
        st.tuples(*[st.integers(-5, 5).map(float)] * 3), st.booleans())
 def test_one_step_is_the_general_rule_for_any_state(first, ref, turns, restart):
     state = (ref, turns)
-    want = _streams._rpy_step(first, state, restart)
-    assert _streams.rpy_chain_step(first, state, restart) == want
+    want = _rpy._rpy_step(first, state, restart)
+    assert _rpy.rpy_chain_step(first, state, restart) == want
     columns = tuple(np.array([c]) for c in first)
-    out, after = _streams.rpy_chain(columns, state, np.array([restart]))
+    out, after = _rpy.rpy_chain(columns, state, np.array([restart]))
     assert (tuple(out[0].tolist()), after) == want
 
 
@@ -116,15 +116,15 @@ def test_the_shortcut_applies_below_one_radian_squared_and_not_at_it():
     state = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
     below = tuple(np.array([c]) for c in (math.nextafter(1.0, 0.0), 0.0, 0.0))
     at = tuple(np.array([c]) for c in (1.0, 0.0, 0.0))
-    assert _streams._one_form_chain(below, state, None) is not None
-    assert _streams._one_form_chain(at, state, None) is None
+    assert _rpy._one_form_chain(below, state, None) is not None
+    assert _rpy._one_form_chain(at, state, None) is None
     # and on the sum of the three squares, modulo whole turns
     turned = tuple(np.array([c]) for c in (0.6 + 2 * math.pi, 0.6, 0.6 - 4 * math.pi))
-    assert _streams._one_form_chain(turned, state, None) is None
+    assert _rpy._one_form_chain(turned, state, None) is None
     small = tuple(np.array([c]) for c in (0.5 + 2 * math.pi, 0.5, 0.5 - 4 * math.pi))
-    out, after = _streams._one_form_chain(small, state, None)
+    out, after = _rpy._one_form_chain(small, state, None)
     assert after[1] == (1.0, 0.0, -2.0)
-    assert np.array_equal(out, _streams._rpy_chain(small, state, None)[0])
+    assert np.array_equal(out, _rpy._rpy_chain(small, state, None)[0])
 
 
 def _past_gimbal_lock(n):
@@ -138,14 +138,14 @@ def test_a_stream_in_the_other_form_takes_a_shortcut_too(monkeypatch):
     # past gimbal lock the chain runs on in the alternative form (pitch beyond pi/2); a
     # smooth stream there is decided as cheaply as in the principal form, to the same bits
     first = _angles(_past_gimbal_lock(12000))
-    general = _streams._rpy_chain
+    general = _rpy._rpy_chain
     ref, ref_state = general(first, None, None)
     assert abs(ref[-1, 1]) > math.pi / 2                      # in the other form at the end
     calls = []
-    monkeypatch.setattr(_streams, '_rpy_chain', lambda *a: calls.append(1) or general(*a))
+    monkeypatch.setattr(_rpy, '_rpy_chain', lambda *a: calls.append(1) or general(*a))
     state, pieces = None, []
     for k in range(0, len(first[0]), 4096):
-        out, state = _streams.rpy_chain(tuple(c[k:k + 4096] for c in first), state)
+        out, state = _rpy.rpy_chain(tuple(c[k:k + 4096] for c in first), state)
         pieces.append(out)
     assert len(calls) == 1                        # the piece with the pass, only
     assert np.array_equal(np.vstack(pieces), ref) and state == ref_state
@@ -154,13 +154,13 @@ def test_a_stream_in_the_other_form_takes_a_shortcut_too(monkeypatch):
 def test_one_step_in_the_other_form_takes_a_shortcut_too(monkeypatch):
     first = _angles(_past_gimbal_lock(3000))
     rows = [tuple(float(c[k]) for c in first) for k in range(len(first[0]))]
-    general = _streams._rpy_step
+    general = _rpy._rpy_step
     calls = []
-    monkeypatch.setattr(_streams, '_rpy_step', lambda *a: calls.append(1) or general(*a))
+    monkeypatch.setattr(_rpy, '_rpy_step', lambda *a: calls.append(1) or general(*a))
     state = None
     for k, row in enumerate(rows):
         before = len(calls)
-        out, after = _streams.rpy_chain_step(row, state)
+        out, after = _rpy.rpy_chain_step(row, state)
         if k:
             assert (out, after) == general(row, state, False)
         state = after
@@ -174,8 +174,8 @@ def test_a_restart_on_a_whole_turn_step_counts_pitch_from_zero():
     # the one without): pitch's turns start again from 0 there too, one row and a block
     state = ((0.1, 0.2, 3.1), (0.0, 2.0, 5.0))
     row = (0.1, 0.2, -3.1)
-    want = _streams._rpy_step(row, state, True)
+    want = _rpy._rpy_step(row, state, True)
     assert want[1][1] == (0.0, 0.0, 4.0)               # yaw one turn back, pitch 0
-    assert _streams.rpy_chain_step(row, state, True) == want
-    out, after = _streams.rpy_chain(tuple(np.array([c]) for c in row), state, np.array([True]))
+    assert _rpy.rpy_chain_step(row, state, True) == want
+    out, after = _rpy.rpy_chain(tuple(np.array([c]) for c in row), state, np.array([True]))
     assert (tuple(out[0].tolist()), after) == want

@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 from quat_tools import conversions as conv, core
 from quat_tools.batch import feed_many
-from quat_tools.core._streams import FORM_TIE, rpy_alternative, TIE
+from quat_tools.core._rpy import FORM_TIE, rpy_alternative
+from quat_tools.core._streams import TIE
 from quat_tools.engine import AttitudeEngine
 from quat_tools.parameters import Settings
 

@@ -28,7 +28,8 @@ from ._errors import (InvalidInputError, InvalidQuaternionError, InvalidRotation
 from ._interp import (angular_velocity, AttitudeHistory, ExtrapolationError, interpolate,
                       rates_between, slerp)
 from ._mean import mean
-from ._streams import compose, continuous_rpy, make_continuous, unwrap
+from ._rpy import continuous_rpy, unwrap
+from ._streams import compose, make_continuous
 from ._tracker import AttitudeTracker
 
 __all__ = [

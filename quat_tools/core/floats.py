@@ -13,6 +13,6 @@ batch of rows give the same numbers. Public and documented, as the rest of the c
 """
 
 from ._kernels import hamilton, rotate_vector
-from ._tracker import rotate_floats
+from ._samples import rotate_floats
 
 __all__ = ['hamilton', 'rotate_floats', 'rotate_vector']
