@@ -7,8 +7,10 @@ published for (a new attitude, or a rotated vector), the parameter that switches
 its encoders for one message and for a block of rows, side by side. ``OutputPolicy``
 applies the parameters: the node publishes the (name, bytes) pairs that ``messages``
 returns for an engine Output, and the bag tool stores the rows that ``rows`` returns for a
-batch, so both give the same bytes. ``TfGate`` holds the broadcast rules of /tf (no stamp
-twice, ``tf_max_rate``), the one piece of output state.
+batch, so both give the same bytes. An output published with only some attitudes names
+its rule (``gate``: one class each, its per-message and its row form side by side):
+/tf's broadcast rules (``TfGate``: no stamp twice, ``tf_max_rate``), angular velocity's
+output before (``RateState``), and the world acceleration's imu input.
 """
 
 from typing import NamedTuple
@@ -30,6 +32,7 @@ class OutputKind(NamedTuple):
     description: str
     encode: object          # encode(output, policy) -> bytes, for one engine Output
     encode_rows: object     # encode_rows(batch, rows, policy, sources) -> (n, L) uint8
+    gate: object = None     # which attitude outputs it is published with (None: all)
 
 
 class Sources(NamedTuple):
@@ -134,6 +137,58 @@ def world_acceleration(q, acc, policy):
     return core.rotate(q, body, assume_unit=True) - policy.gravity
 
 
+class TfRule:
+    """/tf: the attitudes that TfGate admits (the node clock live, the bag time offline)."""
+
+    @staticmethod
+    def admit(policy, out, clock):
+        """Return whether the engine Output out is broadcast (and note it)."""
+        return policy.gate.admit(out.stamp_ns, clock() if policy.tf_period_ns else 0,
+                                 policy.tf_period_ns)
+
+    @staticmethod
+    def admit_rows(policy, batch, rows, times_ns, sources):
+        """Return the mask of the attitude rows broadcast, time jumps included."""
+        mask = np.zeros(len(rows), dtype=bool)
+        stamps, times = batch.stamps[rows], np.asarray(times_ns)[rows]
+        jumps = np.flatnonzero(batch.jumped[rows]).tolist()
+        for lo, hi in zip([0] + jumps, jumps + [len(rows)]):
+            if lo in jumps:
+                policy.gate.reset()
+            mask[lo:hi] = policy.gate.admit_rows(stamps[lo:hi], times[lo:hi],
+                                                 policy.tf_period_ns)
+        return mask
+
+
+class RateRule:
+    """angular_velocity: the attitudes with an output before them (RateState)."""
+
+    @staticmethod
+    def admit(policy, out, clock):
+        """Return whether out gets a rate (then in ``policy.rates.current``)."""
+        return policy.rates.step(out.stamp_ns, out.attitude)
+
+    @staticmethod
+    def admit_rows(policy, batch, rows, times_ns, sources):
+        """Return the mask of the rows that get a rate (then in ``policy.rates.block``)."""
+        return policy.rates.rows(batch.stamps[rows], batch.attitude[rows], batch.jumped[rows])
+
+
+class ImuRule:
+    """acceleration_world: the attitudes of an imu message (its specific force)."""
+
+    @staticmethod
+    def admit(policy, out, clock):
+        """Return whether out comes from an imu message."""
+        return out.topic == 'imu' and out.source is not None
+
+    @staticmethod
+    def admit_rows(policy, batch, rows, times_ns, sources):
+        """Return the mask of the rows of imu messages."""
+        return np.array([sources.names[k] == 'imu' for k in batch.index[rows].tolist()],
+                        dtype=bool)
+
+
 OUTPUTS = (
     OutputKind('attitude', 'attitude', 'geometry_msgs/msg/QuaternionStamped', 'attitude', '',
                'the attitude: unit, sign-continuous, the input stamp, frame_id base_frame',
@@ -158,7 +213,7 @@ OUTPUTS = (
     OutputKind('tf', '/tf', 'tf2_msgs/msg/TFMessage', 'attitude', 'publish_tf',
                'one transform base_frame -> body_frame (reverse_tf: body_frame -> '
                'base_frame, inverted), rotation the attitude, translation zero',
-               _tf, _tf_rows),
+               _tf, _tf_rows, gate=TfRule),
     OutputKind('angular_velocity', 'angular_velocity', 'geometry_msgs/msg/Vector3Stamped',
                'attitude', 'publish_angular_velocity',
                'the constant body-frame rate (rad/s) from the attitude output before, '
@@ -166,12 +221,12 @@ OUTPUTS = (
                lambda o, p: conv.encode_vector3_stamped(o.stamp_ns, p.body_frame,
                                                         p.out.body(p.rates.current)),
                lambda b, rows, p, s: conv.encode_vector3_stamped_rows(
-                   b.stamps[rows], p.body_frame, p.out.body(p.rates.block))),
+                   b.stamps[rows], p.body_frame, p.out.body(p.rates.block)), gate=RateRule),
     OutputKind('acceleration_world', 'acceleration_world', 'geometry_msgs/msg/Vector3Stamped',
                'attitude', 'publish_acceleration_world',
                "the imu's specific force in the base frame less gravity (m/s^2), frame_id "
                'base_frame; with every attitude output of an imu message', _world,
-               _world_rows),
+               _world_rows, gate=ImuRule),
     OutputKind('vector_rotated', 'vector_rotated', 'geometry_msgs/msg/Vector3Stamped',
                'vector', '', 'the rotated vector, the input stamp, frame_id base_frame',
                lambda o, p: conv.encode_vector3_stamped(o.stamp_ns, p.frame,
@@ -340,18 +395,8 @@ class OutputPolicy:
             return [(o.name, o.encode(out, self)) for o in self.of_vector]
         if out.time_jump:
             self.reset()
-        pairs = []
-        for o in self.of_attitude:
-            if o.name == 'tf' and not self.gate.admit(
-                    out.stamp_ns, clock() if self.tf_period_ns else 0, self.tf_period_ns):
-                continue
-            if o.name == 'angular_velocity' and not self.rates.step(out.stamp_ns,
-                                                                    out.attitude):
-                continue
-            if o.name == 'acceleration_world' and (out.topic != 'imu' or out.source is None):
-                continue
-            pairs.append((o.name, o.encode(out, self)))
-        return pairs
+        return [(o.name, o.encode(out, self)) for o in self.of_attitude
+                if o.gate is None or o.gate.admit(self, out, clock)]
 
     def reset(self):
         """Forget the output state (/tf's last broadcast, the output before): a reset."""
@@ -371,35 +416,15 @@ class OutputPolicy:
             rows = np.flatnonzero(mask)
             if not (len(rows) and kinds):
                 continue
-            gated = ('tf', 'angular_velocity', 'acceleration_world')
-            plain = tuple(o for o in kinds if o.name not in gated)
+            plain = tuple(o for o in kinds if o.gate is None)
             if plain:
                 groups.append(OutputGroup(tuple(o.name for o in plain), rows, tuple(
                     o.encode_rows(batch, rows, self, sources) for o in plain)))
             for o in kinds:
-                if o.name not in gated:
+                if o.gate is None:
                     continue
-                if o.name == 'tf':
-                    taken = rows[self._admitted(batch, rows, times_ns)]
-                elif o.name == 'acceleration_world':
-                    taken = rows[np.array([sources.names[k] == 'imu' for k in
-                                           batch.index[rows].tolist()], dtype=bool)]
-                else:
-                    taken = rows[self.rates.rows(batch.stamps[rows], batch.attitude[rows],
-                                                 batch.jumped[rows])]
+                taken = rows[o.gate.admit_rows(self, batch, rows, times_ns, sources)]
                 if len(taken):
                     groups.append(OutputGroup((o.name,), taken, (
                         o.encode_rows(batch, taken, self, sources),)))
         return groups
-
-    def _admitted(self, batch, rows, times_ns):
-        """Return the mask of attitude rows broadcast on /tf (TfGate), time jumps included."""
-        mask = np.zeros(len(rows), dtype=bool)
-        stamps, times = batch.stamps[rows], np.asarray(times_ns)[rows]
-        jumps = np.flatnonzero(batch.jumped[rows]).tolist()
-        for lo, hi in zip([0] + jumps, jumps + [len(rows)]):
-            if lo in jumps:
-                self.gate.reset()
-            mask[lo:hi] = self.gate.admit_rows(stamps[lo:hi], times[lo:hi],
-                                               self.tf_period_ns)
-        return mask

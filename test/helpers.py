@@ -18,6 +18,21 @@ def ros_env():
     return env
 
 
+def wxyz(q):
+    """Return (w, x, y, z) of a Quaternion message (rclpy's or rosbags')."""
+    return (q.w, q.x, q.y, q.z)
+
+
+def q_of(msg):
+    """Return (w, x, y, z) of a QuaternionStamped."""
+    return wxyz(msg.quaternion)
+
+
+def stamp_ns(msg):
+    """Return header.stamp of msg in nanoseconds."""
+    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+
+
 def tool(*args, timeout=300):
     """Run the real attitude_tool console script; return the CompletedProcess."""
     return subprocess.run([TOOL, *map(str, args)], capture_output=True, text=True,

@@ -14,7 +14,7 @@ import tempfile
 import time
 
 from geometry_msgs.msg import QuaternionStamped, Vector3Stamped
-from helpers import BIN, ROOT, ros_env  # noqa: F401 (re-exported for the ROS tests)
+from helpers import BIN, q_of, ROOT, ros_env, stamp_ns  # noqa: F401 (re-exported for ROS tests)
 from quat_tools.inputs import INPUTS as INPUT_KINDS
 from quat_tools.outputs import OUTPUTS as OUTPUT_KINDS
 from quat_tools.parameters import Settings
@@ -145,11 +145,6 @@ def stamp(msg, ns):
     return msg
 
 
-def stamp_ns(msg):
-    """Return header.stamp of msg in nanoseconds."""
-    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-
-
 def quaternion_msg(q, ns=0, frame=''):
     """Return a QuaternionStamped of q = (w, x, y, z)."""
     msg = QuaternionStamped()
@@ -183,12 +178,6 @@ def imu_msg(omega=(0.0, 0.0, 0.0), q=(1.0, 0.0, 0.0, 0.0), ns=0, cov0=0.0):
     msg.orientation.w, msg.orientation.x, msg.orientation.y, msg.orientation.z = map(float, q)
     msg.orientation_covariance[0] = float(cov0)
     return stamp(msg, ns)
-
-
-def q_of(msg):
-    """Return (w, x, y, z) of a QuaternionStamped."""
-    q = msg.quaternion
-    return (q.w, q.x, q.y, q.z)
 
 
 def diagnostics_values(seen, namespace):

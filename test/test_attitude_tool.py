@@ -6,21 +6,12 @@ import sys
 
 from bag_factory import (imu, matrix, quaternion, read_bag, SEC, tumble_records, vector,
                          write_bag)
-from helpers import tool
+from helpers import q_of, stamp_ns, tool
 import numpy as np
 import pytest
 from quat_tools import core
 from quat_tools.bag import reading
 from scipy.spatial.transform import Rotation
-
-
-def q_of(msg):
-    q = msg.quaternion
-    return (q.w, q.x, q.y, q.z)
-
-
-def stamp_ns(msg):
-    return msg.header.stamp.sec * SEC + msg.header.stamp.nanosec
 
 
 @pytest.fixture

@@ -16,20 +16,11 @@ from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import pytest
 from quat_tools import sample_data
-from ros_harness import BIN, ros_env, unique_namespace
+from ros_harness import BIN, q_of, ros_env, stamp_ns, unique_namespace
 
 pytestmark = pytest.mark.ros
 TOOL = str(BIN / 'attitude_tool')
 SECONDS = 12.0
-
-
-def stamp_ns(msg):
-    return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
-
-
-def q_of(msg):
-    q = msg.quaternion
-    return [q.w, q.x, q.y, q.z]
 
 
 @pytest.fixture(scope='module')

@@ -7,6 +7,7 @@ Per message and through process; /tf unchanged.
 import math
 
 from bag_factory import read_bag, STORE
+from helpers import wxyz
 import numpy as np
 import pytest
 from quat_tools import conversions as conv, core
@@ -89,10 +90,6 @@ def process_path(tmp_path, settings, names, raws, times, tag):
             for topic, msgs in read_bag(tmp_path / f'out_{tag}').items()}
 
 
-def q_of(m):
-    return np.array([m.w, m.x, m.y, m.z])
-
-
 def v_of(m):
     return np.array([m.x, m.y, m.z])
 
@@ -102,7 +99,7 @@ def test_a_level_body_nose_north_is_the_identity_in_ned():
     settings = Settings(output_convention='ned_frd')
     out = node_path(settings, ['orientation'], [conv.encode_quaternion_stamped(
         SEC, '', tuple(north.tolist()))], [SEC])
-    q = q_of(out['attitude'][0].quaternion)
+    q = np.array(wxyz(out['attitude'][0].quaternion))
     assert min(np.abs(q - [1, 0, 0, 0]).max(), np.abs(q + [1, 0, 0, 0]).max()) < 1e-15
     np.testing.assert_allclose(v_of(out['rpy'][0].vector), [0.0, 0.0, 0.0], atol=1e-15)
     np.testing.assert_allclose(out['attitude_matrix'][0].data, np.eye(3).ravel(), atol=1e-15)
@@ -117,12 +114,12 @@ def test_every_output_is_the_rep_103_one_converted(tmp_path, path):
     ned = get(Settings(**ON, output_convention='ned_frd'), 'ned')
     assert {k: len(v) for k, v in enu.items()} == {k: len(v) for k, v in ned.items()}
     for a, b in zip(enu['attitude'], ned['attitude']):
-        r = P @ rot(q_of(a.quaternion)).as_matrix() @ F
-        np.testing.assert_allclose(rot(q_of(b.quaternion)).as_matrix(), r, atol=1e-12)
+        r = P @ rot(wxyz(a.quaternion)).as_matrix() @ F
+        np.testing.assert_allclose(rot(wxyz(b.quaternion)).as_matrix(), r, atol=1e-12)
         assert a.header == b.header
     # the same sign-continuous stream: the conversion keeps every dot product
-    qa = np.array([q_of(m.quaternion) for m in enu['attitude']])
-    qb = np.array([q_of(m.quaternion) for m in ned['attitude']])
+    qa = np.array([wxyz(m.quaternion) for m in enu['attitude']])
+    qb = np.array([wxyz(m.quaternion) for m in ned['attitude']])
     np.testing.assert_allclose((qa[1:] * qa[:-1]).sum(1), (qb[1:] * qb[:-1]).sum(1),
                                atol=1e-12)
     for a, b in zip(enu['rpy'], ned['rpy']):
@@ -131,7 +128,7 @@ def test_every_output_is_the_rep_103_one_converted(tmp_path, path):
                                    atol=1e-12)
     for a, b in zip(ned['rpy'], ned['attitude']):       # the RPY is the NED attitude's
         r = Rotation.from_euler('xyz', v_of(a.vector)).as_matrix()
-        np.testing.assert_allclose(r, rot(q_of(b.quaternion)).as_matrix(), atol=1e-9)
+        np.testing.assert_allclose(r, rot(wxyz(b.quaternion)).as_matrix(), atol=1e-9)
     for a, b in zip(enu['attitude_matrix'], ned['attitude_matrix']):
         np.testing.assert_allclose(np.reshape(b.data, (3, 3)),
                                    P @ np.reshape(a.data, (3, 3)) @ F, atol=1e-12)
@@ -141,8 +138,8 @@ def test_every_output_is_the_rep_103_one_converted(tmp_path, path):
         for a, b in zip(enu[key], ned[key]):
             np.testing.assert_allclose(v_of(b.vector), P @ v_of(a.vector), atol=1e-12)
     for a, b in zip(enu['attitude_imu'], ned['attitude_imu']):
-        np.testing.assert_allclose(rot(q_of(b.orientation)).as_matrix(),
-                                   P @ rot(q_of(a.orientation)).as_matrix() @ F, atol=1e-12)
+        np.testing.assert_allclose(rot(wxyz(b.orientation)).as_matrix(),
+                                   P @ rot(wxyz(a.orientation)).as_matrix() @ F, atol=1e-12)
         np.testing.assert_allclose(b.orientation_covariance.reshape(3, 3),
                                    P @ a.orientation_covariance.reshape(3, 3) @ P, atol=1e-15)
         for f in ('angular_velocity', 'linear_acceleration'):

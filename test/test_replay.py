@@ -9,15 +9,11 @@ from bag_factory import quaternion, read_bag, SEC, tumble_records, write_bag
 from geometry_msgs.msg import QuaternionStamped
 import numpy as np
 import pytest
-from ros_harness import BIN, RELIABLE_ALL, ros_env, unique_namespace
+from ros_harness import BIN, RELIABLE_ALL, ros_env, stamp_ns, unique_namespace
 from rosgraph_msgs.msg import Clock
 
 pytestmark = pytest.mark.ros
 TOOL = str(BIN / 'attitude_tool')
-
-
-def stamp_ns(msg):
-    return msg.header.stamp.sec * SEC + msg.header.stamp.nanosec
 
 
 def start_replay(bag, *args):

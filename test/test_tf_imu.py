@@ -9,7 +9,7 @@ independent MCAP ROS 2 decoder; per message (the node's path) equal to the batch
 """
 
 from bag_factory import imu, quaternion, read_bag, SEC, STORE, vector, write_bag
-from helpers import tool
+from helpers import tool, wxyz
 import numpy as np
 import pytest
 from quat_tools import core
@@ -18,10 +18,6 @@ from quat_tools.outputs import OutputPolicy, TfGate
 from quat_tools.parameters import ParameterError, Settings
 
 MS = 10**6
-
-
-def q_of(m):
-    return [m.w, m.x, m.y, m.z]
 
 
 def recording(jump=True):
@@ -85,7 +81,7 @@ def test_tf_has_one_transform_per_new_stamp_and_restarts_after_a_jump(tmp_path, 
                                                         frame_id='world')
         assert transform.child_frame_id == 'base_link'
         r = transform.transform.rotation
-        assert q_of(r) == q_of(att.quaternion)                   # the same, sign and all
+        assert wxyz(r) == wxyz(att.quaternion)                   # the same, sign and all
         v = transform.transform.translation
         assert (v.x, v.y, v.z) == (0.0, 0.0, 0.0)
 
@@ -98,7 +94,7 @@ def test_reverse_tf_swaps_the_frames_and_inverts_the_rotation(tmp_path, bags):
         (transform,) = msg.transforms
         assert (transform.header.frame_id, transform.child_frame_id) == ('base_link', 'world')
         q = attitude[t].quaternion
-        assert q_of(transform.transform.rotation) == [q.w, -q.x, -q.y, -q.z]
+        assert wxyz(transform.transform.rotation) == (q.w, -q.x, -q.y, -q.z)
 
 
 @pytest.mark.parametrize('rate', [25.0, 100.0 / 3])
@@ -132,7 +128,7 @@ def test_attitude_imu_fields(tmp_path, bags):
     for (t, m), (t_att, att) in zip(imus, attitude):
         assert t == t_att and m.header == att.header.__class__(stamp=att.header.stamp,
                                                                frame_id='base_link')
-        assert q_of(m.orientation) == q_of(att.quaternion)
+        assert wxyz(m.orientation) == wxyz(att.quaternion)
         key = (m.header.stamp.sec, m.header.stamp.nanosec)
         stamp = key[0] * 10**9 + key[1]
         if last is not None and stamp < last - 10**9:
@@ -197,7 +193,7 @@ def test_the_mcap_output_reads_with_the_independent_decoder(tmp_path, bags):
         assert t == t2
         a, b = ours.transforms[0], theirs.transforms[0]
         assert (b.header.frame_id, b.child_frame_id) == (a.header.frame_id, a.child_frame_id)
-        assert q_of(b.transform.rotation) == q_of(a.transform.rotation)
+        assert wxyz(b.transform.rotation) == wxyz(a.transform.rotation)
     for (t, ours), (t2, theirs) in zip(got['/attitude_imu'], decoded['/attitude_imu']):
         assert t == t2 and list(theirs.orientation_covariance) == list(
             ours.orientation_covariance)
@@ -238,11 +234,11 @@ def test_per_message_equals_the_batch_path(tmp_path, rate):
     for a, b in zip(live['/tf'], offline['/tf']):
         (x,), (y,) = a.transforms, b.transforms
         assert (x.header, x.child_frame_id) == (y.header, y.child_frame_id)
-        np.testing.assert_allclose(q_of(x.transform.rotation), q_of(y.transform.rotation),
+        np.testing.assert_allclose(wxyz(x.transform.rotation), wxyz(y.transform.rotation),
                                    rtol=0, atol=1e-12)
     assert len(live['/attitude_imu']) == len(offline['/attitude_imu'])
     for a, b in zip(live['/attitude_imu'], offline['/attitude_imu']):
-        np.testing.assert_allclose(q_of(a.orientation), q_of(b.orientation), atol=1e-12)
+        np.testing.assert_allclose(wxyz(a.orientation), wxyz(b.orientation), atol=1e-12)
         # the propagated covariance: sums in another order (cumulative sums in rows)
         np.testing.assert_allclose(a.orientation_covariance, b.orientation_covariance,
                                    rtol=1e-12, atol=1e-18)

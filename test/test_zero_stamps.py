@@ -9,7 +9,7 @@ import os
 import time
 
 from bag_factory import orientation_msg, read_bag, SEC, write_bag
-from helpers import tool
+from helpers import stamp_ns, tool
 import numpy as np
 import pytest
 from quat_tools import core
@@ -25,10 +25,6 @@ def odometry_bag(path, stamp=0):
     return write_bag(path, records, types={'/odom': 'nav_msgs/msg/Odometry'}), records
 
 
-def stamp_ns(header):
-    return header.stamp.sec * SEC + header.stamp.nanosec
-
-
 def test_process_stamps_zero_stamped_odometry_with_the_bag_time(tmp_path):
     bag, records = odometry_bag(tmp_path / 'in')
     bag_times = [t for _, t, _ in records]
@@ -36,11 +32,11 @@ def test_process_stamps_zero_stamped_odometry_with_the_bag_time(tmp_path):
                'publish_tf:=true', '-p', 'publish_imu:=true')
     assert run.returncode == 0, run.stderr
     out = read_bag(tmp_path / 'out')
-    assert [stamp_ns(m.header) for _, m in out['/attitude']] == bag_times
-    assert [stamp_ns(m.header) for _, m in out['/attitude_imu']] == bag_times
+    assert [stamp_ns(m) for _, m in out['/attitude']] == bag_times
+    assert [stamp_ns(m) for _, m in out['/attitude_imu']] == bag_times
     transforms = [m.transforms[0] for _, m in out['/tf']]
     assert len(transforms) == N                               # one per message
-    assert [stamp_ns(t.header) for t in transforms] == bag_times
+    assert [stamp_ns(t) for t in transforms] == bag_times
     run = tool('export', bag, '-o', tmp_path / 'a.csv', '--orientation-topic', '/odom')
     assert run.returncode == 0, run.stderr
     rows = (tmp_path / 'a.csv').read_text().splitlines()[1:]
@@ -51,7 +47,7 @@ def test_a_stamped_recording_keeps_its_stamps(tmp_path):
     bag, records = odometry_bag(tmp_path / 'in', stamp=77 * SEC)
     run = tool('process', bag, tmp_path / 'out', '--orientation-topic', '/odom')
     assert run.returncode == 0, run.stderr
-    assert {stamp_ns(m.header) for _, m in read_bag(tmp_path / 'out')['/attitude']} == \
+    assert {stamp_ns(m) for _, m in read_bag(tmp_path / 'out')['/attitude']} == \
         {77 * SEC}
 
 
@@ -82,7 +78,7 @@ def test_live_zero_stamps_take_the_node_clock_and_are_counted(start_node, make_c
         pub.publish(msg)
         time.sleep(0.002)
     attitudes = client.wait_for('attitude', N, timeout=30)
-    stamps = [stamp_ns(m.header) for m in attitudes]
+    stamps = [stamp_ns(m) for m in attitudes]
     assert all(before <= s <= time.time_ns() for s in stamps)
     assert stamps == sorted(stamps) and len(set(stamps)) == N
     client.spin_until(lambda: len([t for t in seen if t.child_frame_id == frame]) >= N,

@@ -239,7 +239,7 @@ MUTATIONS = [
     ('tf_rate_limit_exclusive', 'quat_tools/outputs.py',
      'now_ns - self.time < period_ns:', 'now_ns - self.time <= period_ns:', RECORDINGS),
     ('tf_not_again_after_a_jump', 'quat_tools/outputs.py',
-     '            if lo in jumps:\n                self.gate.reset()\n', '', RECORDINGS),
+     '            if lo in jumps:\n                policy.gate.reset()\n', '', RECORDINGS),
     ('imu_motion_keeps_the_bias', 'quat_tools/frames.py',
      'motion[..., 0:3] - self.bias', 'motion[..., 0:3]', RECORDINGS),
     ('metadata_counts_unchecked', 'quat_tools/bag/reading.py', '    if short:\n',
