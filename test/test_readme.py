@@ -1,4 +1,4 @@
-"""README's tables agree with the tables in the code: inputs, outputs, parameters."""
+"""The reference's tables (doc/node.md) agree with the code's: inputs, outputs, parameters."""
 
 import re
 
@@ -7,14 +7,14 @@ from quat_tools.inputs import INPUTS
 from quat_tools.outputs import OUTPUTS
 from quat_tools.parameters import PARAMETERS
 
-README = (ROOT / 'README.md').read_text()
+NODE = (ROOT / 'doc' / 'node.md').read_text()
 
 
 def table_rows(heading):
     """Return {first-column names: row text} of the Markdown table after a heading line."""
-    start = README.index(heading)
+    start = NODE.index(heading)
     rows = {}
-    for line in README[start:].splitlines()[1:]:
+    for line in NODE[start:].splitlines()[1:]:
         if rows and not line.startswith('|'):
             break
         if line.startswith('| `'):
@@ -53,3 +53,14 @@ def test_every_parameter_is_in_the_parameter_table_with_its_default_and_range():
             assert f'`{choice}`' in row, p.name
         if p.read_only:
             assert 'read-only' in row, p.name
+
+
+def test_the_readme_links_every_reference_file_and_each_exists():
+    readme = (ROOT / 'README.md').read_text()
+    docs = sorted(p.name for p in (ROOT / 'doc').glob('*.md'))
+    assert docs == ['core.md', 'node.md', 'tool.md']
+    for name in docs:
+        assert f'](doc/{name})' in readme, name
+        assert '](../README.md)' in (ROOT / 'doc' / name).read_text(), name
+    for name in re.findall(r'\]\(([A-Za-z_/]+\.md)\)', readme):
+        assert (ROOT / name).is_file(), name

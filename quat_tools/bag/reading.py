@@ -13,7 +13,7 @@ DEFAULT_INPUT_TOPICS = {name: i.topic or f'/{name}' for name, i in INPUTS.items(
 STORAGES = ('sqlite3', 'mcap')
 # Messages are taken from the reader in blocks of at most READ_BLOCK messages and at most
 # READ_BYTES of serialized data (a block always holds at least one message), so the
-# memory of a run does not grow with the size of the messages (see README).
+# memory of a run does not grow with the size of the messages (see doc/tool.md).
 READ_BLOCK = 32768
 READ_BYTES = 16 * 2**20
 
