@@ -37,6 +37,7 @@ TEST_TOOLS = FUSION + CLUSTER + [       # the suite tests fused mode and the clu
     'mcap',          # an independent MCAP reader, to check the bags attitude_tool writes
     'mcap-ros2-support',     # and its independent ROS 2 message decoder
     'imufusion',             # x-io Fusion: a peer filter, measured beside VQF (make bench)
+    'numpydoc',              # its validator: no garbled docstring section (make lint)
 ]
 
 setup(

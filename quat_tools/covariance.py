@@ -48,8 +48,8 @@ class Covariance:
     Parameters
     ----------
     settings : quat_tools.parameters.Settings
-        gyro_noise_density, gyro_bias_stddev, orientation_stddev and, for imu_mode fused,
-        use_magnetometer are read.
+        The parameters it reads: gyro_noise_density, gyro_bias_stddev, orientation_stddev
+        and, for imu_mode fused, use_magnetometer.
 
     """
 

@@ -369,10 +369,17 @@ class AttitudeEngine:
             Returns the clock in ns: the node clock live, the bag time offline. Used for
             rotation matrices (no header) and for the IMU dt of zero stamps.
 
-        Returns an Output, or None for an accepted message that gives none of its own (a
-        magnetometer sample: the next imu message uses it); raises Rejected (undecodable
-        bytes are ``undecodable``), or its subclass Ignored for a message that is not for
-        this node (counted apart).
+        Returns
+        -------
+        Output or None
+            None for an accepted message that gives none of its own (a magnetometer
+            sample: the next imu message uses it).
+
+        Raises
+        ------
+        Rejected
+            For a refused message (undecodable bytes are ``undecodable``); its subclass
+            Ignored for a message that is not for this node (counted apart).
 
         """
         source = INPUTS.get(name)

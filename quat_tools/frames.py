@@ -48,7 +48,8 @@ class Frames:
     Parameters
     ----------
     settings : quat_tools.parameters.Settings
-        input_convention, mounting_rotation, gyro_bias and increment_frame are read.
+        The parameters it reads: input_convention, mounting_rotation, gyro_bias and
+        increment_frame.
     tare : sequence of 4 float
         The tare rotation T, scalar-first (identity: no tare).
 

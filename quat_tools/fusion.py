@@ -69,7 +69,7 @@ class Fusion:
     Parameters
     ----------
     settings : quat_tools.parameters.Settings
-        use_magnetometer, magnetic_declination and the fusion_* parameters are read.
+        The parameters it reads: use_magnetometer, magnetic_declination and fusion_*.
 
     """
 

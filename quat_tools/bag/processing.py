@@ -216,9 +216,9 @@ def process(in_path, out_path, settings, *, topics=None, storage=None, force=Fal
     force : bool
         Replace an existing output.
     progress : callable, optional
-        progress(total) returning an object with update(n) and close().
+        Called as progress(total); returns an object with update(n) and close().
     smooth : bool
-        imu_mode fused only: the attitudes of the imu messages from the filter's offline,
+        For imu_mode fused: the attitudes of the imu messages from the filter's offline,
         non-causal variant (forward and backward over the whole run: see
         ``fusion.Fusion.smoothed``), not the live stream. A first pass reads the bag to
         record what the filter is given; the second writes the outputs.

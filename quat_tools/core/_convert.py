@@ -159,7 +159,7 @@ def _pivot_rows(k_flat, out, err=None, atol=None):
         and within atol are refined to the nearest rotation (_refine) before the rows
         are written.
     atol : float
-        from_matrix's tolerance on max |R^T R - I| (with err).
+        The tolerance of from_matrix on max |R^T R - I| (with err).
 
     """
     n = k_flat.shape[1]

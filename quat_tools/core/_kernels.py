@@ -94,10 +94,10 @@ def euler_parameters(axis, norm, angle, sin, cos):
         The length of ``axis`` (nonzero).
     angle : float or array
         The rotation angle in rad, any real value.
-    sin : the sine and cosine to use (``math`` for floats
-        ``numpy`` for arrays).
-    cos : the sine and cosine to use (``math`` for floats
-        ``numpy`` for arrays).
+    sin : callable
+        The sine to use: ``math.sin`` for floats, ``numpy.sin`` for arrays.
+    cos : callable
+        The cosine to use, likewise.
 
     """
     half = 0.5 * angle
@@ -129,12 +129,12 @@ def rpy_angles(q, atan2, hypot, where):
     ----------
     q : sequence of 4 floats or arrays
         Scalar-first (w, x, y, z), unit norm.
-    atan2 : the
-        The functions to use (``math`` or ``numpy``).
-    hypot : the
-        The functions to use (``math`` or ``numpy``).
-    where : ``where(cond
-        A, b)`` selecting a where cond holds.
+    atan2 : callable
+        ``math.atan2`` for floats, ``numpy.arctan2`` for arrays.
+    hypot : callable
+        ``math.hypot`` for floats, ``numpy.hypot`` for arrays.
+    where : callable
+        ``where(cond, a, b)``: a where cond holds, else b (one value or arrays).
 
     """
     w, x, y, z = q

@@ -122,14 +122,14 @@ def _continuous(c, previous=None, scale=None, given=True, decide=None):
         Shape (n,) each, the components w, x, y, z; or the rows, shape (n, 4).
     previous : tuple of 4 float, optional
         The last output before the stream (as ``decide``, where that is given).
-    decide : tuple of 4 ndarray, or ndarray, optional
-        The rows whose dots decide the signs, if not c (make_continuous: c's directions).
     scale : ndarray, optional
         Shape (n,), a positive factor applied to every row on the way (a normalization).
     given : bool or ndarray of bool
         Shape (n,) or one value: rows that are candidates as given (inputs); the others
         are raw products of a chain (compose), whose candidate carries the sign chosen
         for the row before.
+    decide : tuple of 4 ndarray, or ndarray, optional
+        The rows whose dots decide the signs, if not c (make_continuous: c's directions).
 
     """
     # The rule of AttitudeTracker, row by row: a candidate is negated when its dot with
