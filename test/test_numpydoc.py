@@ -18,7 +18,8 @@ pytestmark = pytest.mark.linter
 # closing quotes of pep257) are not asked for
 GARBLED = {'PR02', 'PR03', 'PR05', 'PR06', 'PR07', 'PR08', 'PR09', 'PR10', 'GL06', 'GL07',
            'RT02', 'RT05'}
-ROS = {'quat_tools.attitude_node', 'quat_tools.ros_types', 'quat_tools.bag.replay'}
+ROS = {'quat_tools.attitude_node', 'quat_tools.ros_types', 'quat_tools.bag.replay',
+       'quat_tools.demo'}         # these import rclpy or ROS messages
 
 
 def documented():
