@@ -148,6 +148,10 @@ class Input:
         """Return the message type the node subscribes with under these settings."""
         return self.msgtype
 
+    def may_read(self, topic):
+        """Return whether a topic of a type this input reads may be mapped to it (info)."""
+        return True
+
     def effect(self, settings):
         """Return how an accepted message moves the tracker: attitude, increment, rate, vector."""
         raise NotImplementedError
@@ -499,6 +503,12 @@ class TfStatic(Input):
     def subscribed(self, settings):
         return settings.mounting_from_tf
 
+    def may_read(self, topic):
+        # the dynamic /tf (joint states, odometry) changes: taken for mountings, every
+        # change would be refused as mounting_changed; a static tree under another name
+        # ends as tf2's does
+        return topic.rstrip('/').endswith('tf_static')
+
     def effect(self, settings):
         return 'mounting'
 
@@ -522,3 +532,9 @@ class TfStatic(Input):
 INPUTS = {i.name: i for i in (Orientation(), RotationMatrix(), Increment(), Imu(), Vector(),
                               MagneticField(), TfStatic())}
 NAMES = tuple(INPUTS)
+
+
+def readers_of(msgtype, topic):
+    """Return the names of the inputs a topic of msgtype may be mapped to (info, errors)."""
+    return [name for name, source in INPUTS.items()
+            if msgtype in source.msgtypes and source.may_read(topic)]

@@ -243,9 +243,11 @@ def test_info_names_the_topics_and_what_the_tool_does_with_them(tmp_path):
     recs += [('/odom', SEC + k, orientation_msg('Odometry', [1, 0, 0, 0], SEC + k))
              for k in range(3)]
     recs += [('/tf', SEC, orientation_msg('TFMessage', [1, 0, 0, 0], SEC))]
+    recs += [('/robot1/tf_static', SEC, orientation_msg('TFMessage', [1, 0, 0, 0], SEC))]
     recs += [('/orientation', SEC + 9, vector([1, 0, 0], SEC))]
     bag = write_bag(tmp_path / 'bag', recs, 'mcap', types={
         '/odom': 'nav_msgs/msg/Odometry', '/tf': 'tf2_msgs/msg/TFMessage',
+        '/robot1/tf_static': 'tf2_msgs/msg/TFMessage',
         '/orientation': 'geometry_msgs/msg/Vector3Stamped'})
     run = tool('info', bag)
     assert run.returncode == 0, run.stderr
@@ -253,17 +255,20 @@ def test_info_names_the_topics_and_what_the_tool_does_with_them(tmp_path):
     assert lines[0] == f'bag: {bag}'
     assert lines[1] == 'storage: mcap, 1 file, compression none'
     assert lines[2].startswith('duration: 0.000 s, from 1970-01-01T00:00:01.000+00:00')
-    assert lines[3].startswith('messages: 10')
-    assert lines[4] == 'topics: 4'
-    rows = {line.split()[0]: line for line in lines[5:9]}
+    assert lines[3].startswith('messages: 11')
+    assert lines[4] == 'topics: 5'
+    rows = {line.split()[0]: line for line in lines[5:10]}
     assert rows['/imu'].split()[1:3] == ['sensor_msgs/msg/Imu', '5']
     assert rows['/imu'].endswith('read as the imu input (its default topic)')
     assert rows['/odom'].endswith('not read; map it: --orientation-topic /odom')
-    assert rows['/tf'].endswith('not read; map it: --orientation-topic /tf or '
-                                '--tf-static-topic /tf')
+    # the dynamic /tf is never offered as the static mountings; a static tree is
+    assert rows['/tf'].endswith('not read; map it: --orientation-topic /tf')
+    assert rows['/robot1/tf_static'].endswith('not read; map it: --orientation-topic '
+                                              '/robot1/tf_static or --tf-static-topic '
+                                              '/robot1/tf_static')
     assert 'of a type it does not read: process refuses it' in rows['/orientation']
-    assert lines[9] == 'process reads: /imu as imu'
-    assert len(lines) == 10
+    assert lines[10] == 'process reads: /imu as imu'
+    assert len(lines) == 11
 
 
 def test_info_errors_are_one_line(tmp_path):

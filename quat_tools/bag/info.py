@@ -11,7 +11,7 @@ from datetime import datetime, timezone
 
 from . import reading
 from .reading import DEFAULT_INPUT_TOPICS
-from ..inputs import INPUTS
+from ..inputs import INPUTS, readers_of
 
 
 def _option(name):
@@ -20,7 +20,7 @@ def _option(name):
 
 def use_of(conn):
     """Return what attitude_tool does with a connection, in words."""
-    readers = [name for name, source in INPUTS.items() if conn.msgtype in source.msgtypes]
+    readers = readers_of(conn.msgtype, conn.topic)
     default = next((name for name, topic in DEFAULT_INPUT_TOPICS.items()
                     if topic == conn.topic), None)
     if default is not None and default in readers:

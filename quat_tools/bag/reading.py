@@ -6,7 +6,7 @@ from pathlib import Path
 import sqlite3
 import struct
 
-from ..inputs import INPUTS, orientation_type_of
+from ..inputs import INPUTS, orientation_type_of, readers_of
 
 # an input's own absolute topic (/tf_static), else its name under /
 DEFAULT_INPUT_TOPICS = {name: i.topic or f'/{name}' for name, i in INPUTS.items()}
@@ -131,7 +131,7 @@ def no_input_message(reader, topics):
     hint = ('; none of them has a type the tool reads ('
             + ', '.join(sorted({t for i in INPUTS.values() for t in i.msgtypes})) + ')')
     for conn in conns:
-        usable = [name for name, i in INPUTS.items() if conn.msgtype in i.msgtypes]
+        usable = readers_of(conn.msgtype, conn.topic)
         if usable:
             option = usable[0].replace('_', '-')
             hint = f'; map a topic to an input, e.g. --{option}-topic {conn.topic}'
