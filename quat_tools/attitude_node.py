@@ -366,7 +366,7 @@ class AttitudeNode(LifecycleNodeMixin, Node):
                 self._engine.tare_result = None
                 self.get_logger().info(f'~/tare: tared by the mean of {count} attitudes: '
                                        f'T = {tare.tolist()}; the attitude is now {q.tolist()}')
-            if self._engine.released:          # vectors this attitude released
+            if self._engine.vectors.released:  # vectors this attitude released
                 for vector in self._engine.take_released():
                     publish(vector)
         return callback
@@ -391,7 +391,7 @@ class AttitudeNode(LifecycleNodeMixin, Node):
         through the same callbacks; only a node that has caught up judges, so what was
         received is never rejected because the node was busy.
         """
-        if not self._engine.pending:
+        if not self._engine.vectors.pending:
             return
         if not self._drain():
             return                          # still busy: judged at a later tick

@@ -13,8 +13,9 @@ a reset; under stamp timing see _AtStamps); every other message goes through
 ``engine.feed`` at its place.
 
 The planner reads the engine's state and commits what it applied through the engine's
-public interface only (``last_stamp``, ``imu_reference``, ``accepted_run``, ``tracker``;
-for stamp timing ``history``, ``pending``, ``expired``, ``timed_vectors_run``).
+public interface only (``order``, the StampOrder; ``imu_reference``, ``accepted_run``,
+``tracker``;
+for stamp timing ``vectors``, the VectorQueue).
 """
 
 from typing import NamedTuple
@@ -205,8 +206,8 @@ class _Plan:
                 out = None
             if out is not None:
                 self.out.one(k, out)
-            if engine.released:                   # vectors this attitude released
-                for out in engine.take_released():
+            if engine.vectors.released:           # vectors this attitude released
+                for out in engine.vectors.take_released():
                     self.out.one(k, out)
 
     def span(self, lo, hi):
@@ -267,7 +268,7 @@ class _Plan:
             at = at[order]
             stamps = np.concatenate([r.block.stamps[i:k] for r, i, k in moving])[order]
         timed = None
-        if engine.history is not None:
+        if engine.vectors.history is not None:
             timed = _AtStamps.plan(engine, self.times[cur:end], cur, at, stamps, vectors)
             if timed is None:
                 return None
@@ -392,24 +393,8 @@ class _Rows:
 
     def _in_order_until(self, lo, n):
         """Return the first index in [lo, n) not plain or out of stamp order (n if none)."""
-        last = self.engine.last_stamp(self.name)
-        floor = np.iinfo(np.int64).min if last is None else last
-        stamps, plain = self.block.stamps, self.plain
-        size = 64
-        while lo < n:
-            hi = min(n, lo + size)
-            s = stamps[lo:hi]
-            nonzero = s != 0
-            latest = np.maximum.accumulate(np.where(nonzero, s, floor))
-            before = np.empty_like(latest)
-            before[0] = floor
-            before[1:] = np.maximum(latest[:-1], floor)
-            bad = ~plain[lo:hi] | (nonzero & (s < before))
-            if bad.any():
-                return lo + int(np.argmax(bad))
-            floor = max(floor, int(latest[-1]))
-            lo, size = hi, size * 2
-        return n
+        return self.engine.order.in_order_until(self.name, self.block.stamps, self.plain, lo,
+                                                n)
 
     def _dt_to_reference(self, i):
         """Return rate i's dt from the engine's IMU time reference (None: no reference)."""
@@ -500,7 +485,7 @@ class _AtStamps:
         """
         self = cls()
         self.engine = engine
-        history, pending = engine.history, engine.pending
+        history, pending = engine.vectors.history, engine.vectors.pending
         span = history.span
         nonzero = stamps != 0
         sample_at, sample_stamps = at[nonzero], stamps[nonzero]
@@ -562,10 +547,10 @@ class _AtStamps:
         Add the span's samples (their attitudes, (M, 4)) to the history; return Batches.
 
         The rows of the vectors published at once and of those released; everything is
-        counted as feed() counts it (engine.timed_vectors_run).
+        counted as feed() counts it (VectorQueue.commit_rows).
         """
         engine = self.engine
-        history = engine.history
+        history = engine.vectors.history
         q_stamps, q_values, q_arrived = self.queue
         d_pos, d_stamps, d_values, d_count = self.direct
         released, r_pos, r_count = self.released
@@ -586,7 +571,7 @@ class _AtStamps:
                        _too_old(history, int(queried[k]), int(oldest[k])))
                       for k in np.flatnonzero(~ok)]
         expired, expiry = self.expired
-        rejections += [(int(expiry[k]), 0, int(k), engine.expired(int(q_stamps[k])))
+        rejections += [(int(expiry[k]), 0, int(k), engine.vectors.expired(int(q_stamps[k])))
                        for k in np.flatnonzero(expired)]
         rejections.sort(key=lambda item: item[:3])   # as feed() meets them
         # one piece: the released rows follow their attitude's row (an earlier piece) and
@@ -595,7 +580,7 @@ class _AtStamps:
         pieces = [_batch(places[ok], queried[ok], q[ok],
                          vector=core.rotate(q[ok], values, assume_unit=True))] if ok.any() else []
         still = ~released & ~expired
-        engine.timed_vectors_run(
+        engine.vectors.commit_rows(
             self.received, queried[ok], [item[3] for item in rejections],
             list(zip(q_stamps[still].tolist(), map(tuple, q_values[still].tolist()),
                      q_arrived[still].tolist())))

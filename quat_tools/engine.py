@@ -20,8 +20,11 @@ module keeps the state between messages and decides in which order things happen
   time reference. ``dt <= 0`` is rejected; ``dt > imu_max_dt`` is rejected and restarts
   the time reference at that message, so integration resumes after a gap.
 
+The rules with state are one class each, their per-message and their row forms side by
+side: ``StampOrder`` (each input's last stamp; stale or a time jump) and ``VectorQueue``
+(vector_timing stamp: the attitudes by stamp and the vectors waiting for one).
 ``quat_tools.batch.feed_many(engine, ...)`` gives the outcome of ``feed`` for a whole run
-of messages, with arrays where it can, through this class's public interface (batch
+of messages, with arrays where it can, through this module's public interface (batch
 imports the engine, never the other way round).
 """
 
@@ -44,6 +47,88 @@ __all__ = ['AttitudeEngine', 'Ignored', 'InputStats', 'Output', 'Queued', 'Rejec
 
 # vectors waiting for a later attitude (vector_timing stamp) at the most; more: rejected
 MAX_QUEUED = 1000
+
+
+def _count(stats, rejection):
+    """Count a rejection in an input's stats."""
+    stats.rejected += 1
+    stats.by_reason[rejection.reason] += 1
+    stats.last_rejection = f'{rejection.reason}: {rejection.detail}'
+
+
+class StampOrder:
+    """
+    The order of each input's stamps: the last accepted nonzero stamp of every input.
+
+    A stamp earlier than its input's last one by more than ``time_jump_threshold`` is a
+    time jump (the source restarted), by that much or less stale; a zero stamp is neither
+    and never becomes the last stamp. ``verdict`` decides one message, ``in_order_until``
+    the rows of a batch; ``commit`` and ``commit_rows`` record what was accepted.
+    """
+
+    def __init__(self):
+        self.last = {}
+
+    def clear(self):
+        """Forget every last stamp (a reset: whatever comes next is in order)."""
+        self.last = {}
+
+    def last_stamp(self, name):
+        """Return the last accepted nonzero stamp of an input (ns), or None."""
+        return self.last.get(name)
+
+    def verdict(self, name, stamp_ns):
+        """Return None for a stamp in order, else how far (s) it is behind the last one."""
+        last = self.last.get(name)
+        if not stamp_ns or last is None or stamp_ns >= last:
+            return None
+        return (last - stamp_ns) * 1e-9
+
+    @staticmethod
+    def jumped(back_s, threshold_s):
+        """Return whether a stamp back_s seconds behind the last one is a time jump."""
+        return back_s > threshold_s
+
+    def in_order_until(self, name, stamps, plain, lo, n):
+        """
+        Return the first index in [lo, n) not plain or out of stamp order (n if none).
+
+        The rows form of verdict: a row is in order where its nonzero stamp is not
+        earlier than the latest before it (the last accepted one first); zero stamps skip.
+        """
+        last = self.last.get(name)
+        floor = np.iinfo(np.int64).min if last is None else last
+        size = 64
+        while lo < n:
+            hi = min(n, lo + size)
+            s = stamps[lo:hi]
+            nonzero = s != 0
+            latest = np.maximum.accumulate(np.where(nonzero, s, floor))
+            before = np.empty_like(latest)
+            before[0] = floor
+            before[1:] = np.maximum(latest[:-1], floor)
+            bad = ~plain[lo:hi] | (nonzero & (s < before))
+            if bad.any():
+                return lo + int(np.argmax(bad))
+            floor = max(floor, int(latest[-1]))
+            lo, size = hi, size * 2
+        return n
+
+    def commit(self, name, stamp_ns):
+        """Record an accepted stamp of input name (a zero stamp is not recorded)."""
+        if stamp_ns:
+            self.last[name] = stamp_ns
+
+    def commit_rows(self, name, stamps):
+        """Record accepted rows' stamps (ndarray, in order): the last nonzero one counts."""
+        nonzero = stamps[stamps != 0]
+        if len(nonzero):
+            self.last[name] = int(nonzero[-1])
+        return len(stamps) - len(nonzero)
+
+    def commit_newest(self, name, stamp_ns):
+        """Record a stamp accepted out of arrival order (a released vector): the newest."""
+        self.last[name] = max(stamp_ns, self.last.get(name, stamp_ns))
 
 
 def _covariance_settings(settings):
@@ -107,6 +192,125 @@ class Output(NamedTuple):
     covariance: tuple = None
 
 
+class VectorQueue:
+    """
+    The vectors of vector_timing stamp, each rotated by the attitude at its own stamp.
+
+    The attitudes by stamp (``history``, a core.AttitudeHistory) and the vectors that wait
+    for a later attitude (``pending``: (stamp, value, arrival ns) in arrival order, at most
+    MAX_QUEUED). Per message: ``at`` rotates or queues a vector, ``release`` publishes the
+    waiting ones an attitude has passed, ``expire`` refuses those that waited longer than
+    vector_timeout, ``finish`` those left at the input's end. The batch path decides the
+    same as arrays (quat_tools.batch._AtStamps) and records it with ``commit_rows``.
+    """
+
+    def __init__(self, stats, order):
+        self.stats = stats              # the vector input's InputStats
+        self.order = order              # the engine's StampOrder
+        self.history = None
+        self.timeout_s = 0.0
+        self.pending = deque()
+        self.released = []              # vector Outputs a later attitude released
+
+    def commit_rows(self, received, accepted_stamps, rejections, pending):
+        """
+        Count vectors a batch took at their stamps (vector_timing stamp) as feed() would.
+
+        received: how many arrived; accepted_stamps: the stamps of those published
+        (at once or released by a later attitude); rejections: the Rejected of the others
+        and of waiting vectors, in the order feed() met them; pending: the vectors waiting
+        now, (stamp, value, arrival ns) in arrival order (they replace the queue).
+        """
+        stats = self.stats
+        stats.received += received
+        stats.accepted += len(accepted_stamps)
+        stats.queued += len(pending) - len(self.pending)
+        self.pending = deque(pending)
+        for rejection in rejections:
+            _count(stats, rejection)
+        if len(accepted_stamps):
+            self.order.commit_newest('vector', int(np.max(accepted_stamps)))
+
+    def at(self, name, stamp, value, jumped, now):
+        """Rotate a vector by the attitude at its stamp; queue it if none is that new yet."""
+        span = self.history.span
+        if span is None or stamp > span[1]:
+            if len(self.pending) >= MAX_QUEUED:
+                raise Rejected(name, 'queue_full', f'{MAX_QUEUED} vectors already wait for '
+                               'a later attitude')
+            self.pending.append((stamp, value, now() if now else 0))
+            raise Queued(name, 'queued', 'newer than the newest attitude: waits for a later '
+                         f'one (vector_timeout {self.timeout_s:g} s)')
+        try:
+            return self.rotated_at(stamp, value, jumped)
+        except core.QuatToolsError as exc:       # older than the history; an overflow
+            raise Rejected(name, exc.reason, str(exc)) from None
+
+    def rotated_at(self, stamp, value, jumped=False):
+        """Return the vector Output of value rotated by the attitude at stamp (history)."""
+        q = tuple(self.history.at(stamp).tolist())
+        return Output('vector', stamp, q, np.array(rotate_floats(q, value)), jumped)
+
+    def release(self, stamp):
+        """Publish the waiting vectors the attitude at stamp has passed (in arrival order)."""
+        stats = self.stats
+        kept = deque()
+        for item in self.pending:
+            s, value, _ = item
+            if s > stamp:
+                kept.append(item)
+                continue
+            try:
+                out = self.rotated_at(s, value)
+            except core.QuatToolsError as exc:   # a history shorter than the wait
+                self._unqueue(Rejected('vector', exc.reason, str(exc)))
+                continue
+            stats.queued -= 1
+            self.released.append(out)
+            stats.accepted += 1
+            self.order.commit_newest('vector', s)
+        self.pending = kept
+
+    def expire(self, now_ns):
+        """Reject the vectors that waited longer than vector_timeout (``future``); return them."""
+        limit = int(self.timeout_s * 1e9)
+        expired = []
+        while self.pending and now_ns - self.pending[0][2] > limit:
+            expired.append(self._unqueue(self.expired(self.pending.popleft()[0])))
+        return expired
+
+    def finish(self):
+        """
+        End of the input (a bag's end): reject the vectors still waiting as ``future``.
+
+        No attitude at or after their stamps will come; the live node's vector_timeout
+        rejects them the same way.
+        """
+        self.drop('future', 'the input ended before an attitude at or after its stamp')
+
+    def expired(self, stamp):
+        """Return the Rejected of a waiting vector (stamp ns) that vector_timeout expired."""
+        return Rejected('vector', 'future', f'stamp {stamp}: no attitude at or after it '
+                        f'within vector_timeout ({self.timeout_s:g} s)')
+
+    def take_released(self):
+        """Return the vector Outputs released since the last call, and forget them."""
+        released, self.released = self.released, []
+        return released
+
+    def drop(self, reason, detail):
+        while self.pending:
+            self.pending.popleft()
+            self._unqueue(Rejected('vector', reason, detail))
+
+    def _unqueue(self, rejection):
+        """Count a waiting vector as rejected (rejection, a Rejected); return it."""
+        stats = self.stats
+        stats.queued -= 1
+        _count(stats, rejection)
+        return rejection
+
+
 class AttitudeEngine:
     """
     Validate, order and apply attitude inputs to one AttitudeTracker.
@@ -126,7 +330,9 @@ class AttitudeEngine:
 
     def __init__(self, settings=None, expire_on_input=True):
         self.expire_on_input = expire_on_input
+        self.order = StampOrder()       # each input's last accepted stamp
         self.stats = {name: InputStats() for name in NAMES}
+        self.vectors = VectorQueue(self.stats['vector'], self.order)   # vector_timing stamp
         self.time_jumps = 0
         self.tracker = None
         self.tare_quaternion = IDENTITY
@@ -134,11 +340,8 @@ class AttitudeEngine:
         self.tare_window = None         # a running windowed ~/tare: (mode, ns, samples)
         self.tare_result = None         # its result, (T, attitude, samples), for its caller
         self.capture_result = None      # its result, for whoever started it to take
-        self.history = None             # attitudes by stamp (vector_timing stamp)
         self.fusion = None              # the filter of imu_mode fused (fusion.Fusion)
         self.covariance = None          # the attitude's covariance, with publish_imu
-        self.pending = deque()          # vectors waiting: (stamp, value, arrival ns)
-        self.released = []              # vector Outputs a later attitude released
         self.configure(settings or Settings())
 
     # -- configuration ---------------------------------------------------------------
@@ -157,12 +360,13 @@ class AttitudeEngine:
                                    **options)
         old = getattr(self, 'settings', None)
         self.settings = settings
+        self.vectors.timeout_s = settings.vector_timeout
         self._set_tare(self.tare_quaternion)
         if old is None or (settings.vector_timing, settings.attitude_history) != (
                 old.vector_timing, old.attitude_history):
-            self._drop_pending('reset', 'vector_timing or attitude_history changed')
-            self.history = (core.AttitudeHistory(settings.attitude_history)
-                            if settings.vector_timing == 'stamp' else None)
+            self.vectors.drop('reset', 'vector_timing or attitude_history changed')
+            self.vectors.history = (core.AttitudeHistory(settings.attitude_history)
+                                    if settings.vector_timing == 'stamp' else None)
         if old is None or _covariance_settings(settings) != _covariance_settings(old):
             self.covariance = (Covariance(settings) if settings.publish_imu
                                and settings.propagate_covariance else None)
@@ -195,10 +399,10 @@ class AttitudeEngine:
             self.fusion.reset()
         if self.covariance is not None:
             self.covariance.reset()
-        self._drop_pending('reset', 'the engine reset (a time jump or ~/reset)')
+        self.vectors.drop('reset', 'the engine reset (a time jump or ~/reset)')
         self.tare_window = None
-        if self.history is not None:
-            self.history.clear()
+        if self.vectors.history is not None:
+            self.vectors.history.clear()
         if self.tare_quaternion != IDENTITY:
             self._set_tare(IDENTITY)
         return self.tracker.attitude
@@ -296,14 +500,10 @@ class AttitudeEngine:
         return frames, effect
 
     def _clear_time(self):
-        self._last_stamp = {}
+        self.order.clear()
         self._imu_reference = None
 
     # -- what the batch planner reads and commits (quat_tools.batch) -------------------
-
-    def last_stamp(self, name):
-        """Return the last accepted nonzero stamp of an input (ns), or None."""
-        return self._last_stamp.get(name)
 
     @property
     def imu_reference(self):
@@ -320,10 +520,7 @@ class AttitudeEngine:
         stats = self.stats[name]
         stats.received += len(stamps)
         stats.accepted += len(stamps)
-        nonzero = stamps[stamps != 0]
-        stats.zero_stamps += len(stamps) - len(nonzero)
-        if len(nonzero):
-            self._last_stamp[name] = int(nonzero[-1])
+        stats.zero_stamps += self.order.commit_rows(name, stamps)
         if imu_reference is not None:
             self._imu_reference = imu_reference
 
@@ -333,25 +530,17 @@ class AttitudeEngine:
         stats.received += count
         stats.ignored += count
 
-    def timed_vectors_run(self, received, accepted_stamps, rejections, pending):
-        """
-        Count vectors a batch took at their stamps (vector_timing stamp) as feed() would.
+    def expire(self, now_ns):
+        """Reject the vectors that waited longer than vector_timeout; return them."""
+        return self.vectors.expire(now_ns)
 
-        received: how many arrived; accepted_stamps: the stamps of those published
-        (at once or released by a later attitude); rejections: the Rejected of the others
-        and of waiting vectors, in the order feed() met them; pending: the vectors waiting
-        now, (stamp, value, arrival ns) in arrival order (they replace the queue).
-        """
-        stats = self.stats['vector']
-        stats.received += received
-        stats.accepted += len(accepted_stamps)
-        stats.queued += len(pending) - len(self.pending)
-        self.pending = deque(pending)
-        for rejection in rejections:
-            self._count(stats, rejection)
-        if len(accepted_stamps):
-            newest = int(np.max(accepted_stamps))
-            self._last_stamp['vector'] = max(newest, self._last_stamp.get('vector', newest))
+    def finish(self):
+        """End of the input (a bag's end): the vectors still waiting are rejected."""
+        self.vectors.finish()
+
+    def take_released(self):
+        """Return the vector Outputs released since the last call, and forget them."""
+        return self.vectors.take_released()
 
     # -- serialized input ------------------------------------------------------------
 
@@ -387,7 +576,7 @@ class AttitudeEngine:
             raise KeyError(f'unknown input {name!r}; one of {list(NAMES)}')
         stats = self.stats[name]
         stats.received += 1
-        if self.pending and self.expire_on_input:
+        if self.vectors.pending and self.expire_on_input:
             self.expire(now())
         try:
             stamp, value, t = source.decode(raw, self.settings, self.tracker, now)
@@ -409,12 +598,11 @@ class AttitudeEngine:
             rejection = Rejected(name, exc.reason, str(exc))
         else:
             stats.accepted += 1
-            if stamp:
-                self._last_stamp[name] = stamp
-            else:
+            if not stamp:
                 stats.zero_stamps += 1
+            self.order.commit(name, stamp)
             return out
-        self._count(stats, rejection)
+        _count(stats, rejection)
         try:
             raise rejection from None
         finally:
@@ -436,8 +624,8 @@ class AttitudeEngine:
         if not frames.identity:
             value = frames.convert_one(conversion, value)
         if effect == 'vector':
-            if self.history is not None and stamp:
-                return self._vector_at(name, stamp, value, jumped, now)
+            if self.vectors.history is not None and stamp:
+                return self.vectors.at(name, stamp, value, jumped, now)
             return Output(name, stamp or now(), tracker.attitude_tuple, tracker.rotate(value),
                           jumped)
         if effect == 'magnetic':
@@ -464,97 +652,15 @@ class AttitudeEngine:
                     self.capture = None
         if self.tare_window is not None and stamp:
             self._collect_tare(stamp)
-        if self.history is not None and stamp:
-            self.history.add(stamp, tracker.attitude_tuple)
-            if self.pending:
-                self._release(stamp)
+        if self.vectors.history is not None and stamp:
+            self.vectors.history.add(stamp, tracker.attitude_tuple)
+            if self.vectors.pending:
+                self.vectors.release(stamp)
         bias = self.fusion.bias if effect == 'fused' and cov is not None else None
         return Output(name, stamp or now(), tracker.attitude_tuple, None, jumped,
                       tracker.rpy_tuple,
                       tracker.matrix_entries, raw if name == 'imu' else None, bias,
                       cov.value() if cov is not None else None)
-
-    # -- vectors at their own stamps (vector_timing stamp) ------------------------------
-
-    def _vector_at(self, name, stamp, value, jumped, now):
-        """Rotate a vector by the attitude at its stamp; queue it if none is that new yet."""
-        span = self.history.span
-        if span is None or stamp > span[1]:
-            if len(self.pending) >= MAX_QUEUED:
-                raise Rejected(name, 'queue_full', f'{MAX_QUEUED} vectors already wait for '
-                               'a later attitude')
-            self.pending.append((stamp, value, now() if now else 0))
-            raise Queued(name, 'queued', 'newer than the newest attitude: waits for a later '
-                         f'one (vector_timeout {self.settings.vector_timeout:g} s)')
-        try:
-            return self._rotated_at(stamp, value, jumped)
-        except core.QuatToolsError as exc:       # older than the history; an overflow
-            raise Rejected(name, exc.reason, str(exc)) from None
-
-    def _rotated_at(self, stamp, value, jumped=False):
-        """Return the vector Output of value rotated by the attitude at stamp (history)."""
-        q = tuple(self.history.at(stamp).tolist())
-        return Output('vector', stamp, q, np.array(rotate_floats(q, value)), jumped)
-
-    def _release(self, stamp):
-        """Publish the waiting vectors the attitude at stamp has passed (in arrival order)."""
-        stats = self.stats['vector']
-        kept = deque()
-        for item in self.pending:
-            s, value, _ = item
-            if s > stamp:
-                kept.append(item)
-                continue
-            try:
-                out = self._rotated_at(s, value)
-            except core.QuatToolsError as exc:   # a history shorter than the wait
-                self._unqueue(Rejected('vector', exc.reason, str(exc)))
-                continue
-            stats.queued -= 1
-            self.released.append(out)
-            stats.accepted += 1
-            self._last_stamp['vector'] = max(s, self._last_stamp.get('vector', s))
-        self.pending = kept
-
-    def expire(self, now_ns):
-        """Reject the vectors that waited longer than vector_timeout (``future``); return them."""
-        limit = int(self.settings.vector_timeout * 1e9)
-        expired = []
-        while self.pending and now_ns - self.pending[0][2] > limit:
-            expired.append(self._unqueue(self.expired(self.pending.popleft()[0])))
-        return expired
-
-    def finish(self):
-        """
-        End of the input (a bag's end): reject the vectors still waiting as ``future``.
-
-        No attitude at or after their stamps will come; the live node's vector_timeout
-        rejects them the same way.
-        """
-        self._drop_pending('future', 'the input ended before an attitude at or after its '
-                           'stamp')
-
-    def expired(self, stamp):
-        """Return the Rejected of a waiting vector (stamp ns) that vector_timeout expired."""
-        return Rejected('vector', 'future', f'stamp {stamp}: no attitude at or after it '
-                        f'within vector_timeout ({self.settings.vector_timeout:g} s)')
-
-    def take_released(self):
-        """Return the vector Outputs released since the last call, and forget them."""
-        released, self.released = self.released, []
-        return released
-
-    def _drop_pending(self, reason, detail):
-        while self.pending:
-            self.pending.popleft()
-            self._unqueue(Rejected('vector', reason, detail))
-
-    def _unqueue(self, rejection):
-        """Count a waiting vector as rejected (rejection, a Rejected); return it."""
-        stats = self.stats['vector']
-        stats.queued -= 1
-        self._count(stats, rejection)
-        return rejection
 
     def _fuse(self, name, value, t):
         """Update the filter with one gyro and accelerometer sample; set the attitude."""
@@ -601,19 +707,12 @@ class AttitudeEngine:
             raise Rejected(name, *problem)
         return dt
 
-    @staticmethod
-    def _count(stats, rejection):
-        stats.rejected += 1
-        stats.by_reason[rejection.reason] += 1
-        stats.last_rejection = f'{rejection.reason}: {rejection.detail}'
-
     def _check_order(self, name, stamp_ns):
         """Return True after resetting for a time jump; raise Rejected for a stale stamp."""
-        last = self._last_stamp.get(name)
-        if not stamp_ns or last is None or stamp_ns >= last:
+        back = self.order.verdict(name, stamp_ns)
+        if back is None:
             return False
-        back = (last - stamp_ns) * 1e-9
-        if back > self.settings.time_jump_threshold:
+        if self.order.jumped(back, self.settings.time_jump_threshold):
             self.time_jumps += 1
             self.stats[name].time_jumps += 1
             self.reset()

@@ -219,7 +219,7 @@ def assert_feed_many_is_feed(settings, names, raws, times, cut, max_samples=None
     """
     single, batched = AttitudeEngine(settings), AttitudeEngine(settings)
     if max_samples:
-        single.history.max_samples = batched.history.max_samples = max_samples
+        single.vectors.history.max_samples = batched.vectors.history.max_samples = max_samples
     expected = one_by_one(single, names, raws, times)
     got = in_pieces(batched, names, raws, times, cut)
     assert len(got.stamps) == len(expected)
@@ -234,13 +234,13 @@ def assert_feed_many_is_feed(settings, names, raws, times, cut, max_samples=None
         rtol=1e-12, atol=1e-11)
     assert batched.stats == single.stats
     assert batched.time_jumps == single.time_jumps
-    assert ({n: batched.last_stamp(n) for n in NAMES}
-            == {n: single.last_stamp(n) for n in NAMES})
+    assert ({n: batched.order.last_stamp(n) for n in NAMES}
+            == {n: single.order.last_stamp(n) for n in NAMES})
     assert batched.imu_reference == single.imu_reference
-    assert list(batched.pending) == list(single.pending)
-    if single.history is not None:
-        assert batched.history.span == single.history.span
-        assert len(batched.history) == len(single.history)
+    assert list(batched.vectors.pending) == list(single.vectors.pending)
+    if single.vectors.history is not None:
+        assert batched.vectors.history.span == single.vectors.history.span
+        assert len(batched.vectors.history) == len(single.vectors.history)
     return single, batched
 
 
@@ -261,7 +261,7 @@ def test_feed_many_is_feed_one_by_one(name, seed):
     np.testing.assert_allclose(rpy, [e[2] for e in expected], rtol=0, atol=1e-11)
     assert batched.stats == single.stats
     assert batched.time_jumps == single.time_jumps > 0
-    assert batched.last_stamp(name) == single.last_stamp(name)
+    assert batched.order.last_stamp(name) == single.order.last_stamp(name)
     assert set(single.stats[name].by_reason) >= {'undecodable', 'stale', 'non_finite'}
 
 

@@ -81,7 +81,7 @@ def both_paths(settings, name, raws, times=None):
     assert list(batch.index) == [k for k, o in enumerate(outcomes) if o is None]
     assert batched.stats == single.stats
     assert batched.time_jumps == single.time_jumps
-    assert batched.last_stamp(name) == single.last_stamp(name)
+    assert batched.order.last_stamp(name) == single.order.last_stamp(name)
     assert batched.imu_reference == single.imu_reference
     assert list(batch.stamps) == [o.stamp_ns for o in outputs]
     np.testing.assert_allclose(batch.attitude, [o.attitude for o in outputs], rtol=0,
@@ -191,7 +191,7 @@ def test_zero_stamps_skip_the_order_rules_and_never_become_the_last_stamp():
     raws[CASE + 1] = quaternion(UNIT, stamp(CASE - 1) - SEC // 2)    # stale against CASE-1
     outcomes, single, _, _ = both_paths(Settings(), 'orientation', raws)
     assert outcomes[CASE] is None and outcomes[CASE + 1] == 'stale'
-    assert outcomes.count('stale') == 1 and single.last_stamp('orientation') == stamp(N - 1)
+    assert outcomes.count('stale') == 1 and single.order.last_stamp('orientation') == stamp(N - 1)
 
 
 def test_imu_the_first_rate_sets_the_time_and_dt_exactly_imu_max_dt_integrates():

@@ -91,7 +91,7 @@ def test_a_waiting_vector_is_published_when_the_next_attitude_arrives():
     np.testing.assert_allclose(late.vector, truth(T0 + 15 * MS), atol=1e-9)
     # exactly at an attitude's stamp: that attitude, exactly
     at = engine.feed('vector', vec(T0 + 20 * MS), lambda: T0 + 30 * MS)
-    np.testing.assert_array_equal(at.attitude, engine.history.at(T0 + 20 * MS))
+    np.testing.assert_array_equal(at.attitude, engine.vectors.history.at(T0 + 20 * MS))
 
 
 def test_timeout_too_old_zero_stamp_queue_bound_and_reset():
@@ -209,7 +209,7 @@ def test_without_expire_on_input_only_expire_judges_the_timeout():
         else:
             outs = run(engine, messages)
             assert [k for k, o in outs if o.vector is not None] == [3]
-        assert engine.stats['vector'].accepted == 1 and not engine.pending
+        assert engine.stats['vector'].accepted == 1 and not engine.vectors.pending
     engine = AttitudeEngine(STAMP.replace(vector_timeout=0.1), expire_on_input=False)
     run(engine, messages[:2] + [('orientation', attitude(T0 + 2 * MS), T0 + 900 * MS)])
     assert engine.stats['vector'].queued == 1
