@@ -299,6 +299,7 @@ class VectorQueue:
         return released
 
     def drop(self, reason, detail):
+        """Reject every waiting vector with reason (a reset, a setting changed, the end)."""
         while self.pending:
             self.pending.popleft()
             self._unqueue(Rejected('vector', reason, detail))
