@@ -13,7 +13,7 @@ a reset; under stamp timing see _AtStamps); every other message goes through
 ``engine.feed`` at its place.
 
 The planner reads the engine's state and commits what it applied through the engine's
-public interface only (``order``, the StampOrder; ``imu_reference``, ``accepted_run``,
+public interface only (``order``, the StampOrder; ``imu``, the ImuClock; ``accepted_run``,
 ``tracker``;
 for stamp timing ``vectors``, the VectorQueue).
 """
@@ -398,8 +398,7 @@ class _Rows:
 
     def _dt_to_reference(self, i):
         """Return rate i's dt from the engine's IMU time reference (None: no reference)."""
-        ref = self.engine.imu_reference
-        return None if ref is None else (int(self.block.times[i]) - ref) * 1e-9
+        return self.engine.imu.dt_from(int(self.block.times[i]))
 
     def steps(self, i, k):
         """

@@ -21,8 +21,9 @@ module keeps the state between messages and decides in which order things happen
   the time reference at that message, so integration resumes after a gap.
 
 The rules with state are one class each, their per-message and their row forms side by
-side: ``StampOrder`` (each input's last stamp; stale or a time jump) and ``VectorQueue``
-(vector_timing stamp: the attitudes by stamp and the vectors waiting for one).
+side: ``StampOrder`` (each input's last stamp; stale or a time jump), ``ImuClock`` (the
+IMU time reference and the dt window) and ``VectorQueue`` (vector_timing stamp: the
+attitudes by stamp and the vectors waiting for one).
 ``quat_tools.batch.feed_many(engine, ...)`` gives the outcome of ``feed`` for a whole run
 of messages, with arrays where it can, through this module's public interface (batch
 imports the engine, never the other way round).
@@ -192,6 +193,40 @@ class Output(NamedTuple):
     covariance: tuple = None
 
 
+class ImuClock:
+    """
+    The IMU time reference: each gyro sample integrates over dt from the sample before.
+
+    The first sample after a start or reset only sets the reference. A dt outside
+    (0, imu_max_dt], or a rate whose angle over it overflows, is refused; after a gap
+    (dt > 0) the reference restarts there. ``step`` decides one sample, ``dt_from`` gives
+    the first dt of a batch's rows (the rest are between the rows themselves).
+    """
+
+    def __init__(self):
+        self.reference = None           # ns, or None before the first sample
+
+    def clear(self):
+        """Forget the reference (a reset: the next sample only sets it)."""
+        self.reference = None
+
+    def dt_from(self, t_ns):
+        """Return the dt (s) from the reference to t_ns, or None without a reference."""
+        return None if self.reference is None else (t_ns - self.reference) * 1e-9
+
+    def step(self, name, omega, t_ns, imu_max_dt):
+        """Return the dt (s) of a gyro sample at t_ns, or None; raise Rejected (see above)."""
+        dt = self.dt_from(t_ns)
+        if dt is None:
+            return None
+        problem = INPUTS[name].step_problem(omega, dt, imu_max_dt)
+        if problem is not None:
+            if dt > 0.0:
+                self.reference = t_ns
+            raise Rejected(name, *problem)
+        return dt
+
+
 class VectorQueue:
     """
     The vectors of vector_timing stamp, each rotated by the attitude at its own stamp.
@@ -332,6 +367,7 @@ class AttitudeEngine:
     def __init__(self, settings=None, expire_on_input=True):
         self.expire_on_input = expire_on_input
         self.order = StampOrder()       # each input's last accepted stamp
+        self.imu = ImuClock()           # the IMU time reference
         self.stats = {name: InputStats() for name in NAMES}
         self.vectors = VectorQueue(self.stats['vector'], self.order)   # vector_timing stamp
         self.time_jumps = 0
@@ -378,7 +414,7 @@ class AttitudeEngine:
         if old is None or _fusion_settings(settings) != _fusion_settings(old):
             # a new filter (it levels afresh at its first sample), or none
             self.fusion = Fusion(settings) if settings.imu_mode == 'fused' else None
-            self._imu_reference = None
+            self.imu.clear()
 
     # -- state -----------------------------------------------------------------------
 
@@ -502,14 +538,9 @@ class AttitudeEngine:
 
     def _clear_time(self):
         self.order.clear()
-        self._imu_reference = None
+        self.imu.clear()
 
     # -- what the batch planner reads and commits (quat_tools.batch) -------------------
-
-    @property
-    def imu_reference(self):
-        """Return the IMU time reference (ns) the next rate is integrated from, or None."""
-        return self._imu_reference
 
     def accepted_run(self, name, stamps, imu_reference=None):
         """
@@ -523,7 +554,7 @@ class AttitudeEngine:
         stats.accepted += len(stamps)
         stats.zero_stamps += self.order.commit_rows(name, stamps)
         if imu_reference is not None:
-            self._imu_reference = imu_reference
+            self.imu.reference = imu_reference
 
     def ignored_run(self, name, count):
         """Count messages a batch found not for this node (Ignored) as feed() would."""
@@ -665,9 +696,9 @@ class AttitudeEngine:
 
     def _fuse(self, name, value, t):
         """Update the filter with one gyro and accelerometer sample; set the attitude."""
-        dt = self._step(name, value[:3], t)
+        dt = self.imu.step(name, value[:3], t, self.settings.imu_max_dt)
         q = self.fusion.update(value[:3], value[3:], dt, t)
-        self._imu_reference = t
+        self.imu.reference = t
         if self.covariance is not None:
             self.covariance.fused(dt)
         self.tracker.set_attitude(q if self.frames.identity else self.frames.tared_one(q),
@@ -680,33 +711,14 @@ class AttitudeEngine:
 
     def _integrate(self, name, omega, t):
         """Integrate a rate from the IMU time reference to t (ns), or start the reference."""
-        dt = self._step(name, omega, t)
+        dt = self.imu.step(name, omega, t, self.settings.imu_max_dt)
         if dt is None:
-            self._imu_reference = t
+            self.imu.reference = t
             return                           # the first rate only sets the time
         self.tracker.integrate_angular_velocity(omega, dt)
-        self._imu_reference = t
+        self.imu.reference = t
         if self.covariance is not None:
             self.covariance.rate(self.tracker.attitude_tuple, dt)
-
-    def _step(self, name, omega, t):
-        """
-        Return the dt (s) of a gyro sample at t (ns) from the IMU time reference, or None.
-
-        None: no reference yet (the first sample after a start or reset). A dt outside
-        (0, imu_max_dt], or a rate whose angle over it overflows, raises Rejected; after a
-        gap (dt > 0) the reference restarts at t, so the next sample integrates from here.
-        """
-        ref = self._imu_reference
-        if ref is None:
-            return None
-        dt = (t - ref) * 1e-9
-        problem = INPUTS[name].step_problem(omega, dt, self.settings.imu_max_dt)
-        if problem is not None:
-            if dt > 0.0:
-                self._imu_reference = t
-            raise Rejected(name, *problem)
-        return dt
 
     def _check_order(self, name, stamp_ns):
         """Return True after resetting for a time jump; raise Rejected for a stale stamp."""

@@ -236,7 +236,7 @@ def assert_feed_many_is_feed(settings, names, raws, times, cut, max_samples=None
     assert batched.time_jumps == single.time_jumps
     assert ({n: batched.order.last_stamp(n) for n in NAMES}
             == {n: single.order.last_stamp(n) for n in NAMES})
-    assert batched.imu_reference == single.imu_reference
+    assert batched.imu.reference == single.imu.reference
     assert list(batched.vectors.pending) == list(single.vectors.pending)
     if single.vectors.history is not None:
         assert batched.vectors.history.span == single.vectors.history.span

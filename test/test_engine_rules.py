@@ -82,7 +82,7 @@ def both_paths(settings, name, raws, times=None):
     assert batched.stats == single.stats
     assert batched.time_jumps == single.time_jumps
     assert batched.order.last_stamp(name) == single.order.last_stamp(name)
-    assert batched.imu_reference == single.imu_reference
+    assert batched.imu.reference == single.imu.reference
     assert list(batch.stamps) == [o.stamp_ns for o in outputs]
     np.testing.assert_allclose(batch.attitude, [o.attitude for o in outputs], rtol=0,
                                atol=1e-13)
@@ -232,7 +232,7 @@ def test_imu_zero_stamps_take_the_clock_for_dt():
     assert single.stats['imu'].zero_stamps == 1
     np.testing.assert_allclose(batch.attitude[-1], core.from_axis_angle(
         omega, 0.3 * (times[-1] - times[0]) * 1e-9), atol=1e-14)
-    assert single.imu_reference == times[-1]
+    assert single.imu.reference == times[-1]
 
 
 def test_rep_145_an_imu_without_orientation_is_refused_in_orientation_mode():
