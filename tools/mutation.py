@@ -57,8 +57,9 @@ MUTATIONS = [
      '            sign[~after] *= carry\n', '            sign *= carry\n',
      ['test/test_block_paths.py']),
     ('block_norm_of_squares_that_underflow', 'quat_tools/core/_algebra.py',
-     '    if np.all(n2 > _PLAIN_SQUARES[0]) and np.all(n2 < _PLAIN_SQUARES[1]):\n        return q',
-     '    if True:\n        return q', ['test/test_algebra.py', 'test/test_extremes.py']),
+     '    if np.all(n2 > _PLAIN_SQUARES[0]) and np.all(n2 < _PLAIN_SQUARES[1]):\n'
+     '        return np',
+     '    if True:\n        return np', ['test/test_algebra.py', 'test/test_extremes.py']),
     ('tracker_flips_at_a_tie', 'quat_tools/core/_tracker.py',
      'z * p[3] < -TIE:', 'z * p[3] < 0.0:', CORE),
     ('tracker_product_reassociated', 'quat_tools/core/_tracker.py',

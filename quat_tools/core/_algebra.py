@@ -303,21 +303,27 @@ def unit_rows(q):
     return rows, lambda block: _unit_components(block, q)
 
 
-def _unit_components(q, whole):
-    """Return the components of _normalized(q, whole), bit for bit, for rows q."""
+def _plain_norms(q):
+    """Return |q| of rows q where every row's squares are plain (_scaled keeps it), or None."""
     n2 = np.asarray(np.einsum('...i,...i->...', q, q))
     if np.all(n2 > _PLAIN_SQUARES[0]) and np.all(n2 < _PLAIN_SQUARES[1]):
-        # _scaled leaves such rows as they are, and _normalized divides them by sqrt(n2)
-        n = np.sqrt(n2)
+        return np.sqrt(n2)
+    return None
+
+
+def _unit_components(q, whole):
+    """Return the components of _normalized(q, whole), bit for bit, for rows q."""
+    n = _plain_norms(q)
+    if n is not None:                         # _normalized divides such rows by n
         return tuple(np.divide(c, n, out=c) for c in components(q))
     return components(_normalized(q, whole))
 
 
 def _normalized(q, whole):
     """Return q / |q| for rows q, or raise for the first bad row of `whole` (q's array)."""
-    n2 = np.asarray(np.einsum('...i,...i->...', q, q))
-    if np.all(n2 > _PLAIN_SQUARES[0]) and np.all(n2 < _PLAIN_SQUARES[1]):
-        return q / np.sqrt(n2)[..., None]     # what _scaled leaves as it is, at once
+    n = _plain_norms(q)
+    if n is not None:
+        return q / n[..., None]               # what _scaled leaves as it is, at once
     u, _ = _scaled(q)
     n = np.sqrt(np.einsum('...i,...i->...', u, u))
     bad = ~(np.isfinite(n) & (n > 0.0))

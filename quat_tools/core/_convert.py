@@ -514,10 +514,11 @@ def rotate(q, v, assume_unit=False):
         batch = None
     # q is normalized block by block with the rotation where it is not broadcast (a
     # bad q is refused first, as by normalize before anything else)
-    fused = not assume_unit and batch == q.shape[:-1] and np.all(np.isfinite(v))
+    finite = bool(np.all(np.isfinite(v)))
+    fused = not assume_unit and batch == q.shape[:-1] and finite
     if not (assume_unit or fused):
         q = normalize(q)
-    if not np.all(np.isfinite(v)):
+    if not finite:
         raise InvalidInputError('vector has non-finite entries (NaN or Inf)', 'non_finite')
     if batch is None:
         raise InvalidInputError(f'q of shape {q.shape} and v of shape {v.shape} do not '

@@ -233,19 +233,12 @@ class AttitudeTracker:
         # 4 floats are composed as they are and validated only if the product is refused
         # (for a unit attitude |q dq| = |dq|), unless their norm is held to a tolerance;
         # the other common kinds are made 4 floats first
-        if type(dq) is tuple and (assume_unit or self._norm_tolerance is None):
-            try:
-                floats = type(dq[0]) is float
-            except IndexError:                 # () : refused by _checked below
-                floats = True
-            out = self._emit(dq if floats else
+        if assume_unit or self._norm_tolerance is None:
+            tup = type(dq) is tuple
+            out = self._emit(dq if tup and dq and type(dq[0]) is float else
                              _as_floats(dq, 4, 'increment', InvalidQuaternionError), True)
             if out is not None:
-                return out
-        elif assume_unit or self._norm_tolerance is None:
-            out = self._emit(_as_floats(dq, 4, 'increment', InvalidQuaternionError), True)
-            if out is not None:
-                return np.array(out)
+                return out if tup else np.array(out)
         # _checked's direction has squares within _SQUARES: the product is never refused
         tol = None if assume_unit else self._norm_tolerance
         out = self._emit(_checked(dq, 'increment', tol), True)
