@@ -24,7 +24,8 @@ try:
     import quaternionic
     from scipy.spatial.transform import Rotation, Slerp
 except ImportError as exc:                    # the one line for a missing bench extra
-    sys.exit(f"bench_peers: {exc.name} is missing: pip install -e '.[bench]'")
+    print(f"bench_peers: {exc.name} is missing: pip install -e '.[bench]'", file=sys.stderr)
+    sys.exit(2)
 
 from bench_core import best_times, calls                 # noqa: I100 (after the guard)
 

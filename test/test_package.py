@@ -152,7 +152,7 @@ def test_every_benchmark_starts(script):
     # leave a benchmark that fails at its imports (bench_core did once)
     run = subprocess.run([sys.executable, str(ROOT / 'bench' / script), '--help'],
                          capture_output=True, text=True, timeout=120, cwd=ROOT)
-    missing_extra = run.returncode == 1 and run.stderr.startswith(
+    missing_extra = run.returncode == 2 and run.stderr.startswith(
         f'{script[:-3]}: ') and "pip install -e '.[bench]'" in run.stderr
     assert (run.returncode == 0 and 'usage:' in run.stdout) or missing_extra, run.stderr
     assert 'Traceback' not in run.stderr
