@@ -9,13 +9,13 @@ rates to rounding (core.AttitudeTracker.extend), vectors at their stamps (vector
 stamp: the SLERP as arrays) and RPY to rounding. Messages are decoded and applied as arrays
 wherever they are plainly acceptable (``inputs.Input.decode_rows``: well-formed in their
 input's common layout, valid, in stamp order, no time jump, not the first IMU message after
-a reset; under stamp timing see _AtStamps); every other message goes through
+a reset; under stamp timing see VectorQueue.plan_rows); every other message goes through
 ``engine.feed`` at its place.
 
-The planner reads the engine's state and commits what it applied through the engine's
-public interface only (``order``, the StampOrder; ``imu``, the ImuClock; ``accepted_run``,
-``tracker``;
-for stamp timing ``vectors``, the VectorQueue).
+The planner decides no outcome of its own: it reads and commits the engine's state through
+the row forms of its rules, side by side with their per-message forms (``order``, the
+StampOrder; ``imu``, the ImuClock; ``stats``, the InputStats counts; ``tracker``; for stamp
+timing ``vectors``, the VectorQueue's plan_rows / apply_rows).
 """
 
 from typing import NamedTuple
@@ -23,8 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import conversions as conv, core
-from .engine import MAX_QUEUED
-from .inputs import dt_fits, INPUTS, NAMES, PLAIN_VECTOR, Rejected
+from .inputs import dt_fits, INPUTS, NAMES, Rejected
 
 # Spans shorter than this are fed message by message: below it the arrays cost more.
 MIN_BATCH = 16
@@ -245,7 +244,7 @@ class _Plan:
         Apply the plain messages of the inputs from start (indices) to run position end.
 
         cur: the run position of the first. Returns a Batch, or None (nothing done) where
-        stamp-timed vectors meet what the arrays do not model (see _AtStamps.plan).
+        stamp-timed vectors meet what the arrays do not model (VectorQueue.plan_rows).
         """
         engine = self.engine
         ranges = [(r, i, int(np.searchsorted(r.at, end))) for r, i in zip(self.inputs, start)]
@@ -269,7 +268,8 @@ class _Plan:
             stamps = np.concatenate([r.block.stamps[i:k] for r, i, k in moving])[order]
         timed = None
         if engine.vectors.history is not None:
-            timed = _AtStamps.plan(engine, self.times[cur:end], cur, at, stamps, vectors)
+            timed = engine.vectors.plan_rows(self.times[cur:end], cur, (at, stamps),
+                                             _vector_rows(vectors))
             if timed is None:
                 return None
         before = engine.tracker.attitude
@@ -301,13 +301,15 @@ class _Plan:
                 engine.fusion.adopt(tuple(engine.frames.untared(attitudes[-1]).tolist()))
         for r, i, k in magnetic:
             if plan is _UNUSED:                         # not used: each one Ignored
-                engine.ignored_run(r.name, k - i)
+                engine.stats[r.name].count(received=k - i, ignored=k - i)
                 continue
             for field, stamp in late:                   # after the last imu sample
                 engine.fusion.magnetic(field, stamp)
             r.accept(i, k)
         if timed is not None:
-            pieces += timed.apply(attitudes[stamps != 0])
+            places, at_stamps, q, rotated = engine.vectors.apply_rows(timed, attitudes)
+            if len(places):
+                pieces.append(_batch(places, at_stamps, q, vector=rotated))
         for r, i, k in vectors:
             # vectors without a stamp to take: the latest attitude before each (or the one
             # before all)
@@ -319,7 +321,7 @@ class _Plan:
             q = np.where((latest >= 0)[:, None], attitudes[np.maximum(latest, 0)],
                          before) if len(at) else np.broadcast_to(before, (len(latest), 4))
             rotated = core.rotate(q, r.block.values[loose], assume_unit=True)
-            engine.accepted_run(r.name, r.block.stamps[loose])
+            _accepted(engine, r.name, r.block.stamps[loose])
             s = r.block.stamps[loose]
             pieces.append(_batch(r.at[loose], np.where(s != 0, s, self.times[r.at[loose]]), q,
                                  vector=rotated))
@@ -456,134 +458,16 @@ class _Rows:
 
     def accept(self, i, k):
         """Count messages i..k-1 as accepted and applied, as feed() does."""
-        reference = (int(self.block.times[k - 1]) if self.effect in ('rate', 'fused')
-                     else None)
-        self.engine.accepted_run(self.name, self.block.stamps[i:k], reference)
+        _accepted(self.engine, self.name, self.block.stamps[i:k])
+        if self.effect in ('rate', 'fused'):
+            self.engine.imu.reference = int(self.block.times[k - 1])
 
 
-class _AtStamps:
-    """
-    A span's vectors under vector_timing stamp, as feed() treats each (engine._vector_at).
-
-    Where every message of the span is plain and its attitude samples (the moving outputs
-    with a stamp) come in stamp order, none older than the history's newest, the history
-    at run position p is the history before the span plus the span's samples before p.
-    Then each vector's fate is an index computation: rotated at once (its stamp within
-    the history then), ``too_old``, or queued; a queued vector (and each one already
-    waiting) is released by the first sample after it at or past its stamp, unless
-    vector_timeout expires it first (feed() expires before it takes the message there).
-    """
-
-    @classmethod
-    def plan(cls, engine, times, cur, at, stamps, vectors):
-        """
-        Return the plan of the span from run position cur, or None where it is not plain.
-
-        times: the clock of each message of the span; at, stamps: the moving outputs'
-        run positions and stamps; vectors: (_Rows, i, k) of the vector inputs in the span.
-        """
-        self = cls()
-        self.engine = engine
-        history, pending = engine.vectors.history, engine.vectors.pending
-        span = history.span
-        nonzero = stamps != 0
-        sample_at, sample_stamps = at[nonzero], stamps[nonzero]
-        if len(sample_stamps) and (np.any(np.diff(sample_stamps) < 0)
-                                   or (span and sample_stamps[0] < span[1])):
-            return None                       # samples out of stamp order: per message
-        if np.any(np.diff(times) < 0):
-            return None                       # a clock going back: expiry per message
-        old = np.array([item[0] for item in pending], dtype=np.int64)
-        arrived = np.array([item[2] for item in pending], dtype=np.int64)
-        if len(arrived) and (np.any(np.diff(arrived) < 0) or arrived[-1] > times[0]):
-            return None
-        pos, vstamps, values = _stamped_vectors(vectors)
-        if len(old) and len(vstamps) and vstamps.min() < old.max():
-            return None                       # the stale rule would meet a released one
-        waiting_values = np.array([item[1] for item in pending],
-                                  dtype=np.float64).reshape(-1, 3)
-        if not (np.abs(waiting_values) < PLAIN_VECTOR).all():
-            return None                       # one waiting that rotates only one by one
-        self.received = len(pos)
-        self.sample_at, self.sample_stamps = sample_at, sample_stamps
-        # the history at each vector: the samples before it
-        n_before = len(history)
-        count = n_before + np.searchsorted(sample_at, pos)
-        inside = count - 1 - n_before
-        newest = np.where(inside >= 0, sample_stamps[np.maximum(inside, 0)]
-                          if len(sample_stamps) else 0, span[1] if span else 0)
-        direct = (count > 0) & (vstamps <= newest)
-        self.direct = pos[direct], vstamps[direct], values[direct], count[direct]
-        # the waiting ones: those already waiting (arrived before the span), then the new
-        wait = ~direct
-        q_pos = np.concatenate([np.full(len(old), cur - 1), pos[wait]])
-        q_stamps = np.concatenate([old, vstamps[wait]])
-        q_values = np.concatenate([waiting_values, values[wait]])
-        q_arrived = np.concatenate([arrived, times[pos[wait] - cur]])
-        never = np.iinfo(np.int64).max
-        j = np.maximum(np.searchsorted(sample_stamps, q_stamps, side='left'),
-                       np.searchsorted(sample_at, q_pos, side='right'))
-        release = (np.where(j < len(sample_at), sample_at[np.minimum(j, len(sample_at) - 1)],
-                            never) if len(sample_at) else np.full(len(j), never))
-        limit = int(engine.settings.vector_timeout * 1e9)
-        expiry = cur + np.maximum(np.searchsorted(times, q_arrived + limit, side='right'),
-                                  q_pos + 1 - cur)
-        released = release < expiry
-        expired = ~released & (expiry < cur + len(times))
-        leaves = np.where(released, release, np.where(expired, expiry, never))
-        # the queue bound: how many wait as each new one arrives (none may be refused)
-        new = np.arange(len(old), len(q_pos))
-        waiting = new - np.searchsorted(np.sort(leaves), q_pos[new], side='right')
-        if np.any(waiting >= MAX_QUEUED):
-            return None
-        self.queue = q_stamps, q_values, q_arrived
-        self.released = released, release[released], n_before + j[released] + 1
-        self.expired = expired, expiry
-        return self
-
-    def apply(self, attitudes):
-        """
-        Add the span's samples (their attitudes, (M, 4)) to the history; return Batches.
-
-        The rows of the vectors published at once and of those released; everything is
-        counted as feed() counts it (VectorQueue.commit_rows).
-        """
-        engine = self.engine
-        history = engine.vectors.history
-        q_stamps, q_values, q_arrived = self.queue
-        d_pos, d_stamps, d_values, d_count = self.direct
-        released, r_pos, r_count = self.released
-        r_stamps, r_values = q_stamps[released], q_values[released]
-        queried = np.concatenate([d_stamps, r_stamps])
-        if len(queried):
-            first, stamps, qs = history.samples(queried.min())
-            added = history.extend(self.sample_stamps, attitudes)
-            q, oldest = _at(history, np.concatenate([stamps, self.sample_stamps]),
-                            np.concatenate([qs, added]), first, queried,
-                            np.concatenate([d_count, r_count]))
-        else:
-            history.extend(self.sample_stamps, attitudes)
-            q, oldest = np.empty((0, 4)), np.empty(0, dtype=np.int64)
-        ok = oldest <= queried
-        places = np.concatenate([d_pos, r_pos])
-        rejections = [(int(places[k]), 1, int(k),
-                       _too_old(history, int(queried[k]), int(oldest[k])))
-                      for k in np.flatnonzero(~ok)]
-        expired, expiry = self.expired
-        rejections += [(int(expiry[k]), 0, int(k), engine.vectors.expired(int(q_stamps[k])))
-                       for k in np.flatnonzero(expired)]
-        rejections.sort(key=lambda item: item[:3])   # as feed() meets them
-        # one piece: the released rows follow their attitude's row (an earlier piece) and
-        # one another in queue order when the batch is put in run order
-        values = np.concatenate([d_values, r_values])[ok]
-        pieces = [_batch(places[ok], queried[ok], q[ok],
-                         vector=core.rotate(q[ok], values, assume_unit=True))] if ok.any() else []
-        still = ~released & ~expired
-        engine.vectors.commit_rows(
-            self.received, queried[ok], [item[3] for item in rejections],
-            list(zip(q_stamps[still].tolist(), map(tuple, q_values[still].tolist()),
-                     q_arrived[still].tolist())))
-        return pieces
+def _accepted(engine, name, stamps):
+    """Count rows of input name (their stamps, ndarray) accepted and applied, as feed()."""
+    n = len(stamps)
+    zero = engine.order.commit_rows(name, stamps)
+    engine.stats[name].count(received=n, accepted=n, zero=zero)
 
 
 _UNUSED = ()
@@ -630,44 +514,11 @@ def _magnetic_plan(engine, fused, magnetic):
             [fields[k] for k in np.flatnonzero(late)])
 
 
-def _stamped_vectors(vectors):
-    """Return (run positions, stamps, values) of the vectors with a stamp, in run order."""
+def _vector_rows(vectors):
+    """Return (run positions, stamps, values) of the span's vectors, in run order."""
     if not vectors:
         return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64), np.empty((0, 3))
-    take = [i + np.flatnonzero(r.block.stamps[i:k] != 0) for r, i, k in vectors]
-    pos = np.concatenate([r.at[t] for (r, _, _), t in zip(vectors, take)])
+    pos = np.concatenate([r.at[i:k] for r, i, k in vectors])
     order = np.argsort(pos, kind='stable')
-    return (pos[order],
-            np.concatenate([r.block.stamps[t] for (r, _, _), t in zip(vectors, take)])[order],
-            np.concatenate([r.block.values[t] for (r, _, _), t in zip(vectors, take)])[order])
-
-
-def _too_old(history, stamp, oldest):
-    exc = history.too_old(stamp, oldest)
-    return Rejected('vector', exc.reason, str(exc))
-
-
-def _at(history, stamps, qs, first, queried, count):
-    """
-    Return (the attitudes at the queried stamps, the oldest sample kept then), by SLERP.
-
-    stamps, qs: the samples from history index first on, then the span's; count: how many
-    samples (from history index 0) there were when each was asked (the newer ones unseen),
-    as AttitudeHistory.at() would have answered then. Rows whose stamp is older than the
-    oldest kept are left as they come (the caller rejects them).
-    """
-    c = count - first                          # in the arrays' indices
-    newest = stamps[c - 1]
-    keep = np.maximum(np.searchsorted(stamps, newest - history.duration_ns, side='left'),
-                      count - history.max_samples - first)
-    oldest = stamps[np.maximum(keep, 0)]
-    k = np.maximum(np.minimum(np.searchsorted(stamps, queried, side='right'), c) - 1, 0)
-    exact = stamps[k] == queried
-    nxt = np.minimum(k + 1, len(stamps) - 1)
-    between = ~exact & (oldest <= queried)
-    out = qs[k].copy()
-    if between.any():
-        k, nxt, s = k[between], nxt[between], queried[between]
-        t = (s - stamps[k]) / (stamps[nxt] - stamps[k])
-        out[between] = core.slerp(qs[k], qs[nxt], t)
-    return out, oldest
+    return (pos[order], np.concatenate([r.block.stamps[i:k] for r, i, k in vectors])[order],
+            np.concatenate([r.block.values[i:k] for r, i, k in vectors])[order])

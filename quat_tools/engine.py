@@ -40,7 +40,7 @@ from .core.floats import rotate_floats
 from .covariance import Covariance
 from .frames import Frames, GyroCapture, IDENTITY, StaticMountings, tare_rotation
 from .fusion import Fusion
-from .inputs import Ignored, INPUTS, NAMES, own_frame, Queued, Rejected
+from .inputs import Ignored, INPUTS, NAMES, own_frame, PLAIN_VECTOR, Queued, Rejected
 from .parameters import Settings
 
 __all__ = ['AttitudeEngine', 'Ignored', 'InputStats', 'Output', 'Queued', 'Rejected',
@@ -48,13 +48,6 @@ __all__ = ['AttitudeEngine', 'Ignored', 'InputStats', 'Output', 'Queued', 'Rejec
 
 # vectors waiting for a later attitude (vector_timing stamp) at the most; more: rejected
 MAX_QUEUED = 1000
-
-
-def _count(stats, rejection):
-    """Count a rejection in an input's stats."""
-    stats.rejected += 1
-    stats.by_reason[rejection.reason] += 1
-    stats.last_rejection = f'{rejection.reason}: {rejection.detail}'
 
 
 class StampOrder:
@@ -164,6 +157,25 @@ class InputStats:
     by_reason: Counter = field(default_factory=Counter)
     last_rejection: str = ''
 
+    def count(self, received=0, accepted=0, ignored=0, queued=0, zero=0, rejections=()):
+        """
+        Add to the counts: every count of an input is written here, by both paths.
+
+        received: messages that arrived; accepted, ignored, queued: their outcomes (queued
+        negative for waiting vectors that left the queue); zero: accepted ones stamped
+        zero; rejections: the Rejected of the others (and of waiting vectors refused), in
+        the order they happened (the last one is ``last_rejection``).
+        """
+        self.received += received
+        self.accepted += accepted
+        self.ignored += ignored
+        self.queued += queued
+        self.zero_stamps += zero
+        for rejection in rejections:
+            self.rejected += 1
+            self.by_reason[rejection.reason] += 1
+            self.last_rejection = f'{rejection.reason}: {rejection.detail}'
+
 
 class Output(NamedTuple):
     """
@@ -172,13 +184,13 @@ class Output(NamedTuple):
     For a new attitude: ``attitude`` (w, x, y, z), ``rpy`` its continuous roll, pitch,
     yaw and ``matrix`` the 9 entries of R row-major, tuples of Python floats (one message
     is handled without numpy); ``vector`` is None. For a vector: ``vector`` the rotated
-    vector, ndarray (3,), and ``attitude`` the attitude that rotated it; ``rpy`` and
-    ``matrix`` are None. ``time_jump``: the engine reset before this message.
-    ``source``: the serialized input message, for an attitude from an ``imu`` message (the
-    Imu output copies its motion), else None. ``rate_bias``: under imu_mode fused, the
-    filter's gyro bias estimate then (body frame, rad/s; the Imu output's angular velocity
-    is less it), else None. ``covariance``: with publish_imu, the attitude's covariance
-    then (9 floats, quat_tools.covariance), else None.
+    vector, a tuple of 3 Python floats whatever the vector_timing, and ``attitude`` the
+    attitude that rotated it; ``rpy`` and ``matrix`` are None. ``time_jump``: the engine
+    reset before this message. ``source``: the serialized input message, for an attitude
+    from an ``imu`` message (the Imu output copies its motion), else None. ``rate_bias``:
+    under imu_mode fused, the filter's gyro bias estimate then (body frame, rad/s; the Imu
+    output's angular velocity is less it), else None. ``covariance``: with publish_imu,
+    the attitude's covariance then (9 floats, quat_tools.covariance), else None.
     """
 
     topic: str
@@ -235,8 +247,9 @@ class VectorQueue:
     for a later attitude (``pending``: (stamp, value, arrival ns) in arrival order, at most
     MAX_QUEUED). Per message: ``at`` rotates or queues a vector, ``release`` publishes the
     waiting ones an attitude has passed, ``expire`` refuses those that waited longer than
-    vector_timeout, ``finish`` those left at the input's end. The batch path decides the
-    same as arrays (quat_tools.batch._AtStamps) and records it with ``commit_rows``.
+    vector_timeout, ``finish`` those left at the input's end. The same rules for a span of
+    rows (the batch path): ``plan_rows`` decides each vector's fate as index arithmetic,
+    ``apply_rows`` carries the plan out and counts it.
     """
 
     def __init__(self, stats, order):
@@ -247,24 +260,7 @@ class VectorQueue:
         self.pending = deque()
         self.released = []              # vector Outputs a later attitude released
 
-    def commit_rows(self, received, accepted_stamps, rejections, pending):
-        """
-        Count vectors a batch took at their stamps (vector_timing stamp) as feed() would.
-
-        received: how many arrived; accepted_stamps: the stamps of those published
-        (at once or released by a later attitude); rejections: the Rejected of the others
-        and of waiting vectors, in the order feed() met them; pending: the vectors waiting
-        now, (stamp, value, arrival ns) in arrival order (they replace the queue).
-        """
-        stats = self.stats
-        stats.received += received
-        stats.accepted += len(accepted_stamps)
-        stats.queued += len(pending) - len(self.pending)
-        self.pending = deque(pending)
-        for rejection in rejections:
-            _count(stats, rejection)
-        if len(accepted_stamps):
-            self.order.commit_newest('vector', int(np.max(accepted_stamps)))
+    # -- one message -----------------------------------------------------------------
 
     def at(self, name, stamp, value, jumped, now):
         """Rotate a vector by the attitude at its stamp; queue it if none is that new yet."""
@@ -284,11 +280,10 @@ class VectorQueue:
     def rotated_at(self, stamp, value, jumped=False):
         """Return the vector Output of value rotated by the attitude at stamp (history)."""
         q = tuple(self.history.at(stamp).tolist())
-        return Output('vector', stamp, q, np.array(rotate_floats(q, value)), jumped)
+        return Output('vector', stamp, q, rotate_floats(q, value), jumped)
 
     def release(self, stamp):
         """Publish the waiting vectors the attitude at stamp has passed (in arrival order)."""
-        stats = self.stats
         kept = deque()
         for item in self.pending:
             s, value, _ = item
@@ -300,9 +295,8 @@ class VectorQueue:
             except core.QuatToolsError as exc:   # a history shorter than the wait
                 self._unqueue(Rejected('vector', exc.reason, str(exc)))
                 continue
-            stats.queued -= 1
+            self.stats.count(queued=-1, accepted=1)
             self.released.append(out)
-            stats.accepted += 1
             self.order.commit_newest('vector', s)
         self.pending = kept
 
@@ -311,7 +305,7 @@ class VectorQueue:
         limit = int(self.timeout_s * 1e9)
         expired = []
         while self.pending and now_ns - self.pending[0][2] > limit:
-            expired.append(self._unqueue(self.expired(self.pending.popleft()[0])))
+            expired.append(self._unqueue(self._expired(self.pending.popleft()[0])))
         return expired
 
     def finish(self):
@@ -322,11 +316,6 @@ class VectorQueue:
         rejects them the same way.
         """
         self.drop('future', 'the input ended before an attitude at or after its stamp')
-
-    def expired(self, stamp):
-        """Return the Rejected of a waiting vector (stamp ns) that vector_timeout expired."""
-        return Rejected('vector', 'future', f'stamp {stamp}: no attitude at or after it '
-                        f'within vector_timeout ({self.timeout_s:g} s)')
 
     def take_released(self):
         """Return the vector Outputs released since the last call, and forget them."""
@@ -339,12 +328,156 @@ class VectorQueue:
             self.pending.popleft()
             self._unqueue(Rejected('vector', reason, detail))
 
+    def _expired(self, stamp):
+        """Return the Rejected of a waiting vector (stamp ns) that vector_timeout expired."""
+        return Rejected('vector', 'future', f'stamp {stamp}: no attitude at or after it '
+                        f'within vector_timeout ({self.timeout_s:g} s)')
+
     def _unqueue(self, rejection):
         """Count a waiting vector as rejected (rejection, a Rejected); return it."""
-        stats = self.stats
-        stats.queued -= 1
-        _count(stats, rejection)
+        self.stats.count(queued=-1, rejections=[rejection])
         return rejection
+
+    # -- a span of rows (the batch path) ---------------------------------------------
+
+    def plan_rows(self, times, cur, samples, vectors):
+        """
+        Return how a span's vectors fare, as the per-message rules decide; None if not plain.
+
+        Where every attitude sample of the span (a moving output with a stamp) comes in
+        stamp order, none older than the history's newest, the history at run position p
+        is the history before the span plus the span's samples before p. Then each
+        vector's fate is an index computation: rotated at once (its stamp within the
+        history then), ``too_old``, or queued; a queued vector (and each one already
+        waiting) is released by the first sample after it at or past its stamp, unless
+        vector_timeout expires it first (a message expires before it is taken), and the
+        queue never holds MAX_QUEUED. Elsewhere (samples out of stamp order, a clock going
+        back, a waiting vector that only the per-message path rotates, a full queue) None.
+
+        Parameters
+        ----------
+        times : ndarray
+            Shape (m,) int64, the clock of each message of the span (ns).
+        cur : int
+            The run position of the span's first message.
+        samples : tuple of ndarray
+            (run positions, stamps) of the span's moving outputs, in run order; zero
+            stamps (no sample) included.
+        vectors : tuple of ndarray
+            (run positions, stamps, values (k, 3)) of the span's vectors, in run order;
+            those stamped zero (rotated by the latest attitude) included.
+
+        """
+        history, pending = self.history, self.pending
+        span = history.span
+        at, stamps = samples
+        nonzero = stamps != 0
+        sample_at, sample_stamps = at[nonzero], stamps[nonzero]
+        if len(sample_stamps) and (np.any(np.diff(sample_stamps) < 0)
+                                   or (span and sample_stamps[0] < span[1])):
+            return None                       # samples out of stamp order: per message
+        if np.any(np.diff(times) < 0):
+            return None                       # a clock going back: expiry per message
+        old = np.array([item[0] for item in pending], dtype=np.int64)
+        arrived = np.array([item[2] for item in pending], dtype=np.int64)
+        if len(arrived) and (np.any(np.diff(arrived) < 0) or arrived[-1] > times[0]):
+            return None
+        stamped = vectors[1] != 0
+        pos, vstamps, values = (v[stamped] for v in vectors)
+        if len(old) and len(vstamps) and vstamps.min() < old.max():
+            return None                       # the stale rule would meet a released one
+        waiting_values = np.array([item[1] for item in pending],
+                                  dtype=np.float64).reshape(-1, 3)
+        if not (np.abs(waiting_values) < PLAIN_VECTOR).all():
+            return None                       # one waiting that rotates only one by one
+        # the history at each vector: the samples before it
+        n_before = len(history)
+        count = n_before + np.searchsorted(sample_at, pos)
+        inside = count - 1 - n_before
+        newest = np.where(inside >= 0, sample_stamps[np.maximum(inside, 0)]
+                          if len(sample_stamps) else 0, span[1] if span else 0)
+        direct = (count > 0) & (vstamps <= newest)
+        # the waiting ones: those already waiting (arrived before the span), then the new
+        wait = ~direct
+        q_pos = np.concatenate([np.full(len(old), cur - 1), pos[wait]])
+        q_stamps = np.concatenate([old, vstamps[wait]])
+        q_values = np.concatenate([waiting_values, values[wait]])
+        q_arrived = np.concatenate([arrived, times[pos[wait] - cur]])
+        never = np.iinfo(np.int64).max
+        j = np.maximum(np.searchsorted(sample_stamps, q_stamps, side='left'),
+                       np.searchsorted(sample_at, q_pos, side='right'))
+        release = (np.where(j < len(sample_at), sample_at[np.minimum(j, len(sample_at) - 1)],
+                            never) if len(sample_at) else np.full(len(j), never))
+        limit = int(self.timeout_s * 1e9)
+        expiry = cur + np.maximum(np.searchsorted(times, q_arrived + limit, side='right'),
+                                  q_pos + 1 - cur)
+        released = release < expiry
+        expired = ~released & (expiry < cur + len(times))
+        leaves = np.where(released, release, np.where(expired, expiry, never))
+        # the queue bound: how many wait as each new one arrives (none may be refused)
+        new = np.arange(len(old), len(q_pos))
+        waiting = new - np.searchsorted(np.sort(leaves), q_pos[new], side='right')
+        if np.any(waiting >= MAX_QUEUED):
+            return None
+        return _RowPlan(nonzero, sample_stamps, len(pos),
+                        (pos[direct], vstamps[direct], values[direct], count[direct]),
+                        (q_stamps, q_values, q_arrived),
+                        (released, release[released], n_before + j[released] + 1),
+                        (expired, expiry))
+
+    def apply_rows(self, plan, attitudes):
+        """
+        Carry out a plan_rows plan with the span's moving outputs' attitudes, (M, 4).
+
+        Adds the samples to the history and counts everything as the per-message path
+        does. Returns (run positions, stamps, attitudes, rotated vectors) of the vectors
+        published, at once or released, in the order a Batch puts them.
+        """
+        history = self.history
+        q_stamps, q_values, q_arrived = plan.queue
+        d_pos, d_stamps, d_values, d_count = plan.direct
+        released, r_pos, r_count = plan.released
+        queried = np.concatenate([d_stamps, q_stamps[released]])
+        q, oldest = history.extend_at(plan.sample_stamps, attitudes[plan.nonzero], queried,
+                                      np.concatenate([d_count, r_count]))
+        ok = oldest <= queried
+        places = np.concatenate([d_pos, r_pos])
+        rejections = [(int(places[k]), 1, int(k),
+                       _rejected(history.too_old(int(queried[k]), int(oldest[k]))))
+                      for k in np.flatnonzero(~ok)]
+        expired, expiry = plan.expired
+        rejections += [(int(expiry[k]), 0, int(k), self._expired(int(q_stamps[k])))
+                       for k in np.flatnonzero(expired)]
+        rejections.sort(key=lambda item: item[:3])   # as the messages meet them
+        still = ~released & ~expired
+        pending = list(zip(q_stamps[still].tolist(), map(tuple, q_values[still].tolist()),
+                           q_arrived[still].tolist()))
+        self.stats.count(received=plan.received, accepted=int(ok.sum()),
+                         queued=len(pending) - len(self.pending),
+                         rejections=[item[3] for item in rejections])
+        self.pending = deque(pending)
+        if ok.any():
+            self.order.commit_newest('vector', int(np.max(queried[ok])))
+        values = np.concatenate([d_values, q_values[released]])[ok]
+        return (places[ok], queried[ok], q[ok],
+                core.rotate(q[ok], values, assume_unit=True))
+
+
+class _RowPlan(NamedTuple):
+    """A span's vectors as VectorQueue.plan_rows decided them (see there)."""
+
+    nonzero: np.ndarray             # the moving outputs that are samples (a stamp)
+    sample_stamps: np.ndarray
+    received: int                   # vectors with a stamp that arrive in the span
+    direct: tuple                   # (positions, stamps, values, history count) at once
+    queue: tuple                    # (stamps, values, arrivals): waiting before, then new
+    released: tuple                 # (mask over queue, positions, history count)
+    expired: tuple                  # (mask over queue, run position of the expiry)
+
+
+def _rejected(exc):
+    """Return the Rejected of a vector for a core error (too old for the history)."""
+    return Rejected('vector', exc.reason, str(exc))
 
 
 class AttitudeEngine:
@@ -540,27 +673,7 @@ class AttitudeEngine:
         self.order.clear()
         self.imu.clear()
 
-    # -- what the batch planner reads and commits (quat_tools.batch) -------------------
-
-    def accepted_run(self, name, stamps, imu_reference=None):
-        """
-        Count messages applied outside feed() (a batch) as feed() would have counted them.
-
-        stamps: their header stamps (ndarray); the last nonzero one becomes the input's
-        last stamp. imu_reference: the new IMU time reference, for a run of rates.
-        """
-        stats = self.stats[name]
-        stats.received += len(stamps)
-        stats.accepted += len(stamps)
-        stats.zero_stamps += self.order.commit_rows(name, stamps)
-        if imu_reference is not None:
-            self.imu.reference = imu_reference
-
-    def ignored_run(self, name, count):
-        """Count messages a batch found not for this node (Ignored) as feed() would."""
-        stats = self.stats[name]
-        stats.received += count
-        stats.ignored += count
+    # -- the vector queue (vector_timing stamp) --------------------------------------
 
     def expire(self, now_ns):
         """Reject the vectors that waited longer than vector_timeout; return them."""
@@ -607,7 +720,6 @@ class AttitudeEngine:
         if source is None:
             raise KeyError(f'unknown input {name!r}; one of {list(NAMES)}')
         stats = self.stats[name]
-        stats.received += 1
         if self.vectors.pending and self.expire_on_input:
             self.expire(now())
         try:
@@ -619,22 +731,20 @@ class AttitudeEngine:
         except conv.CdrError as exc:           # undecodable, or too large for the input
             rejection = Rejected(name, exc.reason, str(exc))
         except Ignored:
-            stats.ignored += 1
+            stats.count(received=1, ignored=1)
             raise
         except Queued:
-            stats.queued += 1
+            stats.count(received=1, queued=1)
             raise
         except Rejected as exc:
             rejection = exc
         except core.QuatToolsError as exc:
             rejection = Rejected(name, exc.reason, str(exc))
         else:
-            stats.accepted += 1
-            if not stamp:
-                stats.zero_stamps += 1
+            stats.count(received=1, accepted=1, zero=0 if stamp else 1)
             self.order.commit(name, stamp)
             return out
-        _count(stats, rejection)
+        stats.count(received=1, rejections=(rejection,))
         try:
             raise rejection from None
         finally:
@@ -658,8 +768,8 @@ class AttitudeEngine:
         if effect == 'vector':
             if self.vectors.history is not None and stamp:
                 return self.vectors.at(name, stamp, value, jumped, now)
-            return Output(name, stamp or now(), tracker.attitude_tuple, tracker.rotate(value),
-                          jumped)
+            return Output(name, stamp or now(), tracker.attitude_tuple,
+                          rotate_floats(tracker.attitude_tuple, value), jumped)
         if effect == 'magnetic':
             self.fusion.magnetic(value, stamp)
             return None

@@ -595,14 +595,14 @@ TIMED = Settings(vector_timing='stamp', attitude_history=0.5, vector_timeout=0.0
 @pytest.fixture
 def timed_spans(monkeypatch):
     """Count the spans the arrays took under vector_timing stamp (the path tested)."""
-    from quat_tools import batch
+    from quat_tools.engine import VectorQueue
     calls = []
-    apply = batch._AtStamps.apply
+    apply = VectorQueue.apply_rows
 
-    def counted(self, attitudes):
-        calls.append(self.received)
-        return apply(self, attitudes)
-    monkeypatch.setattr(batch._AtStamps, 'apply', counted)
+    def counted(self, plan, attitudes):
+        calls.append(plan.received)
+        return apply(self, plan, attitudes)
+    monkeypatch.setattr(VectorQueue, 'apply_rows', counted)
     return calls
 
 

@@ -256,6 +256,46 @@ def test_history_extend_is_add_one_by_one(max_samples):
         bulk.extend([int(stamps[-1]) - 1], qs[:1])                  # older than the newest
 
 
+@pytest.mark.parametrize('max_samples', [5, 10**6])
+def test_history_extend_at_answers_as_at_did_meanwhile(max_samples):
+    # the row form of at(): query k is asked when the history held count[k] samples (its
+    # own kept ones, then the new ones); each answer is at()'s of then, to rounding (the
+    # SLERP as arrays), or too old (the oldest kept then is after it: eviction by
+    # duration and by max_samples alike)
+    rng = np.random.default_rng(11)
+    n, before = 400, 150                            # samples in all; before the run
+    qs = random_q(rng, n)
+    stamps = np.cumsum(rng.choice([0, 1, 2, 5], size=n)) * 10**6 + 10**9
+    single = core.AttitudeHistory(0.04, max_samples)
+    bulk = core.AttitudeHistory(0.04, max_samples)
+    for k in range(before):
+        single.add(int(stamps[k]), qs[k])
+    bulk.extend(stamps[:before], qs[:before])
+    kept = len(bulk)
+    queried, count, want, want_oldest = [], [], [], []
+    for k in range(before, n):
+        single.add(int(stamps[k]), qs[k])
+        oldest, newest = single.span
+        for t in (int(rng.integers(oldest - 3 * 10**6, newest + 1)), oldest, newest):
+            queried.append(t)
+            count.append(kept + k + 1 - before)
+            want_oldest.append(oldest)
+            want.append(single.at(t) if t >= oldest else None)
+    q, oldest = bulk.extend_at(stamps[before:], qs[before:], np.array(queried),
+                               np.array(count))
+    assert oldest.tolist() == want_oldest
+    too_old = [w is None for w in want]
+    assert any(too_old) and not all(too_old)
+    for row, w in zip(q, want):
+        if w is not None:
+            np.testing.assert_allclose(row, w, rtol=0, atol=1e-15)
+    assert bulk.span == single.span and len(bulk) == len(single)
+    q, oldest = bulk.extend_at([int(stamps[-1]) + 10**6], qs[:1], np.empty(0, dtype=np.int64),
+                               np.empty(0, dtype=np.int64))
+    assert q.shape == (0, 4) and oldest.shape == (0,)              # extended all the same
+    assert bulk.span[1] == int(stamps[-1]) + 10**6
+
+
 def test_slerp_at_one_is_q_exactly_on_the_shorter_arc():
     # t = 1 ends at q itself where dot(p, q) >= 0, at -q where the shorter arc ends there
     # (as t = 0 gives p exactly, and as interpolate gives a sample at its own stamp)

@@ -219,3 +219,19 @@ def test_without_expire_on_input_only_expire_judges_the_timeout():
     engine = AttitudeEngine(STAMP.replace(vector_timeout=0.1))
     assert [k for k, o in run(engine, messages) if o.vector is not None] == []
     assert engine.stats['vector'].by_reason == {'future': 1}
+
+
+@pytest.mark.parametrize('timing', ['latest', 'stamp'])
+def test_a_vector_output_is_a_tuple_of_floats_under_either_timing(timing):
+    # Output.vector is one type (as attitude and rpy): under stamp timing it was an
+    # ndarray, at once and when released, under latest a tuple
+    engine = AttitudeEngine(Settings(vector_timing=timing))
+    # under stamp: two released by the next attitude, one by the last, one at once
+    t = T0 + 30 * MS
+    outs = run(engine, turning(vector_offset_ms=3, n=3) + [
+        ('orientation', attitude(t), t), ('vector', vec(T0 + 25 * MS), t)])
+    vectors = [o for _, o in outs if o.vector is not None]
+    assert len(vectors) == 4
+    for out in vectors:
+        assert type(out.vector) is tuple and len(out.vector) == 3
+        assert all(type(c) is float for c in out.vector)

@@ -446,6 +446,55 @@ class AttitudeHistory:
             first = 0
         self._first = first
 
+    def extend_at(self, stamps_ns, qs, queried, count):
+        """
+        Add samples as extend() does; return what at() answered meanwhile, as arrays.
+
+        Query k is asked when the history held its first ``count[k]`` samples (those kept
+        now, then the new ones): the answer is the at() of then, the same eviction and
+        SLERP, for the whole run of samples and queries at once (the batch path of
+        vector_timing stamp).
+
+        Parameters
+        ----------
+        stamps_ns, qs : array_like
+            The new samples, as for extend().
+        queried : ndarray
+            Shape (K,) int64, the stamps asked (ns).
+        count : ndarray
+            Shape (K,) int, >= 1: how many samples the history held at each query.
+
+        Returns
+        -------
+        (ndarray (K, 4), ndarray (K,) int64)
+            The attitude at each queried stamp, and the oldest stamp kept then. A query
+            older than that oldest one is not answered (its row is a sample as it comes:
+            reject it with ``too_old``); a query is never newer than the newest sample then.
+
+        """
+        if not len(queried):
+            self.extend(stamps_ns, qs)
+            return np.empty((0, 4)), np.empty(0, dtype=np.int64)
+        first, old_stamps, old_qs = self.samples(int(queried.min()))
+        added = self.extend(stamps_ns, qs)
+        stamps = np.concatenate([old_stamps, np.asarray(stamps_ns, dtype=np.int64)])
+        qs = np.concatenate([old_qs, added])
+        c = count - first                          # in the arrays' indices
+        newest = stamps[c - 1]
+        keep = np.maximum(np.searchsorted(stamps, newest - self.duration_ns, side='left'),
+                          count - self.max_samples - first)
+        oldest = stamps[np.maximum(keep, 0)]
+        k = np.maximum(np.minimum(np.searchsorted(stamps, queried, side='right'), c) - 1, 0)
+        exact = stamps[k] == queried
+        nxt = np.minimum(k + 1, len(stamps) - 1)
+        between = ~exact & (oldest <= queried)
+        out = qs[k].copy()
+        if between.any():
+            k, nxt, s = k[between], nxt[between], queried[between]
+            t = (s - stamps[k]) / (stamps[nxt] - stamps[k])
+            out[between] = slerp(qs[k], qs[nxt], t)
+        return out, oldest
+
     def samples(self, since_ns):
         """
         Return (first, stamps, qs): the samples from the last one at or before since_ns on.
