@@ -40,7 +40,8 @@ def rotation_matrix(q):
     Return the nine entries r11, r12, ..., r33 of R(q), row-major (MATH 2.6.2).
 
     For a unit q the source's diagonal ``2(w^2 + x^2) - 1`` equals ``1 - 2(y^2 + z^2)``,
-    the form used here (exact 1 for the identity).
+    the form used here (exact 1 for the identity). Each of the nine products serves two
+    entries and is computed once (30 operations, not 39; the same values).
 
     Parameters
     ----------
@@ -49,10 +50,13 @@ def rotation_matrix(q):
 
     """
     w, x, y, z = q
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
     return (
-        1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
-        2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
-        2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y),
+        1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy),
+        2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx),
+        2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy),
     )
 
 
