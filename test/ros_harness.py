@@ -132,6 +132,28 @@ class Client:
                         f'{count} messages on {topic} (have {len(self.received[topic])})')
         return self.received[topic]
 
+    def publish_all(self, name, messages, timeout=30.0):
+        """
+        Publish messages on input name in turn, each one again where DDS refused it.
+
+        A reliable keep-all writer of Fast DDS holds at most 5000 samples not yet
+        acknowledged; past that its write waits 100 ms for room, then fails with
+        "cannot publish data" and the sample is not sent (ros2/rmw_fastrtps#338). A
+        burst larger than that, to a node that takes its messages slower, is then sent
+        again from the refused one on, until timeout seconds have passed.
+        """
+        publish = self.pub[name].publish
+        deadline = time.monotonic() + timeout
+        for m in messages:
+            while True:
+                try:
+                    publish(m)
+                    break
+                except Exception as exc:     # rclpy's RCLError (its module is private)
+                    if 'cannot publish data' not in str(exc) or time.monotonic() > deadline:
+                        raise
+                    time.sleep(0.01)
+
     def destroy(self):
         """Destroy the test node."""
         self.executor.remove_node(self.node)

@@ -79,10 +79,10 @@ def test_no_vector_lost_to_a_backlog(start_node, make_client):
                for t in vector_stamps + [T0 + count * MS]]
     orientations = [serialize_message(quaternion_msg(q_at(T0 + k * MS), T0 + k * MS))
                     for k in range(count)]
-    for m in vectors:
-        c.pub['vector'].publish(m)
-    for m in orientations:
-        c.pub['orientation'].publish(m)
+    c.publish_all('vector', vectors)
+    # more than DDS holds unacknowledged: a refused write (the node 5000 behind) is sent
+    # again, so the node stays behind until the last one is sent
+    c.publish_all('orientation', orientations)
 
     def values():
         return diagnostics_values(seen, node.namespace)
