@@ -402,9 +402,16 @@ class AttitudeTracker:
         Returns the new attitude as set_attitude does (a tuple for a tuple omega, else
         ndarray).
         """
-        if type(omega) is tuple and type(dt) is float:
+        kind = type(omega)
+        if type(dt) is float:
+            w = omega
+            if kind is not tuple or (omega and type(omega[0]) is not float):
+                try:                           # the other common kinds: made 3 floats
+                    w = _as_floats(omega, 3, 'angular velocity', InvalidInputError)
+                except InvalidInputError:      # _integrate_otherwise says why, dt first
+                    w = None
             try:
-                x, y, z = omega
+                x, y, z = w
                 r2 = x * x + y * y + z * z
             except (TypeError, ValueError, OverflowError):  # _vector says why
                 r2 = None
@@ -414,18 +421,10 @@ class AttitudeTracker:
                 rate = _sqrt(r2)
                 half = 0.5 * (rate * dt)
                 s = _sin(half) / rate
-                return self._emit((_cos(half), x * s, y * s, z * s), True)
-        kind = type(omega)
-        if type(dt) is float and (kind is not tuple or (omega and type(omega[0]) is not float)):
-            try:                               # the common kinds: made 3 floats first
-                floats = _as_floats(omega, 3, 'angular velocity', InvalidInputError)
-            except InvalidInputError:          # _integrate_otherwise says why, dt first
-                floats = None
-            if floats is not None:
-                out = self.integrate_angular_velocity(floats, dt)
+                out = self._emit((_cos(half), x * s, y * s, z * s), True)
                 return out if kind is tuple else np.array(out)
         out = self._integrate_otherwise(omega, dt)
-        return out if type(omega) is tuple else np.array(out)
+        return out if kind is tuple else np.array(out)
 
     def _integrate_otherwise(self, omega, dt):
         """
