@@ -233,6 +233,10 @@ def assert_feed_many_is_feed(settings, names, raws, times, cut, max_samples=None
         np.array([e[3] for e in expected if e[3] is not None]).reshape(-1, 3),
         rtol=1e-12, atol=1e-11)
     assert batched.stats == single.stats
+    for name, s in single.stats.items():           # every message has one outcome
+        assert s.received == s.accepted + s.rejected + s.ignored + s.queued
+        assert s.rejected == sum(s.by_reason.values())
+        assert s.queued == (len(single.vectors.pending) if name == 'vector' else 0)
     assert batched.time_jumps == single.time_jumps
     assert ({n: batched.order.last_stamp(n) for n in NAMES}
             == {n: single.order.last_stamp(n) for n in NAMES})

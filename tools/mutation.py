@@ -388,6 +388,12 @@ MUTATIONS = [
     ('compare_error_in_the_body_frame', 'quat_tools/bag/compare.py',
      '    e = core.multiply(q_est, core.conjugate(q_ref))\n    ew, ez',
      '    e = core.multiply(core.conjugate(q_ref), q_est)\n    ew, ez', COMPARE),
+    # issue 24: every count in InputStats.count, each message one outcome
+    ('rejection_not_counted', 'quat_tools/engine.py',
+     '            self.rejected += 1\n', '            pass\n', ['test/test_batch.py']),
+    ('released_vector_still_queued', 'quat_tools/engine.py',
+     'self.stats.count(queued=-1, accepted=1)', 'self.stats.count(accepted=1)',
+     ['test/test_batch.py']),
     # issue 27: a backlog expires no vector live; offline the bag time still does
     ('expiry_on_every_input', 'quat_tools/engine.py',
      'if self.vectors.pending and self.expire_on_input:', 'if self.vectors.pending:',
