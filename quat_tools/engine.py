@@ -23,10 +23,10 @@ module keeps the state between messages and decides in which order things happen
 The rules with state are one class each, their per-message and their row forms side by
 side: ``StampOrder`` (each input's last stamp; stale or a time jump), ``ImuClock`` (the
 IMU time reference and the dt window) and ``VectorQueue`` (vector_timing stamp: the
-attitudes by stamp and the vectors waiting for one).
-``quat_tools.batch.feed_many(engine, ...)`` gives the outcome of ``feed`` for a whole run
-of messages, with arrays where it can, through this module's public interface (batch
-imports the engine, never the other way round).
+attitudes by stamp and the vectors waiting for one); ``InputStats.count`` writes every
+count. ``quat_tools.batch.feed_many(engine, ...)`` gives the outcome of ``feed`` for a whole run
+of messages, with arrays where it can, through the row forms of these rules (the engine
+never imports batch).
 """
 
 from collections import Counter, deque
