@@ -443,7 +443,7 @@ class _Rows:
         Return messages i..k-1 (all plain) of imu_mode fused as steps (see steps).
 
         The filter runs over them (fusion.Fusion.update_rows) with mags (m, 3), the
-        magnetometer sample applied right after each (zeros: none; _magnetic_plan).
+        magnetometer sample applied right after each (zeros: none; Fusion.magnetic_rows).
         """
         engine = self.engine
         dts = self.dt[i:k].copy()
@@ -475,43 +475,20 @@ _UNUSED = ()
 
 def _magnetic_plan(engine, fused, magnetic):
     """
-    Return how a span's magnetometer samples meet its imu samples, as feed() applies them.
+    Return how a span's magnetometer samples meet its imu samples (Fusion.magnetic_rows).
 
-    Each corrects the heading right after the imu sample of its time (fusion.Fusion.
-    magnetic): after the fused row before it, unless its stamp is after that row's time,
-    then after the first row at or after its stamp; updateBatch applies it with that row.
-    Returns (mags (m, 3) of the fused rows, [(field, stamp)] to take before the rows,
-    [(field, stamp)] after them); _UNUSED where there are none or the magnetometer is not
-    used (they are ignored); None where two meet the same row (feed() takes both).
+    _UNUSED where there are none or the magnetometer is not used (they are ignored).
     """
     fusion = engine.fusion
     if not magnetic or fusion is None or not fusion.use_magnetometer:
         return _UNUSED
     (r, i, k), = magnetic
-    pos, values, stamps = r.at[i:k], r.block.values[i:k], r.block.stamps[i:k]
-    fields = list(zip(map(tuple, values.tolist()), stamps.tolist()))
-    if not fused:
-        return None, [], fields
-    (f, fi, fk), = fused
-    at, times = f.at[fi:fk], f.block.times[fi:fk]
-    if np.any(np.diff(times) < 0):
-        return None
-    row = np.searchsorted(at, pos) - 1             # the fused row each one follows
-    last = fusion.last_stamp
-    before = np.where(row >= 0, times[np.maximum(row, 0)], -1 if last is None else last)
-    ahead = (stamps != 0) & (stamps > before) & ((row >= 0) | (last is not None))
-    target = row.copy()
-    if ahead.any():
-        target[ahead] = np.maximum(np.searchsorted(times, stamps[ahead], side='left'),
-                                   row[ahead] + 1)
-    early, late = target < 0, target >= len(at)
-    mid = ~early & ~late
-    if len(np.unique(target[mid])) != int(mid.sum()):
-        return None
-    mags = np.zeros((len(at), 3))
-    mags[target[mid]] = values[mid]
-    return (mags, [fields[k] for k in np.flatnonzero(early)],
-            [fields[k] for k in np.flatnonzero(late)])
+    at = times = None
+    if fused:
+        (f, fi, fk), = fused
+        at, times = f.at[fi:fk], f.block.times[fi:fk]
+    return fusion.magnetic_rows(r.at[i:k], r.block.values[i:k], r.block.stamps[i:k], at,
+                                times)
 
 
 def _vector_rows(vectors):

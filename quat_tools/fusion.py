@@ -193,6 +193,51 @@ class Fusion:
 
     # -- rows --------------------------------------------------------------------------
 
+    def magnetic_rows(self, pos, values, stamps, at=None, times=None):
+        """
+        Return how magnetometer samples meet a run of imu samples, as magnetic() takes them.
+
+        Each corrects the heading right after the imu sample of its time: after the imu
+        row before it, unless its stamp is after that row's time, then after the first row
+        at or after its stamp; update_rows applies it with that row.
+
+        Parameters
+        ----------
+        pos, values, stamps : ndarray
+            The magnetometer samples: run positions (m,), fields (m, 3), stamps (m,) ns.
+        at, times : ndarray, optional
+            The imu rows: run positions (n,) and times (n,) ns; None: no imu row.
+
+        Returns
+        -------
+        tuple or None
+            (mags (n, 3) for update_rows, [(field, stamp)] to take before the rows,
+            [(field, stamp)] after them); None where two meet the same row (taken one by
+            one) or the times go back.
+
+        """
+        fields = list(zip(map(tuple, values.tolist()), stamps.tolist()))
+        if at is None:
+            return None, [], fields
+        if np.any(np.diff(times) < 0):
+            return None
+        row = np.searchsorted(at, pos) - 1             # the imu row each one follows
+        last = self.last_stamp
+        before = np.where(row >= 0, times[np.maximum(row, 0)], -1 if last is None else last)
+        ahead = (stamps != 0) & (stamps > before) & ((row >= 0) | (last is not None))
+        target = row.copy()
+        if ahead.any():
+            target[ahead] = np.maximum(np.searchsorted(times, stamps[ahead], side='left'),
+                                       row[ahead] + 1)
+        early, late = target < 0, target >= len(at)
+        mid = ~early & ~late
+        if len(np.unique(target[mid])) != int(mid.sum()):
+            return None
+        mags = np.zeros((len(at), 3))
+        mags[target[mid]] = values[mid]
+        return (mags, [fields[k] for k in np.flatnonzero(early)],
+                [fields[k] for k in np.flatnonzero(late)])
+
     def update_rows(self, gyro, acc, dts, mags=None, stamps=None):
         """
         Return the attitudes (N, 4) after each of N samples, as update() one by one.

@@ -342,7 +342,7 @@ MUTATIONS = [
     ('fused_field_ahead_inclusive_per_message', 'quat_tools/fusion.py',
      'if self._filter is None or (stamp and stamp > self._last):',
      'if self._filter is None or (stamp and stamp >= self._last):', FUSION),
-    ('fused_field_ahead_inclusive_in_rows', 'quat_tools/batch.py',
+    ('fused_field_ahead_inclusive_in_rows', 'quat_tools/fusion.py',
      'ahead = (stamps != 0) & (stamps > before)', 'ahead = (stamps != 0) & (stamps >= before)',
      FUSION),
     ('fused_fields_by_arrival_only', 'quat_tools/fusion.py',
