@@ -321,8 +321,8 @@ class _Plan:
             q = np.where((latest >= 0)[:, None], attitudes[np.maximum(latest, 0)],
                          before) if len(at) else np.broadcast_to(before, (len(latest), 4))
             rotated = core.rotate(q, r.block.values[loose], assume_unit=True)
-            _accepted(engine, r.name, r.block.stamps[loose])
             s = r.block.stamps[loose]
+            _accepted(engine, r.name, s)
             pieces.append(_batch(r.at[loose], np.where(s != 0, s, self.times[r.at[loose]]), q,
                                  vector=rotated))
         return _join(pieces, order=True)

@@ -275,7 +275,7 @@ class VectorQueue:
         try:
             return self.rotated_at(stamp, value, jumped)
         except core.QuatToolsError as exc:       # older than the history; an overflow
-            raise Rejected(name, exc.reason, str(exc)) from None
+            raise _rejected(name, exc) from None
 
     def rotated_at(self, stamp, value, jumped=False):
         """Return the vector Output of value rotated by the attitude at stamp (history)."""
@@ -293,7 +293,7 @@ class VectorQueue:
             try:
                 out = self.rotated_at(s, value)
             except core.QuatToolsError as exc:   # a history shorter than the wait
-                self._unqueue(Rejected('vector', exc.reason, str(exc)))
+                self._unqueue(_rejected('vector', exc))
                 continue
             self.stats.count(queued=-1, accepted=1)
             self.released.append(out)
@@ -443,7 +443,7 @@ class VectorQueue:
         ok = oldest <= queried
         places = np.concatenate([d_pos, r_pos])
         rejections = [(int(places[k]), 1, int(k),
-                       _rejected(history.too_old(int(queried[k]), int(oldest[k]))))
+                       _rejected('vector', history.too_old(int(queried[k]), int(oldest[k]))))
                       for k in np.flatnonzero(~ok)]
         expired, expiry = plan.expired
         rejections += [(int(expiry[k]), 0, int(k), self._expired(int(q_stamps[k])))
@@ -475,9 +475,9 @@ class _RowPlan(NamedTuple):
     expired: tuple                  # (mask over queue, run position of the expiry)
 
 
-def _rejected(exc):
-    """Return the Rejected of a vector for a core error (too old for the history)."""
-    return Rejected('vector', exc.reason, str(exc))
+def _rejected(name, exc):
+    """Return the Rejected of input name for an error with a reason (core, CDR)."""
+    return Rejected(name, exc.reason, str(exc))
 
 
 class AttitudeEngine:
@@ -729,7 +729,7 @@ class AttitudeEngine:
             jumped = effect != 'mounting' and self._check_order(name, stamp)
             out = self._apply(name, effect, stamp, value, t, jumped, raw, now)
         except conv.CdrError as exc:           # undecodable, or too large for the input
-            rejection = Rejected(name, exc.reason, str(exc))
+            rejection = _rejected(name, exc)
         except Ignored:
             stats.count(received=1, ignored=1)
             raise
@@ -739,7 +739,7 @@ class AttitudeEngine:
         except Rejected as exc:
             rejection = exc
         except core.QuatToolsError as exc:
-            rejection = Rejected(name, exc.reason, str(exc))
+            rejection = _rejected(name, exc)
         else:
             stats.count(received=1, accepted=1, zero=0 if stamp else 1)
             self.order.commit(name, stamp)
