@@ -23,6 +23,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import conversions as conv, core
+from .fusion import PLAIN_GYRO
 from .inputs import dt_fits, INPUTS, NAMES, Rejected
 
 # Spans shorter than this are fed message by message: below it the arrays cost more.
@@ -301,7 +302,8 @@ class _Plan:
                 engine.fusion.adopt(tuple(engine.frames.untared(attitudes[-1]).tolist()))
         for r, i, k in magnetic:
             if plan is _UNUSED:                         # not used: each one Ignored
-                engine.stats[r.name].count(received=k - i, ignored=k - i)
+                engine.stats[r.name].count(received=k - i, ignored=k - i,
+                                           ignoring=INPUTS[r.name].not_used())
                 continue
             for field, stamp in late:                   # after the last imu sample
                 engine.fusion.magnetic(field, stamp)
@@ -344,7 +346,9 @@ class _Rows:
         source = INPUTS[name]
         self.effect = source.effect(settings)
         block = source.decode_rows(raws, times_ns, settings, engine.tracker)
-        if engine.mountings is not None and source.sensor_frame and block.plain.any():
+        if not source.used(settings):
+            pass                               # ignored, whatever they hold: not converted
+        elif engine.mountings is not None and source.sensor_frame and block.plain.any():
             block = self._mounted(block)
         elif not engine.frames.identity and block.plain.any():
             # the plain rows only: the others go through feed(), which converts them there
@@ -353,6 +357,8 @@ class _Rows:
             block = block._replace(values=values)
         self.block = block
         self.plain = block.plain
+        if self.effect == 'fused':             # the rates the filter takes (Fusion.refusal)
+            self.plain = self.plain & (np.abs(block.values[:, :3]) < PLAIN_GYRO).all(axis=1)
         if self.effect in ('rate', 'fused'):
             t = block.times
             self.dt = np.empty(len(raws))
@@ -460,7 +466,7 @@ class _Rows:
         """Count messages i..k-1 as accepted and applied, as feed() does."""
         _accepted(self.engine, self.name, self.block.stamps[i:k])
         if self.effect in ('rate', 'fused'):
-            self.engine.imu.reference = int(self.block.times[k - 1])
+            self.engine.imu.accept(int(self.block.times[k - 1]))
 
 
 def _accepted(engine, name, stamps):

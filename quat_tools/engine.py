@@ -156,16 +156,21 @@ class InputStats:
     zero_stamps: int = 0            # accepted, stamped zero: the outputs take the clock
     by_reason: Counter = field(default_factory=Counter)
     last_rejection: str = ''
+    last_ignored: str = ''          # why the last ignored message was not for this run
 
-    def count(self, received=0, accepted=0, ignored=0, queued=0, zero=0, rejections=()):
+    def count(self, received=0, accepted=0, ignored=0, queued=0, zero=0, rejections=(),
+              ignoring=None):
         """
         Add to the counts: every count of an input is written here, by both paths.
 
         received: messages that arrived; accepted, ignored, queued: their outcomes (queued
         negative for waiting vectors that left the queue); zero: accepted ones stamped
         zero; rejections: the Rejected of the others (and of waiting vectors refused), in
-        the order they happened (the last one is ``last_rejection``).
+        the order they happened (the last one is ``last_rejection``); ignoring: the
+        Ignored of the ignored ones (then ``last_ignored``).
         """
+        if ignoring is not None:
+            self.last_ignored = f'{ignoring.reason}: {ignoring.detail}'
         self.received += received
         self.accepted += accepted
         self.ignored += ignored
@@ -210,17 +215,24 @@ class ImuClock:
     The IMU time reference: each gyro sample integrates over dt from the sample before.
 
     The first sample after a start or reset only sets the reference. A dt outside
-    (0, imu_max_dt], or a rate whose angle over it overflows, is refused; after a gap
-    (dt > 0) the reference restarts there. ``step`` decides one sample, ``dt_from`` gives
+    (0, imu_max_dt], or a rate whose angle over it overflows, is refused, and a refused
+    sample changes no state: the stream goes on from the last accepted sample, so one
+    sample stamped far ahead stops nothing. A real gap (the clock went on, or the sensor
+    paused) is told from such a sample by the next one agreeing with it: a sample beyond
+    imu_max_dt of the reference that lies within (0, imu_max_dt] of the last sample
+    refused beyond it integrates from that one (the gap itself is never integrated).
+    The clock remembers only that refused sample's time (``gap``) for this.
+    ``step`` decides one sample, ``accept`` records an accepted one, ``dt_from`` gives
     the first dt of a batch's rows (the rest are between the rows themselves).
     """
 
     def __init__(self):
         self.reference = None           # ns, or None before the first sample
+        self.gap = None                 # ns of the last sample refused beyond imu_max_dt
 
     def clear(self):
         """Forget the reference (a reset: the next sample only sets it)."""
-        self.reference = None
+        self.reference = self.gap = None
 
     def dt_from(self, t_ns):
         """Return the dt (s) from the reference to t_ns, or None without a reference."""
@@ -231,12 +243,22 @@ class ImuClock:
         dt = self.dt_from(t_ns)
         if dt is None:
             return None
-        problem = INPUTS[name].step_problem(omega, dt, imu_max_dt)
-        if problem is not None:
-            if dt > 0.0:
-                self.reference = t_ns
-            raise Rejected(name, *problem)
-        return dt
+        rule = INPUTS[name].step_problem
+        problem = rule(omega, dt, imu_max_dt)
+        if problem is None:
+            return dt
+        if dt > imu_max_dt:
+            if self.gap is not None:
+                after_gap = (t_ns - self.gap) * 1e-9
+                if rule(omega, after_gap, imu_max_dt) is None:
+                    return after_gap        # the clock went on: from the sample after it
+            self.gap = t_ns
+        raise Rejected(name, *problem)
+
+    def accept(self, t_ns):
+        """Record an accepted sample at t_ns: the reference of the next one."""
+        self.reference = t_ns
+        self.gap = None
 
 
 class VectorQueue:
@@ -730,8 +752,8 @@ class AttitudeEngine:
             out = self._apply(name, effect, stamp, value, t, jumped, raw, now)
         except conv.CdrError as exc:           # undecodable, or too large for the input
             rejection = _rejected(name, exc)
-        except Ignored:
-            stats.count(received=1, ignored=1)
+        except Ignored as exc:
+            stats.count(received=1, ignored=1, ignoring=exc)
             raise
         except Queued:
             stats.count(received=1, queued=1)
@@ -807,8 +829,11 @@ class AttitudeEngine:
     def _fuse(self, name, value, t):
         """Update the filter with one gyro and accelerometer sample; set the attitude."""
         dt = self.imu.step(name, value[:3], t, self.settings.imu_max_dt)
+        problem = self.fusion.refusal(value[:3], dt)
+        if problem is not None:
+            raise Rejected(name, *problem)
         q = self.fusion.update(value[:3], value[3:], dt, t)
-        self.imu.reference = t
+        self.imu.accept(t)
         if self.covariance is not None:
             self.covariance.fused(dt)
         self.tracker.set_attitude(q if self.frames.identity else self.frames.tared_one(q),
@@ -823,10 +848,10 @@ class AttitudeEngine:
         """Integrate a rate from the IMU time reference to t (ns), or start the reference."""
         dt = self.imu.step(name, omega, t, self.settings.imu_max_dt)
         if dt is None:
-            self.imu.reference = t
+            self.imu.accept(t)
             return                           # the first rate only sets the time
         self.tracker.integrate_angular_velocity(omega, dt)
-        self.imu.reference = t
+        self.imu.accept(t)
         if self.covariance is not None:
             self.covariance.rate(self.tracker.attitude_tuple, dt)
 

@@ -42,6 +42,13 @@ STANDARD_GRAVITY = 9.80665
 # update does not depend on it: a zero rate, the inclination from the specific force)
 _FIRST_PERIOD = 0.01
 _ZERO3 = np.zeros(3)
+# VQF computes norms as square roots of sums of squares: the gyro rate it is given (scaled
+# to its period) and the field (microtesla) must stay below this, or its state takes an
+# inf or a NaN for good (the sum of three squares of 1e150 is 3e300). A larger value is
+# refused before the filter sees it. Rates with no component beyond PLAIN_GYRO stay
+# below FILTER_LIMIT whatever the scale (dt / period <= 3600 s / 1 ns).
+FILTER_LIMIT = 1e150
+PLAIN_GYRO = 1e100
 
 
 def _vqf():
@@ -142,6 +149,22 @@ class Fusion:
         if self._runs is not None:
             self._runs[-1]['mag'][-1][-1] = field  # after the last sample recorded
         self._count_mag(1, int(self._rejecting and self._filter.getMagDistDetected()))
+
+    def refusal(self, gyro, dt):
+        """
+        Return why the filter cannot take a gyro rate over dt, as (reason, detail), or None.
+
+        The rate it is given is ``gyro * dt / period`` (the first dt after a start is the
+        period); its norm must be below FILTER_LIMIT. Nothing changes either way.
+        """
+        if dt is None or self._filter is None:
+            return None                      # a first sample: its rate is not integrated
+        scale = 1.0 if self._period is None else dt / self._period
+        if math.hypot(*gyro) * scale < FILTER_LIMIT:
+            return None
+        return 'non_finite', (f'|angular velocity| * dt / period = {math.hypot(*gyro) * scale:.6g}'
+                              f' rad/s is not below {FILTER_LIMIT:g}, the most the filter '
+                              f'computes with: {list(gyro)}, dt = {dt:.6g} s')
 
     def update(self, gyro, acc, dt, stamp=0):
         """

@@ -22,12 +22,19 @@ from typing import NamedTuple
 import numpy as np
 
 from . import conversions as conv, core
+from .fusion import FILTER_LIMIT
 
 # Vectors with no component beyond this rotate without any intermediate overflow, and
 # rates below this integrate over any dt <= imu_max_dt without overflow (the batch path
 # takes rows within these plainly; the per-message check decides the others).
 PLAIN_VECTOR = 1e300
 PLAIN_RATE = 1e150
+# A magnetic field (tesla) with no component beyond this is far inside the filter's limit
+# (FILTER_LIMIT, in microtesla) whatever the mounting turns it by.
+PLAIN_FIELD = 1e90
+# The effects of the inputs that move the attitude (the others: a vector rotated, a
+# magnetometer sample, a mounting; they give no attitude of their own).
+MOVING = ('attitude', 'increment', 'rate', 'fused')
 
 
 class Rejected(Exception):
@@ -115,6 +122,44 @@ def dt_fits(dt, max_dt):
     return (dt > 0.0) & (dt <= max_dt)
 
 
+# the motion values of an Imu (conversions.imu_values: 24 after the orientation's
+# covariance), by field: where each starts and how many
+MOTION_FIELDS = (('angular_velocity', 0, 3), ('angular_velocity_covariance', 3, 9),
+                 ('linear_acceleration', 12, 3), ('linear_acceleration_covariance', 15, 9))
+
+
+def copied_motion(settings):
+    """
+    Return the motion fields of an imu message an output copies or turns (names), or ().
+
+    attitude_imu copies all four (publish_imu); acceleration_world turns the specific
+    force (publish_acceleration_world). A value copied to an output is checked first: a
+    non-finite one refuses the message (``non_finite``), never published as NaN.
+    """
+    if settings.publish_imu:
+        return tuple(name for name, _, _ in MOTION_FIELDS)
+    if settings.publish_acceleration_world:
+        return ('linear_acceleration',)
+    return ()
+
+
+def motion_problem(motion, fields):
+    """Return the first named field of motion (24 floats) that is not finite, or None."""
+    for name, at, size in MOTION_FIELDS:
+        if name in fields and not all(map(math.isfinite, motion[at:at + size])):
+            return name, list(motion[at:at + size])
+    return None
+
+
+def motion_rows_fit(motion, fields):
+    """Return the rows (N,) of motion (N, 24) whose copied fields are all finite."""
+    ok = np.ones(len(motion), dtype=bool)
+    for name, at, size in MOTION_FIELDS:
+        if name in fields:
+            ok &= np.isfinite(motion[:, at:at + size]).all(axis=1)
+    return ok
+
+
 # -- the inputs ---------------------------------------------------------------------------
 
 def per_message(n):
@@ -134,10 +179,24 @@ class Input:
     # under mounting_from_tf, header.frame_id is the sensor frame whose mounting applies
     # (imu, magnetic_field; a vector in a frame other than body_frame)
     sensor_frame = False
+    needs = ''              # the parameters under which its messages are used, if any
+
+    def used(self, settings):
+        """
+        Return whether the run uses this input's messages under these settings.
+
+        A message of an input not used is Ignored and nothing of it is converted (a
+        magnetometer without use_magnetometer, static transforms without mounting_from_tf).
+        """
+        return True
 
     def subscribed(self, settings):
-        """Return whether the node subscribes to this input under these settings."""
+        """Return whether the node subscribes to (and the bag tool reads) this input."""
         return True
+
+    def moves(self, settings):
+        """Return whether an accepted message moves the attitude (gives an attitude output)."""
+        return self.effect(settings) in MOVING
 
     @property
     def msgtypes(self):
@@ -352,6 +411,13 @@ class Imu(Input):
 
     def decode(self, raw, settings, tracker, now):
         stamp, _, q, cov0, omega, acc = conv.decode_imu(raw)
+        copied = copied_motion(settings)
+        if copied:
+            problem = motion_problem(conv.decode_imu_motion(raw), copied)
+            if problem is not None:
+                field, values = problem
+                raise Rejected(self.name, 'non_finite', f'{field} has non-finite entries '
+                               f'(an output copies it): {values}')
         if settings.imu_mode == 'orientation':
             if not gives_orientation(cov0):
                 raise Rejected(self.name, 'no_orientation',
@@ -378,6 +444,10 @@ class Imu(Input):
 
     def decode_rows(self, raws, times_ns, settings, tracker):
         fits, stamps, q, cov0, omega, acc = conv.decode_imu_rows(raws)
+        copied = copied_motion(settings)
+        if copied:
+            motion_fits, motion = conv.decode_imu_motion_rows(raws)
+            fits = fits & motion_fits & motion_rows_fit(motion, copied)
         if settings.imu_mode == 'orientation':
             return Block(stamps, q, fits & gives_orientation(cov0) & tracker.accepts(q),
                          stamps)
@@ -452,6 +522,7 @@ class MagneticField(Input):
     name = 'magnetic_field'
     msgtype = 'sensor_msgs/msg/MagneticField'
     sensor_frame = True
+    needs = '-p imu_mode:=fused -p use_magnetometer:=true'
     description = ('the magnetic field (tesla, the sensor frame of the imu input): the '
                    'absolute heading of imu_mode fused with use_magnetometer; used by the '
                    'next imu message, no output of its own')
@@ -459,24 +530,26 @@ class MagneticField(Input):
     def effect(self, settings):
         return 'magnetic'
 
-    @staticmethod
-    def used(settings):
-        """Return whether magnetometer messages are used under these settings."""
+    def used(self, settings):
         return settings.imu_mode == 'fused' and settings.use_magnetometer
+
+    def not_used(self):
+        """Return the Ignored of a message when the magnetometer is not used."""
+        return Ignored(self.name, 'not_used', 'the magnetometer is used by imu_mode fused '
+                       'with use_magnetometer true only')
 
     def decode(self, raw, settings, tracker, now):
         stamp, _, field = conv.decode_magnetic_field(raw)
         if not self.used(settings):
-            raise Ignored(self.name, 'not_used', 'the magnetometer is used by imu_mode fused '
-                          'with use_magnetometer true only')
+            raise self.not_used()
         if not all(map(math.isfinite, field)):
             raise Rejected(self.name, 'non_finite',
                            f'magnetic field has non-finite entries: {list(field)}')
         if not any(field):
             raise Rejected(self.name, 'zero_norm', 'magnetic field is zero')
-        if not math.isfinite(math.hypot(*field) * 1e6):
-            raise Rejected(self.name, 'overflow', f'|magnetic field| of {list(field)} '
-                           'overflows float64 in microtesla')
+        if not math.hypot(*field) * 1e6 < FILTER_LIMIT:
+            raise Rejected(self.name, 'overflow', f'|magnetic field| of {list(field)} T is '
+                           f'not below {FILTER_LIMIT:g} uT, the most the filter computes with')
         # microtesla: the filter's thresholds are relative, the numbers of order 50
         return stamp, tuple(f * 1e6 for f in field), stamp
 
@@ -484,9 +557,8 @@ class MagneticField(Input):
         fits, stamps, field = conv.decode_magnetic_field_rows(raws)
         if not self.used(settings):          # all ignored, whatever they hold
             return Block(stamps, field, fits, stamps)
-        plain = fits & (field != 0.0).any(axis=1) & (
-            np.abs(field) < PLAIN_VECTOR * 1e-6).all(axis=1)
-        return Block(stamps, field * 1e6, plain, stamps)
+        plain = fits & (field != 0.0).any(axis=1) & (np.abs(field) < PLAIN_FIELD).all(axis=1)
+        return Block(stamps, np.where(plain[:, None], field, 0.0) * 1e6, plain, stamps)
 
 
 class TfStatic(Input):
@@ -499,9 +571,13 @@ class TfStatic(Input):
                    'of its own')
     topic = '/tf_static'
     latched = True
+    needs = '-p mounting_from_tf:=true'
+
+    def used(self, settings):
+        return settings.mounting_from_tf
 
     def subscribed(self, settings):
-        return settings.mounting_from_tf
+        return self.used(settings)
 
     def may_read(self, topic):
         # the dynamic /tf (joint states, odometry) changes: taken for mountings, every

@@ -260,16 +260,18 @@ def test_a_bag_without_any_input_topic_is_one_line_naming_what_it_has(tmp_path):
         (line,) = run.stderr.strip().splitlines()
         assert 'no message on any input topic' in line
         assert '/cam/gravity (geometry_msgs/msg/Vector3Stamped, 1)' in line
-        assert '--vector-topic /cam/gravity' in line
+        assert ('none of them gives an attitude (--vector-topic /cam/gravity would only '
+                'add to one; attitudes come as ') in line
     assert not (tmp_path / 'out').exists() and not (tmp_path / 'x.png').exists()
     assert [p.name for p in tmp_path.iterdir()] == ['in']
-    # no attitude at the vector's stamp (vector_timing stamp): rejected when the bag ends
-    run = tool('process', bag, tmp_path / 'out', '--vector-topic', '/cam/gravity')
-    assert run.returncode == 0 and 'wrote 0 messages' in run.stdout
-    assert '  /cam/gravity: future 1' in run.stdout.splitlines()
-    run = tool('process', bag, tmp_path / 'out2', '--vector-topic', '/cam/gravity',
-               '-p', 'vector_timing:=latest')
-    assert run.returncode == 0 and 'wrote 1 messages: /vector_rotated 1' in run.stdout
+    # vectors alone give no attitude to rotate them by, under either vector_timing
+    for timing in ('stamp', 'latest'):
+        run = tool('process', bag, tmp_path / 'out', '--vector-topic', '/cam/gravity',
+                   '-p', f'vector_timing:={timing}')
+        assert run.returncode == 2 and 'Traceback' not in run.stderr
+        assert 'no input topic that gives an attitude: it reads /cam/gravity as vector' in \
+            run.stderr
+        assert not (tmp_path / 'out').exists()
 
 
 def test_process_applies_the_sensor_frames(tmp_path):

@@ -234,7 +234,8 @@ def test_input_topics_without_messages_are_one_line(tmp_path, storage):
         assert run.returncode == 2 and 'Traceback' not in run.stderr, run.stderr
         assert run.stderr.count('\n') == 1
         assert 'no message on any input topic' in run.stderr
-        assert 'map a topic to an input, e.g. --vector-topic /status' in run.stderr
+        assert 'none of them gives an attitude (--vector-topic /status would only add' in \
+            run.stderr
     assert not (tmp_path / 'out').exists() and not (tmp_path / 'f.png').exists()
 
 

@@ -233,8 +233,16 @@ def test_process_gives_what_the_node_rules_give_message_by_message(tmp_path, sto
     assert rejected == {f'/{name}': dict(stats.by_reason)
                         for name, stats in engine.stats.items() if stats.by_reason}
     assert rejected['/orientation']['stale'] == 5
-    assert summary.time_jumps == engine.time_jumps > 1        # the IMU gaps jump back
+    # the tumble's bag loop; in orientation mode each Imu stamped 3 s ahead is an attitude,
+    # and the one after it a jump back (k % 577 == 300)
+    gaps = len(range(300, 3000, 577))
+    jumps = 1 + (gaps if parameters.get('imu_mode') == 'orientation' else 0)
+    assert summary.time_jumps == engine.time_jumps == jumps
     reasons = ({'no_orientation'} if parameters.get('imu_mode') == 'orientation'
                else {'bad_dt', 'non_finite'})
     assert reasons <= set(rejected['/imu'])
+    if parameters.get('imu_mode') != 'orientation':
+        # each sample stamped 3 s ahead alone is refused: the stream goes on from the one
+        # before it (imu_records: k % 577 == 300)
+        assert rejected['/imu']['bad_dt'] == gaps
     assert summary.read['/imu'] == 3000

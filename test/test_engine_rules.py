@@ -288,3 +288,185 @@ def test_a_frame_id_of_megabytes_is_oversized(name):
     ok = (vector([1.0, 0.0, 0.0], stamp(CASE), longest) if name == 'vector'
           else quaternion(UNIT, stamp(CASE), longest))
     case(name, ok, settings, expected=None)
+
+
+# -- the IMU clock: a refused sample changes nothing; a real gap is the next one agreeing -
+
+def imu_full(ns, omega=(0.0, 0.0, 0.3), acc=(0.0, 0.0, 9.80665), frame='', motion=None):
+    """Return an Imu with every field given (motion: the 24 values after the orientation's)."""
+    if motion is None:
+        motion = [*omega] + [0.0] * 9 + [*acc] + [0.0] * 9
+    return conv.encode_imu(ns, frame, conv.imu_values((1.0, 0.0, 0.0, 0.0), [0.0] * 9,
+                                                      motion))
+
+
+@pytest.mark.parametrize('mode', ['angular_velocity', 'fused'])
+def test_one_imu_stamped_far_ahead_is_refused_and_the_stream_goes_on(mode):
+    # the 11th of 40 stamped 5 s ahead: it alone is refused; the next integrates from the
+    # 10th over 2 periods, and every later one as before (the fuzz's 'future' stamp)
+    settings = Settings(imu_mode=mode)
+    times = [stamp(k) for k in range(N)]
+    raws = [imu_full(t) for t in times]
+    raws[CASE] = imu_full(times[CASE] + 5 * SEC)
+    outcomes, single, batched, batch = both_paths(settings, 'imu', raws, times)
+    assert outcomes == [None] * CASE + ['bad_dt'] + [None] * (N - CASE - 1)
+    assert single.stats['imu'].last_rejection == ('bad_dt: dt = 5.01 s is not in (0, '
+                                                  'imu_max_dt = 1]')
+    assert single.imu.reference == batched.imu.reference == stamp(N - 1)
+    if mode == 'angular_velocity':
+        # the whole span is integrated: nothing lost but the one sample
+        np.testing.assert_allclose(batch.attitude[-1], core.from_axis_angle(
+            (0.0, 0.0, 1.0), 0.3 * (times[-1] - times[0]) * 1e-9), atol=1e-14)
+
+
+def test_a_stamp_far_ahead_then_the_stream_again_in_a_flood_is_never_stuck():
+    # one stamp at the end of time among many: as the live fuzz flood had it
+    times = [stamp(k) for k in range(3 * N)]
+    raws = [imu_full(t) for t in times]
+    for k in (5, 30, 31, 77):
+        raws[k] = imu_full((2**31 - 1) * SEC)
+    outcomes, single, _, _ = both_paths(Settings(), 'imu', raws, times)
+    assert [k for k, o in enumerate(outcomes) if o] == [5, 30, 31, 77]
+    assert single.stats['imu'].accepted == 3 * N - 4
+
+
+def test_a_real_gap_is_told_by_the_next_sample_agreeing_with_the_refused_one():
+    # dt 2 s > imu_max_dt: the sample after the gap is refused; the one after it lies
+    # 10 ms from it and 2.01 s from the reference: it integrates over those 10 ms
+    settings = Settings(imu_max_dt=1.0)
+    omega = (0.0, 0.0, 0.3)
+    times = [stamp(k) for k in range(N)]
+    times[CASE:] = [t + 2 * SEC for t in times[CASE:]]
+    outcomes, single, _, batch = both_paths(settings, 'imu', [imu_full(t, omega)
+                                                              for t in times], times)
+    assert outcomes == [None] * CASE + ['bad_dt'] + [None] * (N - CASE - 1)
+    turned = ((times[CASE - 1] - times[0]) + (times[-1] - times[CASE])) * 1e-9
+    np.testing.assert_allclose(batch.attitude[-1], core.from_axis_angle(omega, 0.3 * turned),
+                               atol=1e-14)
+    # the agreeing sample must lie within imu_max_dt of the refused one: at exactly
+    # imu_max_dt it agrees, one nanosecond beyond it does not (and is the new candidate)
+    for after, expected in ((SEC, None), (SEC + 1, 'bad_dt')):
+        times = [stamp(k) for k in range(N)]
+        times[CASE] += 5 * SEC
+        times[CASE + 1:] = [times[CASE] + after + (k - CASE - 1) * DT
+                            for k in range(CASE + 1, N)]
+        outcomes, _, _, _ = both_paths(settings, 'imu', [imu_full(t, omega) for t in times],
+                                       times)
+        assert outcomes[CASE:CASE + 3] == ['bad_dt', expected, None], after
+
+
+# -- the fused filter refuses what it cannot compute with, before it sees it -------------
+
+def test_a_gyro_rate_the_filter_cannot_compute_with_is_refused_and_the_filter_goes_on():
+    settings = Settings(imu_mode='fused')
+    # the norm of the rate scaled to the filter's period (dt / period = 1 here) must be
+    # below fusion.FILTER_LIMIT = 1e150: 1e150 / sqrt(2) per axis is the boundary
+    from quat_tools.fusion import FILTER_LIMIT
+    at = FILTER_LIMIT / math.sqrt(2.0)
+    for omega, expected in (((1e300, 1e300, 0.0), 'non_finite'),
+                            ((math.nextafter(at, 2 * at), at, 0.0), 'non_finite'),
+                            ((1e140, 1e140, 0.0), None)):
+        raws = [imu_full(stamp(k)) for k in range(N)]
+        raws[CASE] = imu_full(stamp(CASE), omega)
+        outcomes, single, _, batch = both_paths(settings, 'imu', raws)
+        assert outcomes == [None] * CASE + [expected] + [None] * (N - CASE - 1), omega
+        assert np.isfinite(batch.attitude).all() and np.isfinite(batch.rpy).all()
+        if expected is None:
+            continue
+        # refused: the stream is that of the run without the message, bit for bit, and
+        # the filter's state holds NaN only where VQF marks a filter not started yet
+        _, without, _, plain = both_paths(settings, 'imu', raws[:CASE] + raws[CASE + 1:])
+        np.testing.assert_array_equal(batch.attitude, plain.attitude)
+        for key, value in single.fusion._filter.state.items():
+            np.testing.assert_array_equal(np.isnan(np.asarray(value, dtype=float)), np.isnan(
+                np.asarray(without.fusion._filter.state[key], dtype=float)), err_msg=key)
+
+
+def test_a_magnetic_field_the_filter_cannot_compute_with_is_refused():
+    from quat_tools.fusion import FILTER_LIMIT
+    settings = Settings(imu_mode='fused', use_magnetometer=True)
+    # the largest field (tesla) whose norm in microtesla is below the limit, and the next
+    largest = 1e144
+    while largest * 1e6 >= FILTER_LIMIT:
+        largest = math.nextafter(largest, 0.0)
+    beyond = math.nextafter(largest, math.inf)
+    for field, expected in (((1e308, 0.0, 0.0), 'overflow'), ((beyond, 0.0, 0.0), 'overflow'),
+                            ((largest, 0.0, 0.0), None), ((2e-5, 0.0, -4e-5), None)):
+        engine = AttitudeEngine(settings)
+        engine.feed('imu', imu_full(stamp(0)), lambda: stamp(0))
+        raw = conv.encode_magnetic_field_rows(np.array([stamp(0)]), '',
+                                              np.array([field]))[0].tobytes()
+        try:
+            engine.feed('magnetic_field', raw, lambda: stamp(0))
+            outcome = None
+        except Rejected as exc:
+            outcome = exc.reason
+        assert outcome == expected, field
+
+
+# -- a value the run does not use is not converted; one it copies is checked first -------
+
+NAN, INF = math.nan, math.inf
+
+
+def motion_with(field, value):
+    motion = [0.0, 0.0, 0.3] + [0.0] * 9 + [0.0, 0.0, 9.80665] + [0.0] * 9
+    at = {'angular_velocity': 0, 'angular_velocity_covariance': 3,
+          'linear_acceleration': 12, 'linear_acceleration_covariance': 15}[field]
+    motion[at + 1] = value
+    return motion
+
+
+@pytest.mark.parametrize('field', ['angular_velocity_covariance', 'linear_acceleration',
+                                   'linear_acceleration_covariance'])
+@pytest.mark.parametrize('value', [NAN, INF, -INF])
+@pytest.mark.parametrize('mode', ['angular_velocity', 'orientation', 'fused'])
+def test_a_non_finite_value_attitude_imu_copies_is_refused_with_publish_imu(
+        field, value, mode):
+    raw = imu_full(stamp(CASE), motion=motion_with(field, value))
+    on = Settings(imu_mode=mode, publish_imu=True, gyro_bias=[0.001, 0.0, 0.0])
+    raws = [imu_full(stamp(k)) for k in range(N)]
+    raws[CASE] = raw
+    outcomes, single, _, _ = both_paths(on, 'imu', raws)
+    assert outcomes == [None] * CASE + ['non_finite'] + [None] * (N - CASE - 1)
+    assert single.stats['imu'].last_rejection.startswith(f'non_finite: {field} has non-finite')
+    # without an output that copies it, the value is not used: accepted (unless the mode
+    # itself uses the specific force: fused)
+    off = Settings(imu_mode=mode, gyro_bias=[0.001, 0.0, 0.0])
+    expected = 'non_finite' if (mode == 'fused' and field == 'linear_acceleration') else None
+    outcomes, _, _, _ = both_paths(off, 'imu', raws)
+    assert outcomes[CASE] == expected
+
+
+def test_acceleration_world_checks_the_specific_force_it_turns():
+    raws = [imu_full(stamp(k)) for k in range(N)]
+    raws[CASE] = imu_full(stamp(CASE), motion=motion_with('linear_acceleration', -INF))
+    on = Settings(publish_acceleration_world=True)
+    outcomes, _, _, _ = both_paths(on, 'imu', raws)
+    assert outcomes[CASE] == 'non_finite'
+    raws[CASE] = imu_full(stamp(CASE), motion=motion_with('linear_acceleration_covariance',
+                                                          NAN))
+    outcomes, _, _, _ = both_paths(on, 'imu', raws)
+    assert outcomes[CASE] is None                 # the covariance is not published there
+
+
+def test_a_magnetometer_not_used_is_ignored_whatever_it_holds_under_mounting_from_tf():
+    from quat_tools.batch import feed_many
+    settings = Settings(mounting_from_tf=True, imu_mode='fused')
+    mount = conv.encode_tf_message(0, 'base_link', 'imu_link', (0.0, 1.0, 0.0, 0.0))
+    fields = np.tile([2e-5, 0.0, -4e-5], (N, 1))
+    fields[CASE] = [0.0, NAN, 0.0]
+    fields[CASE + 1] = [1e308, 0.0, 0.0]
+    raws = [mount] + [bytes(r) for r in conv.encode_magnetic_field_rows(
+        np.array([stamp(k) for k in range(N)]), 'imu_link', fields)]
+    names = ['tf_static'] + ['magnetic_field'] * N
+    single, batched = AttitudeEngine(settings), AttitudeEngine(settings)
+    for name, raw in zip(names, raws):
+        try:
+            single.feed(name, raw, lambda: stamp(0))
+        except Rejected as exc:
+            assert exc.reason == 'not_used'
+    with np.errstate(over='raise', invalid='raise', divide='raise'):
+        feed_many(batched, names, raws, [stamp(0)] * (N + 1))
+    assert single.stats == batched.stats
+    assert single.stats['magnetic_field'].ignored == N

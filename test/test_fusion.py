@@ -478,6 +478,38 @@ def test_smooth_is_refused_where_it_cannot_be_what_it_says(tmp_path, excerpt_bag
     assert not (tmp_path / 'out2').exists()
 
 
+def test_smooth_works_with_mounting_from_tf_as_with_the_same_mounting_rotation(tmp_path):
+    # the imu mounted turned (its frame's mounting from /tf_static): --smooth takes the
+    # static transforms (they give no attitude) and equals --smooth with the same mounting
+    # given as mounting_rotation, bit for bit
+    from bag_factory import raw_bag, STORE
+    from helpers import tool
+    from rosbags.rosbag2 import Writer
+    data = sample_data.load()
+    stamps, imu = sample_data.imu_rows(data, 'imu_link')
+    mount = (0.5, 0.5, -0.5, 0.5)
+    paths = {}
+    for kind in ('tf', 'param'):
+        paths[kind] = tmp_path / kind
+        with Writer(paths[kind], version=9) as writer:
+            c_imu = writer.add_connection('/imu', 'sensor_msgs/msg/Imu', typestore=STORE)
+            if kind == 'tf':
+                c_tf = writer.add_connection('/tf_static', 'tf2_msgs/msg/TFMessage',
+                                             typestore=STORE)
+                writer.write(c_tf, int(stamps[0]) - 1, conv.encode_tf_message(
+                    0, 'base_link', 'imu_link', mount))
+            for k in range(2000):
+                writer.write(c_imu, int(stamps[k]), imu[k].tobytes())
+    args = ('-p', 'imu_mode:=fused', '--smooth')
+    tf = tool('process', paths['tf'], tmp_path / 'out_tf', *args, '-p', 'mounting_from_tf:=true')
+    assert tf.returncode == 0, tf.stderr
+    param = tool('process', paths['param'], tmp_path / 'out_param', *args, '-p',
+                 f'mounting_rotation:=[{", ".join(map(str, mount))}]')
+    assert param.returncode == 0, param.stderr
+    got, want = raw_bag(tmp_path / 'out_tf'), raw_bag(tmp_path / 'out_param')
+    assert len(got['/attitude']) == 2000 and got['/attitude'] == want['/attitude']
+
+
 def test_the_imu_output_carries_the_rate_less_the_learnt_bias_on_both_paths(tmp_path):
     """attitude_imu: the gyro rate less gyro_bias and the filter's estimate, raw acceleration."""
     from bag_factory import read_bag, STORE
@@ -584,3 +616,87 @@ def test_a_field_before_or_after_its_imu_sample_gives_the_same_stream(excerpt):
         results[name] = batch.attitude
     np.testing.assert_allclose(results['before'], results['after'], rtol=0, atol=1e-12)
     np.testing.assert_allclose(results['mixed'], results['after'], rtol=0, atol=1e-12)
+
+
+# -- the rules the independent mutation list found unpinned, each against an oracle -------
+
+def jittered(seconds=30.0, seed=4, bias=(0.02, -0.01, 0.005)):
+    """Return a sensor at rest with a gyro bias, stamps 5 to 15 ms apart: (stamps, raws)."""
+    rng = np.random.default_rng(seed)
+    n = int(seconds * FS)
+    stamps = (T0 + np.concatenate([[0], np.cumsum(rng.integers(5_000_000, 15_000_001,
+                                                               size=n - 1))])).tolist()
+    raws = [imu_raw(t, np.add(bias, rng.normal(0.0, 1e-3, 3)), (0.0, 0.0, G)) for t in stamps]
+    return stamps, raws
+
+
+def test_the_bias_of_each_row_is_the_filter_s_divided_by_that_row_s_scale_on_both_paths():
+    # stamps 5 to 15 ms apart: VQF is given each rate scaled by s = dt / period (period:
+    # the first dt) and learns a bias b_v of those; the rate it takes off sample k is
+    # b_v / s_k (the angle b_v * period over dt_k), which the Imu output subtracts. The
+    # oracle: the filter's own estimate after each sample and s_k from the stamps; then
+    # the batch's rows, which must be the live node's numbers
+    bias = np.array([0.02, -0.01, 0.005])
+    stamps, raws = jittered(bias=bias)
+    config = Settings(**FUSED)
+    one, many = AttitudeEngine(config), AttitudeEngine(config)
+    per_message, oracle = [], []
+    period = stamps[1] - stamps[0]
+    for k, (raw, t) in enumerate(zip(raws, stamps)):
+        one.feed('imu', raw, lambda t=t: t)
+        per_message.append(one.fusion.bias)
+        if k:
+            scale = (stamps[k] - stamps[k - 1]) / period
+            oracle.append(one.fusion._filter.getBiasEstimate()[0] / scale)
+    np.testing.assert_allclose(per_message[1:], oracle, rtol=1e-14, atol=1e-18)
+    feed_many(many, ['imu'] * len(raws), raws, stamps)
+    rows = many.fusion.row_bias                      # of its one run of rows: all but the first
+    assert len(rows) == len(raws) - 1
+    np.testing.assert_allclose(rows, per_message[1:], rtol=0, atol=1e-15)
+    scales = np.diff(stamps) / period
+    assert scales.min() < 0.7 and scales.max() > 1.2     # the jitter is there to divide out
+
+
+@pytest.mark.parametrize('declination', [0.3, -0.5])
+def test_an_adopted_attitude_is_the_next_output_whatever_the_declination(declination):
+    # level and still, a heading given by an orientation: the next fused output (no field
+    # yet) is that attitude (the heading turn of the declination undone and redone)
+    stamps, raws = static(Rotation.identity(), 1.0)
+    config = Settings(**FUSED, use_magnetometer=True, magnetic_declination=declination)
+    given = Rotation.from_euler('z', 1.1)
+    x, y, z, w = given.as_quat()
+    for path in ('feed', 'feed_many'):
+        engine = AttitudeEngine(config)
+        names = ['imu'] * len(raws) + ['orientation'] + ['imu']
+        runs = raws + [conv.encode_quaternion_stamped(stamps[-1] + 1, '', (w, x, y, z)),
+                       imu_raw(stamps[-1] + PERIOD_NS, (0.0, 0.0, 0.0), (0.0, 0.0, G))]
+        times = stamps + [stamps[-1] + 1, stamps[-1] + PERIOD_NS]
+        if path == 'feed':
+            last = feed_all(engine, names, runs, times)[-1].attitude
+        else:
+            last = feed_many(engine, names, runs, times).attitude[-1]
+        assert rot(last).as_euler('xyz')[2] == pytest.approx(1.1, abs=1e-9), path
+
+
+def test_the_filter_goes_on_from_the_last_of_a_span_of_other_attitudes():
+    # imu samples, then 40 orientations (a batched span), then imu samples: the filter goes
+    # on from the last orientation on both paths (the live node adopts each in turn)
+    stamps, raws = static(Rotation.identity(), 1.0)
+    config = Settings(**FUSED)
+    yaws = np.linspace(0.1, 2.0, 40)
+    names, runs, times = ['imu'] * len(raws), list(raws), list(stamps)
+    for k, yaw in enumerate(yaws):
+        x, y, z, w = Rotation.from_euler('z', yaw).as_quat()
+        t = stamps[-1] + 1 + k
+        names.append('orientation')
+        runs.append(conv.encode_quaternion_stamped(t, '', (w, x, y, z)))
+        times.append(t)
+    after = [stamps[-1] + (k + 1) * PERIOD_NS for k in range(30)]
+    names += ['imu'] * 30
+    runs += [imu_raw(t, (0.0, 0.0, 0.0), (0.0, 0.0, G)) for t in after]
+    times += after
+    one, many = AttitudeEngine(config), AttitudeEngine(config)
+    live = [o for o in feed_all(one, names, runs, times) if o is not None]
+    batch = feed_many(many, names, runs, times)
+    np.testing.assert_allclose(batch.attitude, [o.attitude for o in live], rtol=0, atol=1e-12)
+    assert rot(batch.attitude[-1]).as_euler('xyz')[2] == pytest.approx(2.0, abs=1e-9)

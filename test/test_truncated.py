@@ -293,10 +293,18 @@ def test_process_of_mangled_bags_of_every_input_accounts_for_every_message(
                 conns[topic] = writer.add_connection(f'/{topic}', msgtype, typestore=STORE)
             writer.write(conns[topic], bag_ns, raw)
     config = dict(FRAMED, **{k: data.draw(st.booleans()) for k in ALL_OUT})
-    summary = processing.process(tmp / 'in', tmp / 'out', Settings(**config))
     sent = {}
     for topic, _, _ in records:
         sent[f'/{topic}'] = sent.get(f'/{topic}', 0) + 1
+    try:
+        summary = processing.process(tmp / 'in', tmp / 'out', Settings(**config))
+    except processing.BagError as exc:
+        # nothing gave an attitude: every topic read is named with what became of it
+        assert 'no attitude from the messages read' in str(exc)
+        for topic, n in sent.items():
+            assert f'{topic} as {topic[1:]}: {n} read' in str(exc)
+        assert not (tmp / 'out').exists()
+        return
     assert dict(summary.read) == sent
     out = read_bag(tmp / 'out')
     rejected = {t: sum(r.values()) for t, r in summary.rejected.items()}

@@ -68,7 +68,9 @@ def read_attitudes(path, topic, frames=('world', 'base_link'), window=None):
     if not stamps:
         raise BagError(f'{path}: no attitude on {topic}'
                        + (f' (no {frames[0]} -> {frames[1]} transform)' if kind ==
-                          'TFMessage' else ''))
+                          'TFMessage' else '')
+                       + (' in the window' if window is not None and not window.whole
+                          else ''))
     stamps = np.array(stamps, dtype=np.int64)
     qs = np.array(qs, dtype=np.float64)
     good = np.isfinite(qs).all(axis=1) & (np.abs(qs).sum(axis=1) > 0.0)

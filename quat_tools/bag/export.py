@@ -61,6 +61,7 @@ def export_csv(in_path, out_csv, settings, *, topics=None, degrees=False, force=
     window = window or processing.Window()
     data = processing.attitude_stream(in_path, settings, topics, window)
     keep = window.mask(data['bag_ns'])
+    window.require(in_path, int(keep.sum()), len(keep))
     stamps, q = data['stamps_ns'][keep], data['attitude'][keep]
     if fmt == 'tum':
         with processing.output_file(out, 'TUM') as partial, open(partial, 'w') as f:
@@ -129,6 +130,7 @@ def resample(in_path, out_path, settings, rate_hz, *, topics=None, storage=None,
     else:
         rpy = np.empty((0, 3))
     keep = window.mask(when)
+    window.require(in_path, int(keep.sum()), len(stamps))
     times, when, attitudes, rpy = times[keep], when[keep], attitudes[keep], rpy[keep]
     frame = settings.base_frame
     with processing.output_bag(out_path, storage or storage_of(in_path),

@@ -12,6 +12,7 @@ from datetime import datetime, timezone
 from . import reading
 from .reading import DEFAULT_INPUT_TOPICS
 from ..inputs import INPUTS, readers_of
+from ..parameters import Settings
 
 
 def _option(name):
@@ -24,7 +25,9 @@ def use_of(conn):
     default = next((name for name, topic in DEFAULT_INPUT_TOPICS.items()
                     if topic == conn.topic), None)
     if default is not None and default in readers:
-        return f'read as the {default} input (its default topic)'
+        needs = INPUTS[default].needs
+        return (f'read as the {default} input (its default topic)'
+                + (f', with {needs} only' if needs else ''))
     if default is not None:
         return (f'on the default topic of the {default} input, but of a type it does not '
                 f'read: process refuses it; map another topic with {_option(default)}')
@@ -32,6 +35,29 @@ def use_of(conn):
         return 'not read; map it: ' + ' or '.join(f'{_option(name)} {conn.topic}'
                                                   for name in readers)
     return 'not read (no input reads this type)'
+
+
+def reads(reader, conns):
+    """
+    Return what process reads of a bag by default, and whether that gives an attitude.
+
+    The default topics of the inputs the default parameters read (as process takes them:
+    reading.input_connections); none that moves the attitude: what would help.
+    """
+    settings = Settings()
+    read = [(c.topic, name) for c in conns for name, topic in DEFAULT_INPUT_TOPICS.items()
+            if c.topic == topic and c.msgtype in INPUTS[name].msgtypes]
+    used = [(topic, name) for topic, name in read if INPUTS[name].subscribed(settings)]
+    unread = [f'{topic} only with {INPUTS[name].needs}' for topic, name in read
+              if not INPUTS[name].subscribed(settings)]
+    text = ', '.join(f'{topic} as {name}' for topic, name in used) or 'nothing'
+    if unread:
+        text += f" ({'; '.join(unread)})"
+    if not any(INPUTS[name].moves(settings) for _, name in used):
+        text += (' - no attitude without a mapping'
+                 + (reading.mapping_hint(reader, DEFAULT_INPUT_TOPICS, settings)
+                    or ' (see above)'))
+    return text
 
 
 def _when(ns):
@@ -63,11 +89,7 @@ def describe(path):
         for conn in conns:
             lines.append(f'  {conn.topic:<{width}}  {conn.msgtype:<{types}}  '
                          f'{conn.msgcount:>8}  {use_of(conn)}')
-        used = [f'{c.topic} as {name}' for c in conns for name, topic in
-                DEFAULT_INPUT_TOPICS.items()
-                if c.topic == topic and c.msgtype in INPUTS[name].msgtypes]
-        lines.append('process reads: ' + (', '.join(used) if used else
-                                          'nothing without a mapping (see above)'))
+        lines.append('process reads: ' + reads(reader, conns))
         return lines
     finally:
         reader.close()

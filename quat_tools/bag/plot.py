@@ -21,7 +21,8 @@ def with_gaps(t, y):
     periods and than GAP_MIN_S.
     """
     t = np.asarray(t, dtype=float)
-    y = np.asarray(y, dtype=float).reshape(len(t), -1)
+    y = np.asarray(y, dtype=float)
+    y = y.reshape(len(t), -1) if y.size else y.reshape(len(t), y.shape[-1] if y.ndim else 0)
     if len(t) < 3:
         return t, y
     dt = np.diff(t)
@@ -51,7 +52,9 @@ def plot(in_path, out_png, settings, *, topics=None, title=None, window=None):
     need('matplotlib')
     data = attitude_stream(in_path, settings, topics, window)
     if window is not None and not window.whole:
+        total = len(data['times_s'])
         data = in_window(data, window)
+        window.require(in_path, len(data['times_s']), total)
     fig = figure(data, title or f'attitude of {in_path}')
     from matplotlib import pyplot as plt
     try:

@@ -87,6 +87,14 @@ class Window:
                            f'{seconds_text(last)}] s); nothing written')
         return self
 
+    def require(self, path, kept, total):
+        """Raise BagError if the window keeps no attitude (kept of the run's total)."""
+        if not kept:
+            lo = '-inf' if self.start is None else seconds_text(self.start)
+            hi = 'inf' if self.end is None else seconds_text(self.end)
+            raise BagError(f'{path}: no attitude in the window [{lo}, {hi}] s of bag time '
+                           f'(the run gave {total}, all outside it); nothing written')
+
     def mask(self, bag_ns):
         """Return which of the bag times (int ns) are in the window, a bool array."""
         t = np.asarray(bag_ns, dtype=np.int64)
@@ -114,6 +122,7 @@ class Summary:
 
     read: Counter = field(default_factory=Counter)
     written: Counter = field(default_factory=Counter)
+    attitudes: int = 0                               # attitude outputs of the whole run
     rejected: dict = field(default_factory=dict)
     ignored: Counter = field(default_factory=Counter)
     time_jumps: int = 0
@@ -141,6 +150,31 @@ class Summary:
         return out
 
 
+def gave_nothing(reader, topics, engine):
+    """
+    Return the error of a run whose messages gave no attitude: what each input's did, why.
+
+    Per input read: its counts (accepted, rejected by reason, ignored) and the last
+    rejection or reason for ignoring, then a topic that a mapping could read instead.
+    """
+    parts = []
+    for name, stats in engine.stats.items():
+        if not stats.received:
+            continue
+        what = [f'{stats.received} read']
+        if stats.accepted:
+            what.append(f'{stats.accepted} accepted')
+        if stats.rejected:
+            reasons = ', '.join(f'{r} {n}' for r, n in sorted(stats.by_reason.items()))
+            what.append(f'{stats.rejected} rejected ({reasons}; the last: '
+                        f'{stats.last_rejection})')
+        if stats.ignored:
+            what.append(f'{stats.ignored} ignored ({stats.last_ignored})')
+        parts.append(f"{topics[name]} as {name}: {', '.join(what)}")
+    return (f"{reader.path}: no attitude from the messages read: {'; '.join(parts)}"
+            f'{reading.mapping_hint(reader, topics, engine.settings)}; nothing written')
+
+
 def run(reader, topics, settings, on_batch, progress=None, required=(), prepare=None):
     """
     Feed every message of the mapped input topics, in bag order, to a new engine.
@@ -154,10 +188,13 @@ def run(reader, topics, settings, on_batch, progress=None, required=(), prepare=
     (outputs.Sources). ``prepare(engine)``, if given, is called before the first message.
     Returns a Summary.
     """
-    chosen = reading.input_connections(reader, topics, required)
+    chosen = reading.input_connections(reader, topics, required, settings)
     if not chosen:
         # (rosbags reads every connection for an empty list: never pass one)
-        raise BagError(reading.no_input_message(reader, topics))
+        raise BagError(reading.no_input_message(reader, topics, settings))
+    refusal = reading.no_attitude_message(reader, topics, chosen, settings)
+    if refusal is not None:
+        raise BagError(refusal)
     settings = reading.bag_settings(reader, chosen, topics, settings)
     engine = AttitudeEngine(settings)
     if prepare is not None:
@@ -179,12 +216,15 @@ def run(reader, topics, settings, on_batch, progress=None, required=(), prepare=
         times = np.fromiter(times, dtype=np.int64, count=len(block))
         run_names = [names[c.id] for c in conns]
         batch = feed_many(engine, run_names, raws, times.tolist())
+        summary.attitudes += len(batch.index) - int(batch.is_vector.sum())
         on_batch(batch, times, Sources(run_names, raws, settings))
         if progress is not None:
             progress.update(len(block))
     reading.check_counts(reader, {c.id: read[c.id] for c in chosen})
     if not read:
-        raise BagError(reading.no_input_message(reader, topics))
+        raise BagError(reading.no_input_message(reader, topics, settings))
+    if not summary.attitudes:
+        raise BagError(gave_nothing(reader, topics, engine))
     engine.finish()
     for name, stats in engine.stats.items():
         if stats.by_reason:
@@ -269,6 +309,7 @@ def process(in_path, out_path, settings, *, topics=None, storage=None, force=Fal
                         written[OUTPUT_TOPICS.get(name, name)] += len(r.bag_ns)
 
             summary = run(reader, topics, settings, on_batch, bar, required, prepare)
+            window.require(in_path, written[OUTPUT_TOPICS['attitude']], summary.attitudes)
             summary.written = written
             if smooth:
                 summary.fusion = prepare.counts
@@ -299,8 +340,9 @@ def _smoothing(in_path, topics, settings, required):
     finally:
         reader.close()
     (engine,) = engines
-    others = {name: engine.stats[name].accepted for name in INPUTS
-              if name not in ('imu', 'magnetic_field', 'vector') and engine.stats[name].accepted}
+    others = {name: engine.stats[name].accepted for name, source in INPUTS.items()
+              if name != 'imu' and source.moves(engine.settings)
+              and engine.stats[name].accepted}
     if others:
         raise BagError('--smooth fuses the imu (and magnetic_field) input alone; this bag '
                        f'also has accepted attitudes from {others} (map them away or '

@@ -80,25 +80,31 @@ CORRUPT = (sqlite3.Error, struct.error, ValueError, KeyError, IndexError, EOFErr
            AssertionError, TypeError)
 
 
-def input_connections(reader, topics, required=()):
+def input_connections(reader, topics, required=(), settings=None):
     """
-    Return the connections of the mapped topics present in the bag.
+    Return the connections of the mapped topics present in the bag that the run reads.
 
-    topics: {input name: topic}. Raises BagError when a mapped topic has a message type
-    its input does not read, and when a topic in ``required`` (mapped on purpose, not by
-    default) is not in the bag at all.
+    topics: {input name: topic}. An input the node would not subscribe to under settings
+    (``Input.subscribed``: /tf_static without mounting_from_tf) is not read. Raises
+    BagError when a mapped topic has a message type its input does not read, when a topic
+    in ``required`` (mapped on purpose, not by default) is not in the bag at all, and
+    when one is mapped to an input these settings do not read.
     """
     present = {c.topic for c in reader.connections}
     for name, topic in sorted(topics.items()):
+        option = name.replace('_', '-')
         if topic in required and topic not in present:
-            option = name.replace('_', '-')
             raise BagError(f'{reader.path}: {topic} (--{option}-topic) is not in the bag; '
                            f"its topics: {', '.join(sorted(present)) or 'none'}")
+        if topic in required and settings is not None and not INPUTS[name].subscribed(
+                settings):
+            raise BagError(f'{reader.path}: --{option}-topic {topic}: the {name} input is '
+                           f'read with {INPUTS[name].needs} only')
     by_topic = {topic: name for name, topic in topics.items()}
     chosen = []
     for conn in reader.connections:
         name = by_topic.get(conn.topic)
-        if name is None:
+        if name is None or (settings is not None and not INPUTS[name].subscribed(settings)):
             continue
         if conn.msgtype not in INPUTS[name].msgtypes:
             raise BagError(f'{reader.path}: topic {conn.topic} has message type '
@@ -124,21 +130,72 @@ def bag_settings(reader, chosen, topics, settings):
     return settings.replace(orientation_type=orientation_type_of(types.pop()))
 
 
-def no_input_message(reader, topics):
-    """Return the error for a bag with no message on any mapped input topic."""
+def mapping_hint(reader, topics, settings=None):
+    """
+    Return '; map a topic to an input, e.g. --X-topic T' for a topic that would give attitudes.
+
+    The first topic of the bag (by name) not read already whose type an input that moves
+    the attitude reads; else the types the tool reads, if no topic has one; else ''.
+    """
+    settings = settings or _defaults()
+    read = set(topics.values())
     conns = sorted(reader.connections, key=lambda c: c.topic)
-    present = ', '.join(f'{c.topic} ({c.msgtype}, {c.msgcount})' for c in conns)
-    hint = ('; none of them has a type the tool reads ('
-            + ', '.join(sorted({t for i in INPUTS.values() for t in i.msgtypes})) + ')')
+    moving = sorted({t for i in INPUTS.values() if i.moves(settings) for t in i.msgtypes})
     for conn in conns:
-        usable = readers_of(conn.msgtype, conn.topic)
-        if usable:
+        usable = [name for name in readers_of(conn.msgtype, conn.topic)
+                  if INPUTS[name].moves(settings)]
+        if usable and conn.topic not in read:
             option = usable[0].replace('_', '-')
-            hint = f'; map a topic to an input, e.g. --{option}-topic {conn.topic}'
-            break
+            return f'; map a topic to an input, e.g. --{option}-topic {conn.topic}'
+    for conn in conns:
+        others = readers_of(conn.msgtype, conn.topic)
+        if others and conn.topic not in read:
+            option = others[0].replace('_', '-')
+            return (f'; none of them gives an attitude (--{option}-topic {conn.topic} would '
+                    f"only add to one; attitudes come as {', '.join(moving)})")
+    if any(readers_of(c.msgtype, c.topic) for c in conns):
+        return ''
+    return ('; none of them has a type the tool reads ('
+            + ', '.join(sorted({t for i in INPUTS.values() for t in i.msgtypes})) + ')')
+
+
+def _defaults():
+    from ..parameters import Settings
+    return Settings()
+
+
+def contents(reader):
+    """Return the bag's topics in words: 'T (type, count), ...' or 'no topics'."""
+    conns = sorted(reader.connections, key=lambda c: c.topic)
+    return ', '.join(f'{c.topic} ({c.msgtype}, {c.msgcount})' for c in conns) or 'no topics'
+
+
+def no_input_message(reader, topics, settings=None):
+    """Return the error for a bag with no message on any input topic the run reads."""
     wanted = ', '.join(sorted(set(topics.values())))
-    return (f'{reader.path}: no message on any input topic ({wanted}); the bag has: '
-            f'{present or "no topics"}{hint}')
+    unread = [f'{topic} is read with {INPUTS[name].needs} only'
+              for name, topic in sorted(topics.items())
+              if settings is not None and not INPUTS[name].subscribed(settings)
+              and any(c.topic == topic for c in reader.connections)]
+    return (f'{reader.path}: no message on any input topic ({wanted})'
+            + (f" ({'; '.join(unread)})" if unread else '')
+            + f'; the bag has: {contents(reader)}{mapping_hint(reader, topics, settings)}')
+
+
+def no_attitude_message(reader, topics, chosen, settings):
+    """
+    Return the error for a run none of whose input topics can give an attitude, or None.
+
+    Vectors, magnetometer samples and static transforms give no attitude of their own.
+    """
+    by_topic = {topic: name for name, topic in topics.items()}
+    names = {c.topic: by_topic[c.topic] for c in chosen}
+    if any(INPUTS[name].moves(settings) for name in names.values()):
+        return None
+    read = ', '.join(f'{topic} as {name}' for topic, name in sorted(names.items()))
+    return (f'{reader.path}: no input topic that gives an attitude: it reads {read} (they '
+            'only add to an attitude from orientation, rotation_matrix, increment or imu); '
+            f'the bag has: {contents(reader)}{mapping_hint(reader, topics, settings)}')
 
 
 def message_total(reader, topics):
