@@ -74,7 +74,7 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'attitude_node = quat_tools.attitude_node:main',
+            'attitude_node = quat_tools.node_main:main',
             'attitude_tool = quat_tools.attitude_tool:main',
             'quat_tools_demo = quat_tools.demo_core:main',
         ],

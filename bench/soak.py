@@ -3,8 +3,11 @@ Soak and load: attitude_node under mixed input for a bounded time, checked and m
 
 attitude_node runs as its own process; this process publishes, over DDS on loopback,
 body-frame increments at 1 kHz, IMU angular velocity at 1 kHz, vectors at 200 Hz and an
-absolute orientation of random sign every second, for --seconds (default 60), then stops
-by itself. Checked: zero loss on the reliable keep-all path, every output finite and
+absolute orientation of random sign every second: 1000 ticks a second of --seconds
+(default 60), paced by the clock where this process keeps up (a slow or loaded machine
+takes longer and sends the same messages), then stops by itself. The outputs are taken by
+a second node spun in its own thread, so that the latency is the node's and DDS's, not
+this publisher's. Checked: zero loss on the reliable keep-all path, every output finite and
 unit-norm, every attitude equal (1e-9) to the same inputs applied offline by the core in
 the node's own processing order (read back from the output stamps, which are the
 inputs' stamps, unique by construction), and resident memory growth after warm-up under
@@ -16,6 +19,7 @@ import argparse
 import json
 import os
 import subprocess
+import threading
 import time
 
 import numpy as np
@@ -55,6 +59,7 @@ def run(seconds, namespace):
     context = Context()
     rclpy.init(context=context)
     node = rclpy.create_node('soak_source', namespace=namespace, context=context)
+    sink = rclpy.create_node('soak_sink', namespace=namespace, context=context)
     qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_ALL,
                      depth=1000)
     pub = {'increment': node.create_publisher(QuaternionStamped, 'increment', qos),
@@ -69,23 +74,31 @@ def run(seconds, namespace):
     def on_vector(raw):
         vectors.append(conv.decode_vector3_stamped(raw))
 
-    subs = [node.create_subscription(QuaternionStamped, 'attitude', on_attitude, qos, raw=True),
-            node.create_subscription(Vector3Stamped, 'vector_rotated', on_vector, qos,
+    subs = [sink.create_subscription(QuaternionStamped, 'attitude', on_attitude, qos, raw=True),
+            sink.create_subscription(Vector3Stamped, 'vector_rotated', on_vector, qos,
                                      raw=True)]
     executor = SingleThreadedExecutor(context=context)
-    executor.add_node(node)
+    executor.add_node(sink)
+    done = threading.Event()
+
+    def take_outputs():
+        while not done.is_set() and context.ok():
+            executor.spin_once(timeout_sec=0.05)
+
+    taker = threading.Thread(target=take_outputs, name='soak_sink', daemon=True)
+    taker.start()
     imu_template = Imu()
     rng = np.random.default_rng(11)
     sent = {}            # stamp -> (topic, payload)
     counts = dict.fromkeys(pub, 0)
     rss, report = [], {}
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 120
         while not (all(p.get_subscription_count() for p in pub.values())
                    and all(s.get_publisher_count() for s in subs)):
             if time.monotonic() > deadline or node_proc.poll() is not None:
                 raise RuntimeError('attitude_node did not come up')
-            executor.spin_once(timeout_sec=0.05)
+            time.sleep(0.05)
         pid = node_proc.pid
         cpu0, wall0 = _cpu_s(pid), time.monotonic()
         last_stamp = 0
@@ -98,12 +111,11 @@ def run(seconds, namespace):
             return last_stamp
 
         start = time.monotonic()
-        tick = 0
         next_rss = start
-        while time.monotonic() - start < seconds:
-            target = start + tick * 1e-3
-            while time.monotonic() < target:
-                executor.spin_once(timeout_sec=0)
+        for tick in range(int(round(seconds * 1000))):
+            ahead = start + tick * 1e-3 - time.monotonic()
+            if ahead > 0:
+                time.sleep(ahead)
             if tick % 5 == 1:
                 # stamped between the last tick's attitudes and this tick's: it waits for
                 # this tick's increment (vector_timing stamp), or is rotated at its stamp
@@ -131,19 +143,25 @@ def run(seconds, namespace):
             if time.monotonic() >= next_rss:
                 rss.append((time.monotonic() - start, _rss_mb(pid)))
                 next_rss += 1.0
-            tick += 1
+        report['send_seconds'] = time.monotonic() - start
         expected = counts['increment'] + counts['imu'] + counts['orientation']
-        drain = time.monotonic() + 30
+        # every output is waited for, however slow the machine (a bound only for a node
+        # that lost them: then the report says what is missing)
+        drain = time.monotonic() + 300
         while (len(attitudes) < expected or len(vectors) < counts['vector']) and \
-                time.monotonic() < drain:
-            executor.spin_once(timeout_sec=0.05)
+                time.monotonic() < drain and node_proc.poll() is None:
+            time.sleep(0.05)
         cpu = (_cpu_s(pid) - cpu0) / (time.monotonic() - wall0)
         rss.append((time.monotonic() - start, _rss_mb(pid)))
-        report = check(attitudes, vectors, sent, counts, expected, rss, seconds)
+        report.update(check(list(attitudes), list(vectors), sent, counts, expected, rss,
+                            seconds))
         report['cpu_percent_of_one_core'] = 100.0 * cpu
     finally:
         code = processes.stop(node_proc)
+        done.set()
+        taker.join(10)
         executor.shutdown()
+        sink.destroy_node()
         node.destroy_node()
         rclpy.try_shutdown(context=context)
     report['node_exit_code'] = code

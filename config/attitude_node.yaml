@@ -34,6 +34,10 @@
     mounting_rotation: [1.0, 0.0, 0.0, 0.0] # [w, x, y, z] of the sensor in the body
     mounting_from_tf: false        # mountings from /tf_static (read-only)
     gyro_bias: [0.0, 0.0, 0.0]     # rad/s, subtracted from every gyro rate
+    magnetometer_offset: [0.0, 0.0, 0.0] # tesla, hard iron (calibrate-magnetometer)
+    magnetometer_matrix: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0] # 3x3 row-major, soft iron
+    accel_offset: [0.0, 0.0, 0.0]  # m/s^2 (calibrate-accelerometer)
+    accel_matrix: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0] # 3x3 row-major
     bias_capture_duration: 2.0     # s of samples ~/capture_gyro_bias averages
     bias_capture_max_std: 0.02     # rad/s; a capture that moved more fails
     tare_mode: yaw                 # or full
@@ -52,6 +56,7 @@
     propagate_covariance: true
     gyro_noise_density: 0.0002     # rad/s/sqrt(Hz), gyro white noise
     gyro_bias_stddev: 0.005        # rad/s, unknown gyro bias
+    gyro_bias_random_walk: 0.0     # rad/s^2/sqrt(Hz), bias random walk
     qos_reliability: reliable      # or best_effort (read-only)
     qos_history: keep_all          # or keep_last (read-only)
     qos_depth: 1000                # (read-only)

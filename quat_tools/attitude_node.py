@@ -27,11 +27,13 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter as RosParameter
 from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSPolicyKind, QoSProfile,
                        ReliabilityPolicy)
+from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
 from std_srvs.srv import Trigger
 
 from .engine import AttitudeEngine, Ignored, Queued, Rejected
 from .inputs import INPUTS
+from .node_main import StopRequest
 from .outputs import OutputPolicy, OUTPUTS
 from .parameters import BY_NAME, ParameterError, PARAMETERS, Settings
 from .ros_types import message_class, MissingMessages
@@ -55,7 +57,7 @@ DIAGNOSTICS_PERIOD_S = 1.0
 EXPIRE_PERIOD_S = 0.01
 # before waiting vectors are judged, at most this many received messages are processed;
 # a node that has more still waiting is busy, and judges at a later tick
-DRAIN_LIMIT = 10_000
+DRAIN_LIMIT = 1000              # about 10 ms of work, one expiry tick
 
 _TYPES = {'string': ParameterType.PARAMETER_STRING, 'bool': ParameterType.PARAMETER_BOOL,
           'integer': ParameterType.PARAMETER_INTEGER,
@@ -578,16 +580,20 @@ def spin(node, should_stop=None):
         executor.shutdown()
 
 
-def main(args=None):
+def main(args=None, stop=None):
     """
     Run attitude_node until Ctrl-C or SIGTERM; exit code 0 on a clean stop.
 
-    Arguments rcl cannot parse (``--ros-args``), arguments that are not ROS arguments
-    (the node takes none of its own) and refused parameters are one line on stderr and
-    exit code 2.
+    stop: the StopRequest (quat_tools.node_main) that the console script set before its
+    imports; None: set here. rclpy's signal handlers are not installed: a signal asks the
+    spin loop to stop, then the executor, the node and the context are shut down in that
+    order. Arguments rcl cannot parse (``--ros-args``), arguments that are not ROS
+    arguments (the node takes none of its own) and refused parameters are one line on
+    stderr and exit code 2.
     """
+    stop = stop or StopRequest.install()
     try:
-        rclpy.init(args=args)
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except RCLError as exc:
         reason = str(exc).split(', at /')[0]          # rcl appends its source locations
         print(f'attitude_node: invalid arguments: {reason}', file=sys.stderr, flush=True)
@@ -601,8 +607,9 @@ def main(args=None):
         return 2
     node = None
     try:
-        node = AttitudeNode()
-        spin(node)
+        if not stop.requested():
+            node = AttitudeNode()
+            spin(node, stop.requested)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ParameterError, ParameterException) as exc:

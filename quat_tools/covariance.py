@@ -17,7 +17,11 @@ side by side: one message (``absolute``, ``rate``, ``fused``, ``value``) and row
   rad/s/sqrt(Hz)) and an unknown constant bias (``gyro_bias_stddev`` S, rad/s, the same on
   each axis): after t seconds ``P = C + N^2 t I + S^2 A A^T`` with ``A = sum R_k dt_k`` (R_k
   the attitude after step k: a bias b in the body gives the error ``A b``); for a body
-  that does not turn, ``A A^T = t^2 I``: ``N^2 t + S^2 t^2`` on each axis. Before any
+  that does not turn, ``A A^T = t^2 I``: ``N^2 t + S^2 t^2`` on each axis. A bias that
+  wanders as a random walk (``gyro_bias_random_walk`` K, rad/s^2/sqrt(Hz): b(t) = K W(t))
+  adds ``K^2 (t A A^T - A B^T - B A^T + C)`` with ``B = int A du`` and ``C = int A A^T du``
+  (the error ``K int (A(t) - A(u)) dW(u)``), summed step by step with R constant over
+  each step; for a body that does not turn ``K^2 t^3 / 3`` on each axis. Before any
   absolute input (at start, after a reset) C is zero: the integrated attitude is relative
   to where it started.
 - An increment carries no uncertainty of its own: P is kept.
@@ -48,14 +52,16 @@ class Covariance:
     Parameters
     ----------
     settings : quat_tools.parameters.Settings
-        The parameters it reads: gyro_noise_density, gyro_bias_stddev, orientation_stddev
-        and, for imu_mode fused, use_magnetometer.
+        The parameters it reads: gyro_noise_density, gyro_bias_stddev,
+        gyro_bias_random_walk, orientation_stddev and, for imu_mode fused,
+        use_magnetometer.
 
     """
 
     def __init__(self, settings):
         self.noise = settings.gyro_noise_density ** 2
         self.bias = settings.gyro_bias_stddev ** 2
+        self.walk = settings.gyro_bias_random_walk ** 2
         self.default = np.eye(3) * settings.orientation_stddev ** 2
         self.heading = None if not settings.use_magnetometer else FUSED_HEADING ** 2
         self.reset()
@@ -65,6 +71,8 @@ class Covariance:
         self.base = np.zeros((3, 3)) if base is None else np.array(base, dtype=np.float64)
         self.time = 0.0                     # s integrated since
         self._a = [0.0] * 9                 # sum of R dt since, row-major (floats)
+        self._b = np.zeros((3, 3))          # int A du (gyro_bias_random_walk only)
+        self._c = np.zeros((3, 3))          # int A A^T du
         self.fused_now = False
 
     @property
@@ -83,6 +91,8 @@ class Covariance:
         self.time += dt
         w, x, y, z = q
         a = self._a
+        if self.walk:
+            self._walk_step(q, dt)
         # R(q) (MATH 2.6.3) times dt, added entry by entry
         xx, yy, zz = x * x, y * y, z * z
         xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
@@ -96,6 +106,20 @@ class Covariance:
         a[7] += 2.0 * (yz + wx) * dt
         a[8] += (1.0 - 2.0 * (xx + yy)) * dt
         self.fused_now = False
+
+    def _walk_step(self, q, dt):
+        """Add one step of R (constant over dt) to B and C, from A before the step."""
+        before = self.a
+        r = core.to_matrix(np.asarray(q, dtype=np.float64), assume_unit=True)
+        self._b = self._b + before * dt + r * (dt * dt / 2.0)
+        cross = before @ r.T
+        self._c = (self._c + (before @ before.T) * dt + (cross + cross.T) * (dt * dt / 2.0)
+                   + _EYE * (dt ** 3 / 3.0))
+
+    def _walk(self):
+        """Return the random walk's covariance now, (3, 3)."""
+        a, b = self.a, self._b
+        return self.walk * (self.time * (a @ a.T) - a @ b.T - b @ a.T + self._c)
 
     def fused(self, dt):
         """Take a sample of imu_mode fused, dt s after the one before (None: the first)."""
@@ -115,9 +139,12 @@ class Covariance:
         p12 = s * (a3 * a6 + a4 * a7 + a5 * a8)
         d = self.noise * self.time + FLOOR
         b = self.base.ravel().tolist()
-        return (b[0] + d + s * (a0 * a0 + a1 * a1 + a2 * a2), b[1] + p01, b[2] + p02,
-                b[3] + p01, b[4] + d + s * (a3 * a3 + a4 * a4 + a5 * a5), b[5] + p12,
-                b[6] + p02, b[7] + p12, b[8] + d + s * (a6 * a6 + a7 * a7 + a8 * a8))
+        out = (b[0] + d + s * (a0 * a0 + a1 * a1 + a2 * a2), b[1] + p01, b[2] + p02,
+               b[3] + p01, b[4] + d + s * (a3 * a3 + a4 * a4 + a5 * a5), b[5] + p12,
+               b[6] + p02, b[7] + p12, b[8] + d + s * (a6 * a6 + a7 * a7 + a8 * a8))
+        if not self.walk:
+            return out
+        return tuple((np.array(out) + self._walk().ravel()).tolist())
 
     # -- rows --------------------------------------------------------------------------
 
@@ -146,6 +173,8 @@ class Covariance:
         base = np.where(inside[:, None, None], covs[at], self.base)
         p = base + (self.noise * time + FLOOR)[:, None, None] * _EYE + self.bias * np.einsum(
             'kij,klj->kil', a, a)
+        if self.walk:
+            p = p + self._walk_rows(r, np.where(kind == 2, step, 0.0), a, time, inside, start)
         # the fused model from a fused row on, through the increments after it
         last = np.maximum.accumulate(np.where(kind != 1, np.arange(n), -1))
         fused = np.where(last >= 0, kind[np.maximum(last, 0)] == 3, self.fused_now)
@@ -156,6 +185,31 @@ class Covariance:
         self.fused_now = bool(fused[-1])
         return p.reshape(n, 9)
 
+    def _walk_rows(self, r, step, a, time, inside, start):
+        """
+        Return the random walk's covariance after each row, (N, 3, 3); B and C go on.
+
+        r (N, 3, 3) R dt of the gyro steps (0 elsewhere), step (N,) their dt, a (N, 3, 3)
+        A after each row, time (N,) the time since the segment's start, inside (N,)
+        whether a segment (an absolute row) started in these rows, start (N,) where.
+        """
+        dt = step[:, None, None]
+        unit = r / np.where(dt > 0.0, dt, 1.0)             # R of each gyro step
+        before = a - r                                      # A before each row
+        d_b = before * dt + unit * (dt * dt / 2.0)
+        cross = np.einsum('kij,klj->kil', before, unit)
+        d_c = (np.einsum('kij,klj->kil', before, before) * dt
+               + (cross + cross.transpose(0, 2, 1)) * (dt * dt / 2.0)
+               + _EYE * (dt ** 3 / 3.0))
+        at = np.maximum(start, 0)
+        b_c, c_c = np.cumsum(d_b, axis=0), np.cumsum(d_c, axis=0)
+        b = np.where(inside[:, None, None], b_c - b_c[at] + d_b[at], self._b + b_c)
+        c = np.where(inside[:, None, None], c_c - c_c[at] + d_c[at], self._c + c_c)
+        self._b, self._c = b[-1].copy(), c[-1].copy()
+        return self.walk * (time[:, None, None] * np.einsum('kij,klj->kil', a, a)
+                            - np.einsum('kij,klj->kil', a, b) - np.einsum('kij,klj->kil', b, a)
+                            + c)
+
 
 def _fused(heading_base, time, cov):
     """Return the fused model's covariance(s) (..., 9): diag(incl^2, incl^2, heading^2)."""
@@ -163,7 +217,8 @@ def _fused(heading_base, time, cov):
     if cov.heading is not None:
         heading = np.broadcast_to(cov.heading, time.shape)
     else:
-        heading = heading_base + cov.noise * time + cov.bias * time * time
+        heading = (heading_base + cov.noise * time + cov.bias * time * time
+                   + cov.walk * time ** 3 / 3.0)
     out = np.zeros(time.shape + (9,))
     out[..., 0] = out[..., 4] = FUSED_INCLINATION ** 2 + FLOOR
     out[..., 8] = heading + FLOOR

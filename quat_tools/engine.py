@@ -128,7 +128,8 @@ class StampOrder:
 def _covariance_settings(settings):
     """Return the settings that restart the covariance when they change."""
     return (settings.publish_imu, settings.propagate_covariance, settings.gyro_noise_density,
-            settings.gyro_bias_stddev, settings.orientation_stddev, settings.use_magnetometer)
+            settings.gyro_bias_stddev, settings.gyro_bias_random_walk,
+            settings.orientation_stddev, settings.use_magnetometer)
 
 
 def _fusion_settings(settings):

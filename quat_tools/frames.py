@@ -25,6 +25,11 @@ left-multiply for the base frame):
   ``rotate(R*, w - bias)``, ``rotate(R*, a)``, ``rotate(R*, m)`` (the gyro is the sensor's
   whatever increment_frame says), and the fused attitude, already the body in the ENU
   base, takes the tare only: ``T q``.
+- the sensor's calibrations come first, in its own frame (quat_tools.calibration finds
+  them): a magnetic field m is ``A (m - b)`` (``magnetometer_matrix``,
+  ``magnetometer_offset``), a specific force a is ``M (a - o)`` (``accel_matrix``,
+  ``accel_offset``; also what attitude_imu and the gravity removal take, its covariance
+  ``M C M^T``). At their defaults (identity, zero) they are not applied at all.
 """
 
 import math
@@ -37,6 +42,7 @@ from . import core
 from .core.floats import hamilton, rotate_vector
 
 IDENTITY = (1.0, 0.0, 0.0, 0.0)
+_EYE9 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 NED_TO_ENU = (0.0, math.sqrt(0.5), math.sqrt(0.5), 0.0)
 FLU_TO_FRD = (0.0, 1.0, 0.0, 0.0)
 
@@ -48,8 +54,9 @@ class Frames:
     Parameters
     ----------
     settings : quat_tools.parameters.Settings
-        The parameters it reads: input_convention, mounting_rotation, gyro_bias and
-        increment_frame.
+        The parameters it reads: input_convention, mounting_rotation, gyro_bias,
+        increment_frame, and the calibrations (magnetometer_offset, magnetometer_matrix,
+        accel_offset, accel_matrix).
     tare : sequence of 4 float
         The tare rotation T, scalar-first (identity: no tare).
 
@@ -65,9 +72,16 @@ class Frames:
         self.right = core.multiply(self.c_body, core.conjugate(mount))
         self.bias = np.array(settings.gyro_bias, dtype=np.float64)
         self.body = settings.increment_frame == 'body'
+        # the calibrations (None at their defaults): (offset, matrix), the magnetometer's
+        # offset in microtesla as the magnetic_field input gives its readings
+        self.field_calibration = _calibration(
+            np.array(settings.magnetometer_offset) * 1e6, settings.magnetometer_matrix)
+        self.force_calibration = _calibration(np.array(settings.accel_offset),
+                                              settings.accel_matrix)
         self.identity = (np.array_equal(self.left, IDENTITY)
                          and np.array_equal(self.right, IDENTITY)
-                         and not self.bias.any())
+                         and not self.bias.any() and self.field_calibration is None
+                         and self.force_calibration is None)
         # the same as tuples of floats, for one message
         self._l, self._r = tuple(self.left.tolist()), tuple(self.right.tolist())
         self._lc = tuple(core.conjugate(self.left).tolist())
@@ -97,15 +111,24 @@ class Frames:
         return core.rotate(core.conjugate(self.c_body), v, assume_unit=True)
 
     def measured(self, v):
-        """Return the sensor's measured vectors (force, field), (3,) or (N, 3), in {B}."""
+        """Return a sensor's measured vectors, (3,) or (N, 3), in {B} (the mounting only)."""
         return core.rotate(core.conjugate(self.right), v, assume_unit=True)
+
+    def field(self, v):
+        """Return magnetic fields (uT, the sensor's), (3,) or (N, 3), calibrated, in {B}."""
+        return self.measured(_calibrated(self.field_calibration, v))
+
+    def specific_force(self, v):
+        """Return specific forces (the sensor's), (3,) or (N, 3), calibrated, in {B}."""
+        return self.measured(_calibrated(self.force_calibration, v))
 
     def fused(self, values):
         """Return an Imu's (gyro, specific force) rows, (6,) or (N, 6), in the body frame."""
         values = np.asarray(values, dtype=np.float64)
         turn = core.conjugate(self.right)
+        force = _calibrated(self.force_calibration, values[..., 3:])
         return np.concatenate([core.rotate(turn, values[..., :3] - self.bias, assume_unit=True),
-                               core.rotate(turn, values[..., 3:], assume_unit=True)], axis=-1)
+                               core.rotate(turn, force, assume_unit=True)], axis=-1)
 
     def base_covariance(self, c, default):
         """
@@ -136,9 +159,11 @@ class Frames:
         """
         Return an Imu's motion values (see conversions.imu_values), (24,) or (N, 24), in FLU.
 
-        Angular velocity less the bias and linear acceleration rotated by ``R*`` into the
-        body frame, their covariances ``C -> M C M^T`` (M the matrix of ``R*``); a
-        covariance whose element 0 is -1 (REP 145: not provided) is kept as it is.
+        Angular velocity less the bias and linear acceleration (calibrated first, see the
+        module docstring) rotated by ``R*`` into the body frame, their covariances
+        ``C -> M C M^T`` (M the matrix of ``R*``, after the calibration's for the
+        acceleration); a covariance whose element 0 is -1 (REP 145: not provided) is kept
+        as it is.
         """
         motion = np.array(motion, dtype=np.float64)
         if self.identity:
@@ -147,10 +172,12 @@ class Frames:
         m = core.to_matrix(turn, assume_unit=True)
         out = motion.copy()
         out[..., 0:3] = core.rotate(turn, motion[..., 0:3] - self.bias, assume_unit=True)
-        out[..., 12:15] = core.rotate(turn, motion[..., 12:15], assume_unit=True)
-        for at in (3, 15):
+        out[..., 12:15] = self.specific_force(motion[..., 12:15])
+        calibration = (m if self.force_calibration is None
+                       else m @ self.force_calibration[1])
+        for at, turned in ((3, m), (15, calibration)):
             cov = motion[..., at:at + 9].reshape(motion.shape[:-1] + (3, 3))
-            rotated = (m @ cov @ m.T).reshape(motion.shape[:-1] + (9,))
+            rotated = (turned @ cov @ turned.T).reshape(motion.shape[:-1] + (9,))
             given = (motion[..., at] != -1.0)[..., None]
             out[..., at:at + 9] = np.where(given, rotated, motion[..., at:at + 9])
         return out
@@ -169,8 +196,11 @@ class Frames:
             if effect == 'rate':
                 return rotate_vector(self._rc if self.body else self._l, w)
             # the gyro (a sensor's: always the body's) and the specific force
-            return rotate_vector(self._rc, w) + rotate_vector(self._rc, value[3:])
-        if effect in ('magnetic', 'measured'):
+            force = _calibrated_one(self.force_calibration, value[3:])
+            return rotate_vector(self._rc, w) + rotate_vector(self._rc, force)
+        if effect == 'magnetic':
+            return rotate_vector(self._rc, _calibrated_one(self.field_calibration, value))
+        if effect == 'measured':
             return rotate_vector(self._rc, value)
         return rotate_vector(self._cc, value)
 
@@ -184,13 +214,37 @@ class Frames:
             return self.rate(value)
         if effect == 'fused':
             return self.fused(value)
-        if effect in ('magnetic', 'measured'):
+        if effect == 'magnetic':
+            return self.field(value)
+        if effect == 'measured':
             return self.measured(value)
         return self.vector(value)
 
     def untared(self, q):
         """Return the attitude before the tare of an output q: ``T* q``."""
         return core.multiply(core.conjugate(self.tare), q)
+
+
+def _calibration(offset, matrix):
+    """Return a sensor calibration (offset (3,), matrix (3, 3)), or None at the defaults."""
+    if not np.any(offset) and tuple(matrix) == _EYE9:
+        return None
+    return np.asarray(offset, dtype=np.float64), np.array(matrix, dtype=np.float64).reshape(3, 3)
+
+
+def _calibrated(calibration, v):
+    """Return readings v, (3,) or (N, 3), as ``matrix (v - offset)``; v itself at none."""
+    if calibration is None:
+        return v
+    offset, matrix = calibration
+    return (np.asarray(v, dtype=np.float64) - offset) @ matrix.T
+
+
+def _calibrated_one(calibration, v):
+    """Return one reading (3 floats) calibrated, a tuple of floats (the same products)."""
+    if calibration is None:
+        return v
+    return tuple(_calibrated(calibration, v).tolist())
 
 
 # NED from ENU, (x, y, z) -> (y, x, -z), and FRD from FLU, (x, y, z) -> (x, -y, -z): each its

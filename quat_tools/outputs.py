@@ -133,7 +133,7 @@ def world_acceleration(q, acc, policy):
     q (4,) or (N, 4) the attitude output; acc the Imu's specific force as received (the
     sensor frame of input_convention, (3,) or (N, 3)), taken into the body frame first.
     """
-    body = policy.frames.measured(acc)
+    body = policy.frames.specific_force(acc)
     return core.rotate(q, body, assume_unit=True) - policy.gravity
 
 

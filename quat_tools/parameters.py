@@ -68,6 +68,7 @@ class Parameter:
     bounds: Range = None
     size: int = None
     nonzero: bool = False       # a double_array that may not be all zeros
+    matrix: bool = False        # a double_array of 9: a 3x3 matrix (row-major), det > 0
     read_only: bool = False
     needs: tuple = ()           # (choice, module, pip extra): a choice's optional package
     comment: str = ''           # the note beside it in config/attitude_node.yaml
@@ -85,7 +86,12 @@ class Parameter:
         if self.bounds is not None:
             return f'in {self.bounds}'
         if self.size:
-            return f"{self.size} finite numbers{', not all zero' if self.nonzero else ''}"
+            within = f' in {self.bounds}' if self.bounds is not None else ''
+            if self.matrix:
+                return (f'{self.size} finite numbers{within}, a 3x3 matrix row-major with a '
+                        'positive determinant')
+            return (f"{self.size} finite numbers{within}"
+                    f"{', not all zero' if self.nonzero else ''}")
         return ''
 
     def check(self, value):
@@ -135,6 +141,10 @@ class Parameter:
         floats = tuple(float(v) for v in items)
         if not all(map(math.isfinite, floats)) or (self.nonzero and not any(floats)):
             self._refuse(value, self.constraints())
+        if self.bounds is not None and not all(v in self.bounds for v in floats):
+            self._refuse(value, self.constraints())
+        if self.matrix and not _determinant(floats) > 0.0:
+            self._refuse(value, self.constraints())
         return floats
 
     def _refuse(self, value, expected):
@@ -143,6 +153,14 @@ class Parameter:
             value, (str, bytes)) else value
         raise ParameterError(self.name, f'{self.name} must be {expected}, got {shown!r}')
 
+
+def _determinant(m):
+    """Return the determinant of a 3x3 matrix given as 9 floats, row-major."""
+    a, b, c, d, e, f, g, h, i = m
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+
+
+IDENTITY_3X3 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
 PARAMETERS = (
     Parameter('orientation_type', 'QuaternionStamped', 'string',
@@ -281,6 +299,25 @@ PARAMETERS = (
               'rad/s in the sensor frame (of input_convention), subtracted from every gyro '
               'rate before it is integrated', ENGINE, size=3,
               comment='rad/s, subtracted from every gyro rate'),
+    Parameter('magnetometer_offset', (0.0, 0.0, 0.0), 'double_array',
+              'tesla, the hard-iron offset b in the sensor frame: every magnetic_field '
+              'reading m is taken as magnetometer_matrix (m - b), before the mounting and '
+              'the fusion (attitude_tool calibrate-magnetometer)', ENGINE, size=3,
+              bounds=Range(-1.0, 1.0), comment='tesla, hard iron (calibrate-magnetometer)'),
+    Parameter('magnetometer_matrix', IDENTITY_3X3, 'double_array',
+              'the soft-iron correction A, 3x3 row-major: every magnetic_field reading m is '
+              'taken as A (m - magnetometer_offset)', ENGINE, size=9, matrix=True,
+              bounds=Range(-100.0, 100.0), comment='3x3 row-major, soft iron'),
+    Parameter('accel_offset', (0.0, 0.0, 0.0), 'double_array',
+              'm/s^2, the accelerometer offset o in the sensor frame: every linear '
+              'acceleration a is taken as accel_matrix (a - o), before the fusion, the '
+              'gravity removal and attitude_imu (attitude_tool calibrate-accelerometer)',
+              ENGINE, size=3, bounds=Range(-100.0, 100.0),
+              comment='m/s^2 (calibrate-accelerometer)'),
+    Parameter('accel_matrix', IDENTITY_3X3, 'double_array',
+              "the accelerometer's scale and misalignment correction M, 3x3 row-major: "
+              'every linear acceleration a is taken as M (a - accel_offset)', ENGINE, size=9,
+              matrix=True, bounds=Range(-100.0, 100.0), comment='3x3 row-major'),
     Parameter('bias_capture_duration', 2.0, 'double',
               's of gyro samples (by their stamps) that ~/capture_gyro_bias averages',
               SERVICES, bounds=Range(0.0, 3600.0, low_open=True),
@@ -345,6 +382,11 @@ PARAMETERS = (
               "rad/s; the gyro's unknown constant bias (each axis, 1 sigma) after gyro_bias: "
               "attitude_imu's covariance grows by its square times the time squared",
               OUTPUTS, bounds=Range(0.0, 10.0), comment='rad/s, unknown gyro bias'),
+    Parameter('gyro_bias_random_walk', 0.0, 'double',
+              "rad/s^2/sqrt(Hz); the gyro bias's random walk K (attitude_tool noise): "
+              "attitude_imu's covariance grows by K^2 t^3 / 3 on each axis (0: a constant "
+              'bias only)', OUTPUTS, bounds=Range(0.0, 1.0),
+              comment='rad/s^2/sqrt(Hz), bias random walk'),
     Parameter('qos_reliability', 'reliable', 'string', 'reliability of inputs and outputs',
               NODE, choices=('reliable', 'best_effort'), read_only=True,
               comment='or best_effort (read-only)'),

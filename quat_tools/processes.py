@@ -29,7 +29,7 @@ def node_command(namespace, params=None):
     return cmd
 
 
-def stop(proc, timeout=15.0):
+def stop(proc, timeout=60.0):
     """Stop a process with SIGINT (SIGKILL if it does not exit); return its exit code."""
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)

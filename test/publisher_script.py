@@ -37,7 +37,7 @@ def main():
     qos = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                      history=HistoryPolicy.KEEP_LAST, depth=100)
     pub = node.create_publisher(QuaternionStamped, 'increment', qos)
-    deadline = time.monotonic() + 20
+    deadline = time.monotonic() + 120
     while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
         time.sleep(0.01)
     say(f'{pub.get_subscription_count()} subscription(s) matched')

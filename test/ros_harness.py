@@ -2,7 +2,9 @@
 Test harness: attitude_node as a real process, a test node talking to it over real DDS.
 
 Every wait is bounded and waits for an event (matching, a message, a log line), not for
-a sleep. Every process started here is stopped here, by its pid.
+a sleep; every bound is PATIENCE times the one a test names, so that a slow or loaded
+machine makes a test wait longer, never fail (a wait that is met ends at once). Every
+process started here is stopped here, by its pid.
 """
 
 import itertools
@@ -26,6 +28,13 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 OUTPUT_TOPICS = {o.name: o.topic for o in OUTPUT_KINDS}
+# how many times longer than a test names every wait may last (QUAT_TOOLS_TEST_PATIENCE)
+PATIENCE = float(os.environ.get('QUAT_TOOLS_TEST_PATIENCE', '4'))
+
+
+def deadline_in(timeout):
+    """Return the monotonic deadline of a wait of timeout seconds, times PATIENCE."""
+    return time.monotonic() + timeout * PATIENCE
 RELIABLE_ALL = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                           history=HistoryPolicy.KEEP_ALL, depth=1000)
 _counter = itertools.count()
@@ -58,7 +67,7 @@ class NodeProcess:
 
     def wait_for_log(self, text, timeout=30.0):
         """Wait until the node's output contains text; return the output."""
-        deadline = time.monotonic() + timeout
+        deadline = deadline_in(timeout)
         while time.monotonic() < deadline:
             out = self.log
             if text in out:
@@ -74,7 +83,7 @@ class NodeProcess:
         if self.proc.poll() is None:
             self.proc.send_signal(sig)
             try:
-                self.proc.wait(timeout)
+                self.proc.wait(timeout * PATIENCE)
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(5)
@@ -112,8 +121,8 @@ class Client:
             for name in self.received]
 
     def spin_until(self, condition, timeout=15.0, what='condition'):
-        """Spin until condition() holds; fail after timeout seconds."""
-        deadline = time.monotonic() + timeout
+        """Spin until condition() holds; fail after timeout seconds (times PATIENCE)."""
+        deadline = deadline_in(timeout)
         while not condition():
             if time.monotonic() > deadline:
                 raise AssertionError(f'timed out waiting for {what}')
@@ -143,7 +152,7 @@ class Client:
         again from the refused one on, until timeout seconds have passed.
         """
         publish = self.pub[name].publish
-        deadline = time.monotonic() + timeout
+        deadline = deadline_in(timeout)
         for m in messages:
             while True:
                 try:

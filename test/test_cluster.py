@@ -23,7 +23,7 @@ DASK = str(Path(sys.executable).parent / 'dask')
 class Cluster:
     """A scheduler and its workers as processes of this test, stopped by pid."""
 
-    def __init__(self, tmp, workers=2):
+    def __init__(self, tmp, workers=2, preload=()):
         self.file = tmp / 'scheduler.json'
         env = dict(os.environ, DASK_DISTRIBUTED__WORKER__DAEMON='False')
         common = ['--no-dashboard']
@@ -41,7 +41,8 @@ class Cluster:
         for _ in range(workers):
             self.workers.append(subprocess.Popen(
                 [DASK, 'worker', '--scheduler-file', str(self.file), '--nthreads', '1',
-                 '--no-nanny', '--host', '127.0.0.1', *common],
+                 '--no-nanny', '--host', '127.0.0.1', *common,
+                 *(arg for path in preload for arg in ('--preload', str(path)))],
                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env))
         from distributed import Client
         with Client(self.address, timeout=30) as client:
@@ -110,6 +111,26 @@ def test_a_worker_killed_during_the_run_loses_no_bag(tmp_path, cluster):
     for line in done:
         name = line.split(' -> ')[1].split(' ')[0]
         assert raw_bag(name)                           # a whole bag, readable
+
+
+def test_a_task_that_raises_runs_again_and_its_bag_is_not_lost(tmp_path, monkeypatch):
+    # every bag's first attempt raises out of the task (a worker preload, flaky_worker.py):
+    # the scheduler runs it again (RETRIES), and the bag is processed as alone
+    markers = tmp_path / 'markers'
+    markers.mkdir()
+    monkeypatch.setenv('QUAT_TOOLS_FLAKY_DIR', str(markers))
+    flaky = Cluster(tmp_path, preload=[Path(__file__).parent / 'flaky_worker.py'])
+    try:
+        folder = bags(tmp_path / 'in', count=3)
+        run = tool('process', folder, tmp_path / 'out', '--scheduler', flaky.address)
+    finally:
+        flaky.stop()
+    assert run.returncode == 0, run.stderr
+    assert sorted(p.name for p in markers.iterdir()) == [f'bag{k}.tried' for k in range(3)]
+    local = tool('process', folder, tmp_path / 'local')
+    assert local.returncode == 0
+    for k in range(3):
+        assert raw_bag(tmp_path / 'out' / f'bag{k}') == raw_bag(tmp_path / 'local' / f'bag{k}')
 
 
 def test_an_unreachable_scheduler_or_no_dask_is_one_line(tmp_path):

@@ -10,7 +10,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 import numpy as np
 import pytest
 from quat_tools import core
-from ros_harness import ROOT, ros_env
+from ros_harness import deadline_in, ROOT, ros_env
 
 pytestmark = pytest.mark.ros
 SEC = 10**9
@@ -31,9 +31,9 @@ def publisher(ns, count, start_ns, rate=200.0, step_ns=5_000_000, name='fault_pu
     return proc
 
 
-def finish(proc, client, timeout=90):
-    """Spin until the publisher exits (its own waits total at most 40 s plus its sending)."""
-    deadline = time.monotonic() + timeout
+def finish(proc, client, timeout=200):
+    """Spin until the publisher exits (its own waits total at most 140 s plus its sending)."""
+    deadline = deadline_in(timeout)
     while proc.poll() is None and time.monotonic() < deadline:
         client.executor.spin_once(timeout_sec=0.05)
     if proc.poll() is None:

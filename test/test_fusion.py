@@ -679,18 +679,25 @@ def test_an_adopted_attitude_is_the_next_output_whatever_the_declination(declina
 
 
 def test_the_filter_goes_on_from_the_last_of_a_span_of_other_attitudes():
-    # imu samples, then 40 orientations (a batched span), then imu samples: the filter goes
+    # imu samples, then 40 orientations (a batched span between two refused messages, so
+    # that the batch adopts for the span as a whole), then imu samples: the filter goes
     # on from the last orientation on both paths (the live node adopts each in turn)
     stamps, raws = static(Rotation.identity(), 1.0)
     config = Settings(**FUSED)
     yaws = np.linspace(0.1, 2.0, 40)
     names, runs, times = ['imu'] * len(raws), list(raws), list(stamps)
+    names.append('orientation')               # refused: the span starts after it
+    runs.append(conv.encode_quaternion_stamped(stamps[-1], '', (0.0, 0.0, 0.0, 0.0)))
+    times.append(stamps[-1])
     for k, yaw in enumerate(yaws):
         x, y, z, w = Rotation.from_euler('z', yaw).as_quat()
         t = stamps[-1] + 1 + k
         names.append('orientation')
         runs.append(conv.encode_quaternion_stamped(t, '', (w, x, y, z)))
         times.append(t)
+    names.append('orientation')
+    runs.append(conv.encode_quaternion_stamped(times[-1] + 1, '', (0.0, 0.0, 0.0, 0.0)))
+    times.append(times[-1] + 1)
     after = [stamps[-1] + (k + 1) * PERIOD_NS for k in range(30)]
     names += ['imu'] * 30
     runs += [imu_raw(t, (0.0, 0.0, 0.0), (0.0, 0.0, G)) for t in after]

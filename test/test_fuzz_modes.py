@@ -226,3 +226,72 @@ def test_a_mangled_recording_in_a_drawn_mode(tmp_path, seed):
     rows = batch.attitude[~batch.is_vector]
     assert len(rows) == len(attitudes)
     np.testing.assert_allclose(rows, np.array(attitudes).reshape(-1, 4), rtol=0, atol=1e-9)
+
+
+# -- the live node, fed the same mangled messages raw over DDS --------------------------
+
+def param_text(value):
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, list):
+        return '[' + ', '.join(repr(float(v)) for v in value) + ']'
+    return str(value)
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('mode', [1, 2, 3], ids=['fused_mag_imu', 'fused_mag_mounting',
+                                                'fused_mounting_bias'])
+def test_the_live_node_takes_mangled_raw_messages_of_the_newer_inputs(start_node,
+                                                                      make_client, mode):
+    # the node in a newer mode, fed a mangled recording as raw bytes (the messages a
+    # driver could send, and bytes no driver would): it stays up, prints no traceback,
+    # publishes only finite attitudes, and its diagnostics account for every message
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from ros_harness import diagnostics_values, RELIABLE_ALL
+    settings = MODES[mode]
+    records, _ = recording(40 + mode, n=400)
+    records = [r for r in records if len(r[2]) > 0]     # no empty payload (RELIABILITY.md)
+    node = start_node({k: param_text(v) for k, v in settings.items()})
+    client = make_client(node.namespace, inputs=[], outputs=['attitude', 'rpy'])
+    latched = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                         history=HistoryPolicy.KEEP_LAST, depth=100,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    from ros_harness import Client
+    pubs = {topic: client.node.create_publisher(
+        Client.INPUTS[topic[1:]], topic if topic == '/tf_static' else topic[1:],
+        latched if topic == '/tf_static' else RELIABLE_ALL) for topic in TYPES}
+    seen = []
+    client.node.create_subscription(DiagnosticArray, '/diagnostics', seen.append, 10)
+    client.spin_until(lambda: all(p.get_subscription_count() for t, p in pubs.items()
+                                  if t != '/tf_static' or settings.get('mounting_from_tf')),
+                      timeout=30, what='the node subscribed to every input')
+    sent = {}
+    for topic, _, raw in sorted(records, key=lambda r: r[1]):
+        if topic == '/tf_static' and not settings.get('mounting_from_tf'):
+            continue
+        pubs[topic].publish(raw)
+        sent[topic[1:]] = sent.get(topic[1:], 0) + 1
+        client.executor.spin_once(timeout_sec=0)
+
+    def counted():
+        values = diagnostics_values(seen, node.namespace)
+        return all(values.get(f'{name} received') == str(n) for name, n in sent.items())
+    client.spin_until(counted, timeout=60, what=f'diagnostics counting {sent}')
+    values = diagnostics_values(seen, node.namespace)
+    for name, n in sent.items():
+        parts = [int(values.get(f'{name} {k}', 0)) for k in ('accepted', 'rejected',
+                                                              'ignored', 'queued')]
+        assert sum(parts) == n, (name, values)
+    outputs = int(values['outputs'])
+    client.wait_for('attitude', outputs, timeout=30)
+    q = np.array([(m.quaternion.w, m.quaternion.x, m.quaternion.y, m.quaternion.z)
+                  for m in client.received['attitude']])
+    assert len(q) == outputs > 0
+    assert np.isfinite(q).all() and np.allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
+    client.wait_for('rpy', outputs, timeout=30)
+    assert np.isfinite([(m.vector.x, m.vector.y, m.vector.z)
+                        for m in client.received['rpy']]).all()
+    assert node.proc.poll() is None, node.log
+    assert node.stop() == 0
+    assert 'Traceback' not in node.log and 'Warning:' not in node.log, node.log

@@ -441,3 +441,36 @@ def test_signals_end_the_node_cleanly(start_node, sig):
     node = start_node()
     assert node.stop(sig) == 0
     assert 'Traceback' not in node.log
+
+
+def handles_sigterm(pid):
+    """Return whether a process catches SIGTERM now (its SigCgt mask in /proc)."""
+    with open(f'/proc/{pid}/status') as f:
+        caught = next(line for line in f if line.startswith('SigCgt:')).split()[1]
+    return bool(int(caught, 16) >> (signal.SIGTERM - 1) & 1)
+
+
+def test_stopped_many_times_at_any_moment_the_node_always_exits_cleanly():
+    # a SIGABRT at shutdown is a crash whatever library raises it: 30 starts, each stopped
+    # by SIGINT or SIGTERM at a seeded moment from the program's first line (its handlers,
+    # set before the imports: the interpreter catches no SIGTERM of its own) to well
+    # after ready; every one exits 0 without a traceback, and its log is kept if not
+    import random
+    from ros_harness import NodeProcess, unique_namespace
+    rng = random.Random(35)
+    failures = []
+    for k in range(30):
+        node = NodeProcess(unique_namespace('stop'), {'imu_max_dt': '1'})
+        deadline = time.monotonic() + 120
+        while not handles_sigterm(node.proc.pid):
+            assert time.monotonic() < deadline and node.proc.poll() is None, node.log
+            time.sleep(0.001)
+        if k % 3 == 0:
+            node.wait_for_log('ready:', timeout=120)
+        time.sleep(rng.uniform(0.0, 2.0))
+        sig = rng.choice([signal.SIGINT, signal.SIGTERM])
+        code = node.stop(sig, timeout=60)
+        log = node.log
+        if code != 0 or 'Traceback' in log:
+            failures.append(f'start {k}, {sig!r}: exit code {code}\n{log}')
+    assert not failures, '\n\n'.join(failures)

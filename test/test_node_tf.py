@@ -9,7 +9,7 @@ from quat_tools import core
 from quat_tools.ros_types import message_class
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
-from ros_harness import imu_msg, q_of, quaternion_msg, RELIABLE_ALL, stamp_ns
+from ros_harness import deadline_in, imu_msg, q_of, quaternion_msg, RELIABLE_ALL, stamp_ns
 
 pytestmark = pytest.mark.ros
 SEC = 10**9
@@ -158,7 +158,7 @@ def test_without_tf2_msgs_only_the_tf_features_fail_in_one_line(tmp_path, make_c
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env=env)
     try:
-        deadline = time.monotonic() + 30
+        deadline = deadline_in(30)
         line = ''
         while 'ready:' not in line and time.monotonic() < deadline:
             line = proc.stdout.readline()

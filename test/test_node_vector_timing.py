@@ -8,7 +8,7 @@ import pytest
 from quat_tools import core
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import serialize_message
-from ros_harness import diagnostics_values, quaternion_msg, stamp_ns, vector_msg
+from ros_harness import deadline_in, diagnostics_values, quaternion_msg, stamp_ns, vector_msg
 
 pytestmark = pytest.mark.ros
 SEC, MS = 10**9, 10**6
@@ -143,7 +143,7 @@ def test_no_vector_lost_to_a_backlog_under_a_wait_set_executor():
         for k in range(count):
             pub_q.publish(quaternion_msg(q_at(T0 + k * MS), T0 + k * MS))
         stats = node._engine.stats
-        deadline = time.monotonic() + 60
+        deadline = deadline_in(60)
         while (stats['orientation'].accepted < count or stats['vector'].queued
                or len(rotated) < stats['vector'].accepted):
             assert time.monotonic() < deadline, 'the burst was not worked through in 60 s'

@@ -177,3 +177,41 @@ def test_plot_and_compare_in_a_window(tmp_path, bag):
     assert json.loads((tmp_path / 'e.json').read_text())['count'] == len(est[0])
     run = tool('compare', tmp_path / 'est', tmp_path / 'est', '--start', '+100')
     assert run.returncode == 2 and 'outside the bag' in run.stderr
+
+
+def storage_order(path):
+    """Return [(topic, bag_ns)] of a bag in the order its storage file holds the messages."""
+    import sqlite3
+    for db in sorted(path.glob('*.db3')):       # one file: the output bags are not split
+        with sqlite3.connect(db) as con:
+            return con.execute('SELECT topics.name, messages.timestamp FROM messages JOIN '
+                               'topics ON topics.id = messages.topic_id ORDER BY messages.id'
+                               ).fetchall()
+    from mcap.reader import make_reader
+    out = []
+    for f in sorted(path.glob('*.mcap')):
+        with open(f, 'rb') as stream:
+            for _, channel, message in make_reader(stream).iter_messages(log_time_order=False):
+                out.append((channel.topic, message.log_time))
+    return out
+
+
+@pytest.mark.parametrize('storage', ['sqlite3', 'mcap'])
+def test_keep_inputs_stores_each_input_before_the_outputs_it_gave(tmp_path, storage):
+    # the documented order, as a reader that keeps the file's order sees it: every output
+    # after the input of its bag time (each output shares its input's bag time)
+    records, _ = tumble_records(n=200)
+    path = write_bag(tmp_path / 'bag', records, storage)
+    run = tool('process', path, tmp_path / 'out', '--keep-inputs', '-p', 'publish_tf:=true')
+    assert run.returncode == 0, run.stderr
+    inputs = {topic for topic, _, _ in records}
+    order = storage_order(tmp_path / 'out')
+    seen = set()
+    outputs = 0
+    for topic, t in order:
+        if topic in inputs:
+            seen.add(t)
+        else:
+            outputs += 1
+            assert t in seen, (topic, t)          # its input came first
+    assert outputs > 400

@@ -194,6 +194,10 @@ RETRIES = 2                         # a bag whose worker died runs again on anot
 STOP_TIMEOUT_S = 30                 # interrupted: how long the running tasks get to stop
 
 
+class TaskError(Exception):
+    """A task's failure as one line (its type and message), for the scheduler to report."""
+
+
 class Cancelled(BaseException):
     """The run was interrupted (Ctrl-C on the client): a task stops and cleans up."""
 
@@ -225,7 +229,14 @@ def _task(bag, out, stop, *args):
     from distributed import Event, get_worker
     check = _StopCheck(Event(stop))
     check.update(0)                       # interrupted before it started: nothing to do
-    outcome = _one(bag, out, *args, progress=check)
+    try:
+        outcome = _one(bag, out, *args, progress=check)
+    except Exception as exc:
+        # raised again as a plain error of one line, which the worker can always send to
+        # the scheduler (one it cannot pickle, a RecursionError's, would leave the task
+        # running for ever); the scheduler runs the task again (RETRIES)
+        raise TaskError(f'{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ""}'
+                        ) from None
     outcome.worker = get_worker().address
     return outcome
 
@@ -281,7 +292,8 @@ def _on_cluster(pairs, args, address, on_outcome):
                 outcome = future.result()
             except Exception as exc:        # the task's own errors are Outcomes already
                 why = str(exc).splitlines()[0] if str(exc) else ''
-                outcome = Outcome(bag, out, error=f'{type(exc).__name__} on the cluster'
+                kind = '' if isinstance(exc, TaskError) else f'{type(exc).__name__} '
+                outcome = Outcome(bag, out, error=f'{kind}on the cluster'
                                   f'{": " + why if why else ""}')
             outcomes[k] = outcome
             if on_outcome:
