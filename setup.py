@@ -38,6 +38,7 @@ TEST_TOOLS = FUSION + CLUSTER + [       # the suite tests fused mode and the clu
     'mcap-ros2-support',     # and its independent ROS 2 message decoder
     'imufusion',             # x-io Fusion: a peer filter, measured beside VQF (make bench)
     'numpydoc',              # its validator: no garbled docstring section (make lint)
+    'allantools',            # the peer of attitude_tool noise: the same Allan deviation
 ]
 
 setup(
@@ -57,7 +58,7 @@ setup(
         'test': TEST_TOOLS,
         # bag_writer's bulk paths are written and tested against rosbags 0.11's storage
         # classes; with another rosbags they give way to Writer.write (slower, same bag)
-        'bags': ['rosbags>=0.11,<0.12', 'tqdm', 'matplotlib'],
+        'bags': ['rosbags>=0.11,<0.12', 'tqdm', 'matplotlib', 'pyyaml'],
         'fusion': FUSION,
         'cluster': CLUSTER,
         # make bench only: the peer libraries timed side by side (bench/bench_peers.py)

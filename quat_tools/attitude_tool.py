@@ -1,7 +1,8 @@
 """
 attitude_tool: attitude_node's job on recordings.
 
-Subcommands: info, process, export, resample, replay, plot, compare.
+Subcommands: info, process, export, resample, replay, plot, compare, noise,
+calibrate-magnetometer, calibrate-accelerometer.
 
 Expected failures (a missing or damaged bag, a refused parameter, a missing optional
 package) are one line on stderr and exit code 2; anything else is a bug and shows its
@@ -45,6 +46,9 @@ def _add_input_options(parser):
                         metavar='NAME:=VALUE',
                         help='an attitude_node parameter, e.g. -p increment_frame:=base; '
                         f"known: {', '.join(OFFLINE)}")
+    parser.add_argument('--params-file', dest='params_files', action='append', default=[],
+                        metavar='FILE', help='a params file as attitude_node takes it '
+                        '(--ros-args --params-file): its /** or attitude_node entries; -p wins')
 
 
 def _add_output_options(parser, progress=True):
@@ -223,6 +227,58 @@ def build_parser():
     c.add_argument('--plot', metavar='errors.png', help='the errors over time')
     c.add_argument('--force', action='store_true', help='replace existing outputs')
     _add_output_options(c, progress=False)
+
+    n = sub.add_parser('noise', help="the gyro's and accelerometer's noise from a recording at "
+                       'rest (Allan deviation)', description='From a recording of the IMU '
+                       'standing still: the overlapping Allan deviation of each gyro and '
+                       'accelerometer axis, and per axis the white noise density N, the bias '
+                       "instability B and the random walk K (IEEE Std 952; Kalibr's units), "
+                       'and the mean rate (a gyro_bias).')
+    n.add_argument('in_bag', metavar='IN_BAG')
+    n.add_argument('--imu-topic', default='/imu', help='sensor_msgs/msg/Imu, default /imu')
+    _add_window_options(n)
+    n.add_argument('--json', metavar='OUT.json', help='every figure, with the curves')
+    n.add_argument('--yaml', metavar='imu.yaml', help="Kalibr's imu.yaml (the worst axis)")
+    n.add_argument('--params', metavar='OUT.yaml', help='a params file for attitude_node and '
+                   'attitude_tool: gyro_noise_density, gyro_bias_random_walk, gyro_bias')
+    n.add_argument('--plot', metavar='allan.png', help='the Allan deviation, with the fits')
+    n.add_argument('--force', action='store_true', help='replace existing outputs')
+    _add_output_options(n)
+
+    m = sub.add_parser('calibrate-magnetometer', help='hard and soft iron from a recording '
+                       'turned through many directions', description='Fit m_cal = A (m - b) '
+                       'to the magnetometer readings (b the hard-iron offset, A the soft '
+                       "iron: MATLAB magcal's convention, det(A) = 1); readings that span too "
+                       'few directions are refused.')
+    m.add_argument('in_bag', metavar='IN_BAG')
+    m.add_argument('--topic', default='/magnetic_field',
+                   help='sensor_msgs/msg/MagneticField, default /magnetic_field')
+    m.add_argument('--fit', choices=('sphere', 'diagonal', 'full'), default='full',
+                   help='sphere: A = I; diagonal: axis scales; full (default): scales and skew')
+    _add_window_options(m)
+    m.add_argument('--json', metavar='OUT.json')
+    m.add_argument('--params', metavar='OUT.yaml',
+                   help='a params file: magnetometer_offset, magnetometer_matrix')
+    m.add_argument('--plot', metavar='fit.png', help='raw and corrected readings')
+    m.add_argument('--force', action='store_true', help='replace existing outputs')
+    _add_output_options(m)
+
+    a = sub.add_parser('calibrate-accelerometer', help='offset, scales and misalignment from '
+                       'rests in six or more orientations', description='Find the rests (as '
+                       'imu_mode fused finds them) and fit f = M (a - o) so that every rest '
+                       'reads standard gravity: six distinct poses give offset and scales, '
+                       'nine or more also the misalignment.')
+    a.add_argument('in_bag', metavar='IN_BAG')
+    a.add_argument('--imu-topic', default='/imu', help='sensor_msgs/msg/Imu, default /imu')
+    _add_window_options(a)
+    a.add_argument('--json', metavar='OUT.json')
+    a.add_argument('--params', metavar='OUT.yaml', help='a params file: accel_offset, '
+                   'accel_matrix')
+    a.add_argument('--force', action='store_true', help='replace existing outputs')
+    a.add_argument('-p', '--param', dest='params_given', action='append', default=[],
+                   metavar='NAME:=VALUE', help='the rest detection: fusion_rest_time, '
+                   'fusion_rest_gyro, fusion_rest_acc')
+    _add_output_options(a)
     return parser
 
 
@@ -245,8 +301,12 @@ def _topics(args):
 
 
 def _settings(args):
-    from .parameters import offline_settings, parse_assignment
-    return offline_settings(dict(parse_assignment(text) for text in args.params))
+    from .parameters import offline_settings, params_file_values, parse_assignment
+    values = {}
+    for path in getattr(args, 'params_files', []):
+        values.update(params_file_values(path))
+    values.update(parse_assignment(text) for text in args.params)
+    return offline_settings(values)
 
 
 def main(argv=None):
@@ -320,6 +380,54 @@ def _process(args, say):
     return 0 if len(ok) == len(outcomes) else EXIT_ERROR
 
 
+CALIBRATIONS = ('noise', 'calibrate-magnetometer', 'calibrate-accelerometer')
+
+
+def _calibrate(args, say):
+    """Run noise, calibrate-magnetometer or calibrate-accelerometer; the exit code."""
+    from .bag import calibrate
+    window = calibrate.window_of(args.start, args.end)
+    progress = _progress_factory(args)
+    if args.command == 'noise':
+        result = calibrate.noise(args.in_bag, args.imu_topic, window, progress)
+        outputs = {args.json: calibrate.json_text(result),
+                   args.yaml: calibrate.kalibr_yaml(result) if args.yaml else None,
+                   args.params: calibrate.params_yaml(calibrate.noise_params(result), 'noise')
+                   if args.params else None,
+                   args.plot: calibrate.allan_figure(result) if args.plot else None}
+        lines = calibrate.noise_lines(result)
+    elif args.command == 'calibrate-magnetometer':
+        result = calibrate.magnetometer(args.in_bag, args.topic, args.fit, window, progress)
+        outputs = {args.json: calibrate.json_text(result),
+                   args.params: calibrate.params_yaml(calibrate.magnetometer_params(result),
+                                                      'calibrate-magnetometer')
+                   if args.params else None,
+                   args.plot: calibrate.field_figure(result, args.in_bag, args.topic, window)
+                   if args.plot else None}
+        lines = [f"{result['topic']}: {result['readings']} readings, {result['fit']} fit: "
+                 f"offset {result['offset']} T, field norm {result['field_norm']:.6g} T, "
+                 f"residual {result['residual_rms']:.3g} T RMS, coverage "
+                 f"{result['coverage']:.2f}", f"matrix {result['matrix']}"]
+    else:
+        from .parameters import offline_settings, parse_assignment
+        settings = offline_settings(dict(parse_assignment(text)
+                                         for text in args.params_given))
+        result = calibrate.accelerometer(args.in_bag, args.imu_topic, settings, window,
+                                         progress)
+        outputs = {args.json: calibrate.json_text(result),
+                   args.params: calibrate.params_yaml(calibrate.accelerometer_params(result),
+                                                      'calibrate-accelerometer')
+                   if args.params else None}
+        lines = [f"{result['topic']}: {result['rests']} distinct rests, {result['fit']} fit: "
+                 f"offset {result['offset']} m/s^2, residual {result['residual_rms']:.3g} "
+                 'm/s^2 RMS', f"matrix {result['matrix']}"]
+    calibrate.write({k: v for k, v in outputs.items() if k is not None and v is not None},
+                    args.force)
+    for line in lines:
+        say(line)
+    return 0
+
+
 def _run(argv):
     """Parse the command line and run one subcommand; expected failures: exit code 2."""
     from .bag.reading import BagError, MissingDependency
@@ -364,6 +472,8 @@ def _run(argv):
             compare.write_outputs(result, args.json, args.output, args.plot, args.force)
             for line in compare.lines(result):
                 say(line)
+        elif args.command in CALIBRATIONS:
+            return _calibrate(args, say)
         else:
             from .bag.plot import plot
             settings = _settings(args)

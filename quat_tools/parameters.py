@@ -83,15 +83,15 @@ class Parameter:
         """Return the constraints in words ('' when there are none beyond the type)."""
         if self.choices:
             return f'one of {list(self.choices)}'
-        if self.bounds is not None:
+        if self.bounds is not None and not self.size:
             return f'in {self.bounds}'
         if self.size:
             within = f' in {self.bounds}' if self.bounds is not None else ''
             if self.matrix:
                 return (f'{self.size} finite numbers{within}, a 3x3 matrix row-major with a '
                         'positive determinant')
-            return (f"{self.size} finite numbers{within}"
-                    f"{', not all zero' if self.nonzero else ''}")
+            nonzero = ', not all zero' if self.nonzero else ''
+            return f'{self.size} finite numbers{within}{nonzero}'
         return ''
 
     def check(self, value):
@@ -471,6 +471,52 @@ def offline_settings(values):
     return Settings(**values)
 
 
+def _ours(node):
+    """Return whether a params file's node key names attitude_node (or every node)."""
+    return isinstance(node, str) and node.strip().strip('/').split('/')[-1] in (
+        'attitude_node', '**', '*')
+
+
+def params_file_values(path):
+    """
+    Return {name: value} of a ROS 2 params file, as attitude_node takes it (--params-file).
+
+    The file's node entries for attitude_node under any name or namespace (``/**``,
+    ``attitude_node``, ``/**/attitude_node``), each with ``ros__parameters``; later
+    entries win. ParameterError for a file that cannot be read or holds no such entry.
+    """
+    try:
+        import yaml
+    except ImportError:
+        raise ParameterError(str(path), '--params-file needs PyYAML: pip install '
+                             "'quat_tools[bags]'") from None
+    try:
+        with open(path) as f:
+            tree = yaml.safe_load(f)
+    except OSError as exc:
+        raise ParameterError(str(path), f'{path}: cannot read the params file '
+                             f'({exc.strerror or exc})') from None
+    except yaml.YAMLError as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else 'not YAML'
+        raise ParameterError(str(path), f'{path}: not a params file ({first})') from None
+    values = {}
+    entries = tree.items() if isinstance(tree, dict) else ()
+    found = False
+    for node, body in entries:
+        if not _ours(node):
+            continue
+        params = body.get('ros__parameters') if isinstance(body, dict) else None
+        if not isinstance(params, dict):
+            raise ParameterError(str(path), f'{path}: {node}: no ros__parameters mapping')
+        found = True
+        for name, value in params.items():
+            values[str(name)] = tuple(value) if isinstance(value, list) else value
+    if not found:
+        raise ParameterError(str(path), f"{path}: no entry for attitude_node ('/**:' or "
+                             "'attitude_node:' with ros__parameters)")
+    return values
+
+
 _INTEGER = re.compile(r'[-+]?[0-9]+')
 _FLOAT = re.compile(r'[-+]?(\.[0-9]+|[0-9]+(\.[0-9]*)?)([eE][-+]?[0-9]+)?|[-+]?\.(inf|Inf|INF)'
                     r'|\.(nan|NaN|NAN)')
@@ -514,14 +560,18 @@ def parse_assignment(text):
     return name, _scalar(raw)
 
 
-def _yaml_value(value):
+def yaml_value(value):
+    """Return a value as YAML that rcl reads as its type (a float always with a dot)."""
     if isinstance(value, bool):
         return 'true' if value else 'false'
     if isinstance(value, tuple):
-        return '[' + ', '.join(_yaml_value(v) for v in value) + ']'
+        return '[' + ', '.join(yaml_value(v) for v in value) + ']'
     if isinstance(value, float):
         text = repr(value)
-        return text.replace('e-', '.0e-') if 'e' in text and '.' not in text else text
+        if 'e' in text and '.' not in text:           # 1e-05: YAML 1.1 reads a string
+            mantissa, exponent = text.split('e')
+            return f'{mantissa}.0e{exponent}'
+        return text
     return str(value)
 
 
@@ -532,7 +582,7 @@ def yaml_text():
              '# quat_tools/parameters.py: python -m quat_tools.parameters > this file',
              '/**:', '  ros__parameters:']
     for p in PARAMETERS:
-        entry = f'    {p.name}: {_yaml_value(p.default)}'
+        entry = f'    {p.name}: {yaml_value(p.default)}'
         lines.append(f'{entry:<34} # {p.comment}' if p.comment else entry)
     return '\n'.join(lines) + '\n'
 

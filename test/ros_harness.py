@@ -32,12 +32,14 @@ OUTPUT_TOPICS = {o.name: o.topic for o in OUTPUT_KINDS}
 PATIENCE = float(os.environ.get('QUAT_TOOLS_TEST_PATIENCE', '4'))
 
 
-def deadline_in(timeout):
-    """Return the monotonic deadline of a wait of timeout seconds, times PATIENCE."""
-    return time.monotonic() + timeout * PATIENCE
 RELIABLE_ALL = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                           history=HistoryPolicy.KEEP_ALL, depth=1000)
 _counter = itertools.count()
+
+
+def deadline_in(timeout):
+    """Return the monotonic deadline of a wait of timeout seconds, times PATIENCE."""
+    return time.monotonic() + timeout * PATIENCE
 
 
 def unique_namespace(prefix='t'):

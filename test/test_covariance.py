@@ -237,3 +237,52 @@ def test_after_a_tare_an_input_covariance_turns_with_the_tare():
         left = Rotation.from_quat([x, y, z, w]).as_matrix() @ c_a
         np.testing.assert_allclose(out.covariance, (left @ block @ left.T + FLOOR * np.eye(3))
                                    .ravel(), rtol=0, atol=1e-15)
+
+
+def test_with_a_bias_random_walk_the_yaw_variance_is_the_monte_carlo_one():
+    """sigma_g^2 t + sigma_b^2 t^2 + K^2 t^3 / 3: a static gyro whose bias also wanders."""
+    sigma_g, sigma_b, walk, hz = 0.002, 0.0005, 1e-4, 20
+    settings = Settings(publish_imu=True, gyro_noise_density=sigma_g,
+                        gyro_bias_stddev=sigma_b, gyro_bias_random_walk=walk)
+    n = 100 * hz
+    stamps = [SEC + k * SEC // hz for k in range(n + 1)]
+    rng = np.random.default_rng(36)
+    checks = {1: hz, 10: 10 * hz, 100: 100 * hz}
+    yaws = {t: [] for t in checks}
+    published = None
+    for run in range(500):
+        bias = rng.normal(0.0, sigma_b, 3) + np.cumsum(
+            rng.normal(0.0, walk / math.sqrt(hz), (n + 1, 3)), axis=0)
+        rates = bias + rng.normal(0.0, sigma_g * math.sqrt(hz), (n + 1, 3))
+        raws = [imu_raw(t, w) for t, w in zip(stamps, rates.tolist())]
+        batch = feed_many(AttitudeEngine(settings), ['imu'] * len(raws), raws, stamps)
+        for t, k in checks.items():
+            yaws[t].append(batch.rpy[k, 2])
+        if published is None:
+            published = {t: batch.covariance[k, 8] for t, k in checks.items()}
+            one = covariances_one_by_one(settings, ['imu'] * len(raws), raws, stamps)
+            np.testing.assert_allclose(one, batch.covariance, rtol=1e-12, atol=1e-18)
+    for t in checks:
+        model = sigma_g ** 2 * t + sigma_b ** 2 * t * t + walk ** 2 * t ** 3 / 3.0 + FLOOR
+        assert published[t] == pytest.approx(model, rel=2e-3)     # R stays about I
+        assert published[t] == pytest.approx(np.var(yaws[t]), rel=0.10), t
+    # the walk's own term is what moves the 100 s figure: without it, far below
+    assert sigma_g ** 2 * 100 + sigma_b ** 2 * 100 ** 2 < 0.5 * published[100]
+
+
+def test_the_random_walk_term_turns_with_the_body_on_both_paths():
+    # a body turning about z at 1 rad/s for 20 s: the rows form equals the per-message
+    # one, and about the turning axis the term is K^2 t^3 / 3 (the bias about z stays z)
+    walk, hz = 2e-3, 50
+    settings = Settings(publish_imu=True, gyro_noise_density=0.0, gyro_bias_stddev=0.0,
+                        gyro_bias_random_walk=walk)
+    n = 20 * hz
+    stamps = [SEC + k * SEC // hz for k in range(n + 1)]
+    raws = [imu_raw(t, (0.0, 0.0, 1.0)) for t in stamps]
+    rows = covariances_in_rows(settings, ['imu'] * len(raws), raws, stamps)
+    one = covariances_one_by_one(settings, ['imu'] * len(raws), raws, stamps)
+    np.testing.assert_allclose(one, rows, rtol=1e-10, atol=1e-18)
+    t = n / hz
+    assert rows[-1, 8] == pytest.approx(walk ** 2 * t ** 3 / 3.0 + FLOOR, rel=1e-9)
+    # about the horizontal axes the wandering bias turns with the body: far less
+    assert rows[-1, 0] < 0.1 * rows[-1, 8]

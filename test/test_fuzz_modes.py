@@ -239,10 +239,10 @@ def param_text(value):
 
 
 @pytest.mark.ros
-@pytest.mark.parametrize('mode', [1, 2, 3], ids=['fused_mag_imu', 'fused_mag_mounting',
-                                                'fused_mounting_bias'])
-def test_the_live_node_takes_mangled_raw_messages_of_the_newer_inputs(start_node,
-                                                                      make_client, mode):
+@pytest.mark.parametrize('mode', [1, 2, 3],
+                         ids=['fused_mag_imu', 'fused_mag_mounting', 'fused_mounting_bias'])
+def test_the_live_node_takes_mangled_raw_messages_of_the_newer_inputs(
+        start_node, make_client, mode):
     # the node in a newer mode, fed a mangled recording as raw bytes (the messages a
     # driver could send, and bytes no driver would): it stays up, prints no traceback,
     # publishes only finite attitudes, and its diagnostics account for every message
@@ -280,8 +280,8 @@ def test_the_live_node_takes_mangled_raw_messages_of_the_newer_inputs(start_node
     client.spin_until(counted, timeout=60, what=f'diagnostics counting {sent}')
     values = diagnostics_values(seen, node.namespace)
     for name, n in sent.items():
-        parts = [int(values.get(f'{name} {k}', 0)) for k in ('accepted', 'rejected',
-                                                              'ignored', 'queued')]
+        parts = [int(values.get(f'{name} {k}', 0))
+                 for k in ('accepted', 'rejected', 'ignored', 'queued')]
         assert sum(parts) == n, (name, values)
     outputs = int(values['outputs'])
     client.wait_for('attitude', outputs, timeout=30)

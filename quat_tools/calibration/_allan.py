@@ -137,7 +137,7 @@ def allan_deviation(samples, rate, m=None):
         for j, size in enumerate(m.tolist()):
             adev[axis, j] = _second_differences(theta, size)
     count = n + 1 - 2 * m
-    tau = m * period
+    tau = m / rate
     with np.errstate(divide='ignore', invalid='ignore'):
         adev = np.sqrt(adev / (2.0 * count)) / tau
     edf = white_edf(n, m)

@@ -93,6 +93,14 @@ def coverage(points, centre=None):
     return float(hit.mean())
 
 
+def _check_coverage(share, fit, what):
+    if share < NEEDED_COVERAGE[fit]:
+        raise CoverageError(
+            f'the {what} span {share:.2f} of the directions ({COVERAGE_CELLS} cells); a '
+            f'{fit} fit needs {NEEDED_COVERAGE[fit]:.2f}: turn the sensor through more '
+            'directions (upside down, on each side), not only about one axis')
+
+
 def fit_ellipsoid(points, fit='full', norm=None, check_coverage=True):
     """
     Return the EllipsoidFit of readings points (N, 3) (see the module docstring).
@@ -113,6 +121,8 @@ def fit_ellipsoid(points, fit='full', norm=None, check_coverage=True):
     centre = (p.min(axis=0) + p.max(axis=0)) / 2.0
     scale = float(np.abs(p - centre).max()) or 1.0
     q = (p - centre) / scale
+    if check_coverage:                      # a ring (one axis turned) first: no quadric
+        _check_coverage(coverage(q, np.zeros(3)), fit, 'readings')
     x, y, z = q[:, 0], q[:, 1], q[:, 2]
     one = np.ones_like(x)
     if fit == 'sphere':
@@ -143,8 +153,9 @@ def fit_ellipsoid(points, fit='full', norm=None, check_coverage=True):
         shape = m / s
     values, vectors = np.linalg.eigh((shape + shape.T) / 2.0)
     if not (values > 0.0).all():
-        raise ValueError(f'the readings fit no ellipsoid (the quadric has semi-axes '
-                         f'squared {np.round(1.0 / values, 6).tolist()})')
+        raise CoverageError(f'the readings lie on no ellipsoid (the quadric fitted has '
+                            f'eigenvalues {np.round(values, 6).tolist()}, not all > 0): the '
+                            'sensor barely turned, or turned about one axis only')
     root = (vectors * np.sqrt(values)) @ vectors.T       # |root (m - b)| = 1 on it
     offset = centre + scale * b
     root = root / scale
@@ -156,11 +167,8 @@ def fit_ellipsoid(points, fit='full', norm=None, check_coverage=True):
         matrix = root * field_norm
     corrected = (p - offset) @ matrix.T
     share = coverage(corrected, np.zeros(3))
-    if check_coverage and share < NEEDED_COVERAGE[fit]:
-        raise CoverageError(
-            f'the corrected readings span {share:.2f} of the directions ({COVERAGE_CELLS} '
-            f'cells); a {fit} fit needs {NEEDED_COVERAGE[fit]:.2f}: turn the sensor through '
-            'more directions (upside down, on each side), not only about one axis')
+    if check_coverage:
+        _check_coverage(share, fit, 'corrected readings')
     rms = float(np.sqrt(np.mean((np.linalg.norm(corrected, axis=1) - field_norm) ** 2)))
     if check_coverage and not rms <= LARGEST_RESIDUAL * field_norm:
         raise CoverageError(
