@@ -88,6 +88,18 @@ def _positive(text):
     return value
 
 
+def _alignments(text):
+    words = [w.strip() for w in text.split(',') if w.strip()]
+    known = ('time', 'drift', 'body', 'base')
+    if words == ['all']:
+        return ('time', 'body', 'base')
+    wrong = [w for w in words if w not in known]
+    if wrong or not words:
+        raise argparse.ArgumentTypeError(f"takes {', '.join(known)} (comma-separated) or all, "
+                                         f'got {text!r}')
+    return tuple(words)
+
+
 def _count(text):
     try:
         value = int(text)
@@ -203,9 +215,11 @@ def build_parser():
     c = sub.add_parser('compare', help='the error of an attitude stream against a reference',
                        description='Compare the attitude topic of EST_BAG with a reference '
                        'topic of REF_BAG (QuaternionStamped, PoseStamped, Odometry, '
-                       'TFMessage, ...), by header stamps: the reference by SLERP at each '
-                       "estimate's stamp; BROAD's total, heading and inclination errors "
-                       '(e = q_est * conj(q_ref)), RMSE and maximum in degrees.')
+                       'TFMessage, ...; either may be a TUM or CSV file), by header stamps: '
+                       "the reference by SLERP at each estimate's stamp; BROAD's total, "
+                       'heading and inclination errors (e = q_est * conj(q_ref)), RMSE and '
+                       'maximum in degrees; with --align the clock offset and drift and the '
+                       'body and base rotations between the two estimated first.')
     c.add_argument('est_bag', metavar='EST_BAG')
     c.add_argument('ref_bag', metavar='REF_BAG')
     c.add_argument('--topic', default='/attitude', help='the estimate (default /attitude)')
@@ -221,7 +235,19 @@ def build_parser():
                    help='estimates in a gap of the reference longer than S are left out '
                    '(default 0.1)')
     c.add_argument('--align-heading', action='store_true',
-                   help='first remove the constant heading offset (for a relative heading)')
+                   help='first remove the constant heading offset (for a relative heading); '
+                   'with --align base: the base rotation is a turn about the vertical only')
+    c.add_argument('--align', metavar='WHAT', type=_alignments, default=(),
+                   help='estimate and apply, comma-separated: time (the clock offset), drift '
+                   '(and a linear drift), body (the body rotation R), base (the base rotation '
+                   'L: q_ref ~ L q_est R), or all')
+    c.add_argument('--max-offset', type=_positive, default=1.0, metavar='S',
+                   help='--align time searches the offset within +-S seconds (default 1)')
+    c.add_argument('--nees', action='store_true',
+                   help="the NEES of the estimate's covariance (EST_BAG's attitude_imu) against "
+                   'the error: inclination only (2 DoF) with --align-heading, else 3 DoF')
+    c.add_argument('--covariance-topic', default='/attitude_imu', metavar='TOPIC',
+                   help='the Imu topic of EST_BAG with the covariance (default /attitude_imu)')
     c.add_argument('--json', metavar='OUT.json', help='write the summary as JSON')
     c.add_argument('-o', '--output', metavar='errors.csv', help='one row per compared stamp')
     c.add_argument('--plot', metavar='errors.png', help='the errors over time')
@@ -467,8 +493,11 @@ def _run(argv):
                                          window=_window(args))
             ref = compare.read_attitudes(args.ref_bag, args.ref_topic or args.topic,
                                          args.frames)
+            covariances = (compare.read_covariances(args.est_bag, args.covariance_topic)
+                           if args.nees else None)
             result = compare.compare(est, ref, args.time_offset, args.max_gap,
-                                     args.align_heading)
+                                     args.align_heading, args.align, args.max_offset,
+                                     covariances)
             compare.write_outputs(result, args.json, args.output, args.plot, args.force)
             for line in compare.lines(result):
                 say(line)

@@ -98,7 +98,9 @@ def read_samples(path, topic, msgtype, window=None, progress=None):
             window.resolve(reader)
         total = sum(c.msgcount for c in conns)
         bar = progress(total) if progress else None
-        stamps, values, skipped, read = [], [], Counter(), 0
+        # filled in place (the metadata's count; more if it undercounts): no copies
+        stamps, values = np.empty(total, dtype=np.int64), np.empty((total, width))
+        used, skipped, read = 0, Counter(), 0
         per_connection = Counter()
         stream = reading.messages(reader, conns)
         try:
@@ -127,8 +129,14 @@ def read_samples(path, topic, msgtype, window=None, progress=None):
                 skipped['non_finite'] += int((keep & ~finite).sum())
                 skipped['zero'] += int((keep & finite & zero).sum())
                 keep &= finite & ~zero
-                stamps.append(np.where(s[keep] != 0, s[keep], bag_ns[keep]))
-                values.append(v[keep])
+                count = int(keep.sum())
+                if used + count > len(stamps):
+                    grow = max(used + count, 2 * len(stamps))
+                    stamps = np.resize(stamps, grow)
+                    values = np.resize(values, (grow, width))
+                stamps[used:used + count] = np.where(s[keep] != 0, s[keep], bag_ns[keep])
+                values[used:used + count] = v[keep]
+                used += count
                 if bar is not None:
                     bar.update(len(block))
         finally:
@@ -137,9 +145,7 @@ def read_samples(path, topic, msgtype, window=None, progress=None):
         reading.check_counts(reader, {c.id: per_connection[c.id] for c in conns})
     finally:
         reader.close()
-    stamps = np.concatenate(stamps) if stamps else np.empty(0, dtype=np.int64)
-    values = np.concatenate(values) if values else np.empty((0, width))
-    return Samples(topic, stamps, values, skipped, read)
+    return Samples(topic, stamps[:used], values[:used], skipped, read)
 
 
 def uniform(samples, path):
@@ -168,7 +174,7 @@ def uniform(samples, path):
     # the grid that fits those slots, and the slots again from the grid
     slots = np.concatenate([[0], np.cumsum(np.maximum(1, np.round(
         steps / float(np.median(steps)))))])
-    period, origin = np.polyfit(slots, rel, 1)
+    period, origin = _line(slots, rel)
     slots = np.round((rel - origin) / period).astype(np.int64)
     off = np.abs(rel - origin - slots * period) / period
     if (np.diff(slots) < 1).any() or (off > JITTER).any():
@@ -187,6 +193,14 @@ def uniform(samples, path):
         full = np.arange(slots[0], slots[-1] + 1)
         v = np.stack([np.interp(full, slots, v[:, j]) for j in range(v.shape[1])], axis=1)
     return v, float(1e9 / period), dropped
+
+
+def _line(x, y):
+    """Return (slope, intercept) of the least-squares line through (x, y), in O(1) memory."""
+    x_mean, y_mean = float(x.mean()), float(y.mean())
+    dx = x - x_mean
+    slope = float(np.dot(dx, y - y_mean) / np.dot(dx, dx))
+    return slope, y_mean - slope * x_mean
 
 
 def moved_degrees(acc, rate):
