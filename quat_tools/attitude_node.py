@@ -33,10 +33,10 @@ from std_srvs.srv import Trigger
 
 from .engine import AttitudeEngine, Ignored, Queued, Rejected
 from .inputs import INPUTS
-from .node_main import StopRequest
 from .outputs import OutputPolicy, OUTPUTS
 from .parameters import BY_NAME, ParameterError, PARAMETERS, Settings
 from .ros_types import message_class, MissingMessages
+from .stopping import StopRequest
 
 # Inputs and outputs are subscribed and published under their relative names
 # (quat_tools.inputs, quat_tools.outputs), so that namespaces and remapping work.

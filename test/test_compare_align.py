@@ -57,10 +57,10 @@ def angle_deg(a, b):
     return math.degrees(2.0 * math.atan2(float(np.linalg.norm(d[1:])), abs(float(d[0]))))
 
 
-@pytest.mark.parametrize('shift_s, base_deg, body_deg', [(0.25, 30.0, 20.0),
-                                                        (-0.4, 12.0, 30.0)])
-def test_a_shifted_and_turned_estimate_is_aligned_as_the_plain_one(fused, shift_s, base_deg,
-                                                                   body_deg):
+@pytest.mark.parametrize('shift_s, base_deg, body_deg',
+                         [(0.25, 30.0, 20.0), (-0.4, 12.0, 30.0)])
+def test_a_shifted_and_turned_estimate_is_aligned_as_the_plain_one(
+        fused, shift_s, base_deg, body_deg):
     tmp, bag, stamps, q = fused
     plain, _ = compared(tmp, write_tum(tmp / 'plain.tum', stamps, q), bag, '--align', 'all')
     assert abs(plain['time_offset_s']) < 0.010
@@ -125,7 +125,7 @@ def test_a_reference_as_a_tum_file_gives_the_bag_s_numbers(fused):
     run = tool('compare', tmp / 'est', tmp / 'gt.csv', '--json', out, '--force')
     assert run.returncode == 0, run.stderr
     from_csv = json.loads(out.read_text())
-    assert {k: v for k, v in from_csv.items()} == from_file
+    assert from_csv == from_file
 
 
 def test_a_tum_stamp_is_read_exactly(tmp_path):
