@@ -23,7 +23,7 @@ $(PY):
 
 $(STAMP): setup.py setup.cfg package.xml tools/build_tf2_msgs.py | $(PY)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[ros,test,bags,fusion,cluster]'
+	$(PY) -m pip install --quiet -e '.[ros,test,bags,fusion,cluster,fast]'
 	$(PY) tools/build_tf2_msgs.py
 	touch $(STAMP)
 

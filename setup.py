@@ -19,8 +19,10 @@ ROS_WHEELS = [
 FUSION = ['vqf>=2.1,<3']
 # process --scheduler: one task per bag on a running dask.distributed cluster
 CLUSTER = ['dask[distributed]>=2024.1']
+# the compiled backend of the core's batch kernels (quat_tools.core._backend)
+FAST = ['numba>=0.59']
 
-TEST_TOOLS = FUSION + CLUSTER + [       # the suite tests fused mode and the cluster path too
+TEST_TOOLS = FUSION + CLUSTER + FAST + [  # the suite tests fused mode, the cluster, both backends
     'pytest',
     'scipy',
     'hypothesis',
@@ -61,6 +63,7 @@ setup(
         'bags': ['rosbags>=0.11,<0.12', 'tqdm', 'matplotlib', 'pyyaml'],
         'fusion': FUSION,
         'cluster': CLUSTER,
+        'fast': FAST,
         # make bench only: the peer libraries timed side by side (bench/bench_peers.py)
         'bench': ['numpy-quaternion>=2024.0', 'quaternionic>=1.0'],
     },

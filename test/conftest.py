@@ -75,3 +75,27 @@ def make_client(ros_context):
     yield make
     for client in made:
         client.destroy()
+
+
+# The core's batch kernels have two backends (quat_tools.core._backend): these modules run
+# under each, the compiled one for every size (rows=0), as scipy runs its suite over each
+# array backend. Either is required: make install installs numba (the fast extra).
+BOTH_BACKENDS = ('test_algebra.py', 'test_block_paths.py', 'test_closed_forms.py',
+                 'test_convert.py', 'test_extremes.py', 'test_interp.py', 'test_mean.py',
+                 'test_properties.py', 'test_rpy_chain.py', 'test_streams.py',
+                 'test_ties.py', 'test_tracker.py', 'test_batch.py')
+
+
+def pytest_generate_tests(metafunc):
+    """Give every test of the core's modules a core_backend parameter: numpy, compiled."""
+    if Path(str(metafunc.definition.fspath)).name in BOTH_BACKENDS:
+        metafunc.fixturenames.append('core_backend')
+        metafunc.parametrize('core_backend', ['numpy', 'compiled'], indirect=True)
+
+
+@pytest.fixture
+def core_backend(request):
+    """Run the test under one backend of the core's batch kernels."""
+    from quat_tools.core import _backend
+    with _backend.use(request.param, rows=0):
+        yield request.param

@@ -277,7 +277,11 @@ def test_the_live_node_takes_mangled_raw_messages_of_the_newer_inputs(
     def counted():
         values = diagnostics_values(seen, node.namespace)
         return all(values.get(f'{name} received') == str(n) for name, n in sent.items())
-    client.spin_until(counted, timeout=60, what=f'diagnostics counting {sent}')
+    try:
+        client.spin_until(counted, timeout=60, what=f'diagnostics counting {sent}')
+    except AssertionError as exc:
+        raise AssertionError(f'{exc}; the node counted '
+                             f'{diagnostics_values(seen, node.namespace)}\n{node.log}') from None
     values = diagnostics_values(seen, node.namespace)
     for name, n in sent.items():
         parts = [int(values.get(f'{name} {k}', 0))

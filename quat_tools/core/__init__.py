@@ -21,6 +21,7 @@ Conventions, the same in every function:
 
 from ._algebra import (canonical, conjugate, inverse, left_matrix, multiply, norm, normalize,
                        right_matrix)
+from ._backend import backend
 from ._convert import (from_axis_angle, from_matrix, from_rpy, is_rotation, rotate,
                        to_axis_angle, to_matrix, to_rpy)
 from ._errors import (InvalidInputError, InvalidQuaternionError, InvalidRotationError,
@@ -33,7 +34,7 @@ from ._streams import compose, make_continuous
 from ._tracker import AttitudeTracker
 
 __all__ = [
-    'AttitudeHistory', 'AttitudeTracker', 'ExtrapolationError', 'InvalidInputError',
+    'AttitudeHistory', 'AttitudeTracker', 'backend', 'ExtrapolationError', 'InvalidInputError',
     'InvalidQuaternionError', 'InvalidRotationError', 'QuatToolsError', 'angular_velocity',
     'canonical', 'compose', 'conjugate', 'continuous_rpy', 'from_axis_angle', 'from_matrix',
     'from_rpy', 'interpolate', 'inverse', 'is_rotation', 'left_matrix', 'make_continuous',

@@ -126,6 +126,12 @@ def as_quaternion(q, name='quaternion'):
     return as_array(q, (4,), name, InvalidQuaternionError)
 
 
+def _kernels_for(rows):
+    """Return the compiled kernels for a batch of rows, or None (see core._backend)."""
+    from ._backend import kernels            # (_backend imports nothing of the core)
+    return kernels(rows)
+
+
 def rows_of(a, width):
     """
     Return a as rows, shape (m, width), without changing its memory layout, or None.
@@ -284,6 +290,11 @@ def normalize(q):
     rows = rows_of(q, 4)
     if rows is None:                          # a layout that has no view as rows
         return _normalized(q, q)
+    compiled = _kernels_for(len(rows))
+    if compiled is not None:                  # the same operations, one loop
+        out = np.empty(rows.shape)
+        if compiled.unit(compiled.rows_ok(rows), *_PLAIN_SQUARES, out) < 0:
+            return out.reshape(q.shape)
     out = np.empty(rows.shape)
     for lo in range(0, len(rows), _BLOCK):    # in cache, row by row as on the whole
         out[lo:lo + _BLOCK] = _normalized(rows[lo:lo + _BLOCK], q)

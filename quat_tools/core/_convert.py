@@ -6,8 +6,10 @@ MATH 2.6.2 (R(q) and its inverse), 2.6.3 (vector rotation) and 2.6.4 (Euler para
 
 import numpy as np
 
-from ._algebra import (_BLOCK, _scaled, _where_text, as_array, as_quaternion, as_real,
-                       canonical, check_setting, components, map_rows, normalize, unit_rows)
+from ._algebra import (_BLOCK, _PLAIN_SQUARES, _scaled, _where_text, as_array, as_quaternion,
+                       as_real, canonical, check_setting, components, map_rows, normalize,
+                       unit_rows)
+from ._backend import kernels
 from ._errors import InvalidInputError, InvalidRotationError
 from ._kernels import euler_parameters, hamilton, rotate_vector, rotation_matrix, rpy_angles
 
@@ -50,6 +52,12 @@ def to_matrix(q, assume_unit=False):
 
     """
     q = as_quaternion(q)
+    compiled = kernels(q.size // 4)
+    if compiled is not None:                  # the same operations, one loop
+        out = np.empty((q.size // 4, 9))
+        if compiled.matrix(compiled.rows_ok(q.reshape(-1, 4)), not assume_unit,
+                           *_PLAIN_SQUARES, out) < 0:
+            return out.reshape(q.shape[:-1] + (3, 3))
     # normalized block by block, as the entries (elementwise: any layout alike)
     rows, first = (q.reshape(-1, 4), None) if assume_unit else unit_rows(q)
     return map_rows(rotation_matrix, [rows], 9, first).reshape(q.shape[:-1] + (3, 3))
@@ -526,7 +534,15 @@ def rotate(q, v, assume_unit=False):
     rows, first = unit_rows(q) if fused else (np.broadcast_to(q, batch + (4,)).reshape(-1, 4),
                                               None)
     v = np.broadcast_to(v, batch + (3,)).reshape(-1, 3)
-    out = map_rows(rotate_vector, [rows, v], 3, first)
+    compiled = kernels(len(v))
+    out = None
+    if compiled is not None:                  # the same operations, one loop
+        out = np.empty(v.shape)
+        if compiled.rotated(compiled.rows_ok(rows), compiled.rows_ok(v), fused,
+                            *_PLAIN_SQUARES, out) >= 0:
+            out = None
+    if out is None:
+        out = map_rows(rotate_vector, [rows, v], 3, first)
     with np.errstate(over='ignore', invalid='ignore'):
         bad = None if np.isfinite(out).all() else ~np.isfinite(out).all(axis=-1)
         if bad is not None:

@@ -263,11 +263,22 @@ def _unit_rows(qs, what, tol, trusted=False):
     Raises InvalidQuaternionError for the first bad row (its index in the message); rows
     marked trusted are only checked for a usable norm, not against tol.
     """
+    (w, x, y, z), divisor = _checked_rows(qs, what, tol, trusted)
+    return w / divisor, x / divisor, y / divisor, z / divisor
+
+
+def _checked_rows(qs, what, tol, trusted=False):
+    """
+    Validate rows as _unit_rows does; return (directions (4 arrays), divisors (N,)).
+
+    A direction is what _checked gives for its row (the row itself where its squares are
+    plain), the divisor its norm: the rows' form of the per-sample path.
+    """
     qs = as_quaternion(qs, what)
-    (w, x, y, z), divisor, n = _row_norms(qs, what)
+    c, divisor, n = _row_norms(qs, what)
     good = _acceptable(n, tol) | (np.asarray(trusted) & _acceptable(n, None))
     if not good.all():
         k = int(np.argmin(good))
         trust = np.broadcast_to(np.asarray(trusted, dtype=bool), n.shape)
         _unit(qs[k], f'{what} row {k}', None if trust[k] else tol)   # raises as it would
-    return w / divisor, x / divisor, y / divisor, z / divisor
+    return c, divisor

@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from ._algebra import _BLOCK, _where_text, as_quaternion, check_frame, components, normalize
+from ._backend import kernels
 from ._errors import InvalidQuaternionError
 from ._kernels import hamilton
 
@@ -88,6 +89,13 @@ def make_continuous(qs, previous=None):
         previous = None if previous is None else normalize(previous)
     if previous is not None:
         previous = tuple(previous.tolist())
+    compiled = kernels(len(qs))
+    if compiled is not None:                  # the same rule, one loop (_compiled.signs)
+        out = np.empty(qs.shape)
+        compiled.signs(qs if decide is None else decide, qs,
+                       np.array(previous if previous is not None else (0.0,) * 4),
+                       previous is not None, TIE, out)
+        return out
     return _continuous(qs, previous, decide=decide).reshape(qs.shape)
 
 
@@ -276,6 +284,17 @@ def compose(increments, start=None, frame='body'):
     if len(q0) != 4:
         raise InvalidQuaternionError(f'start: expected shape (4,), got {np.shape(start)}',
                                      'wrong_shape')
+    compiled = kernels(len(inc))
+    if compiled is not None:                  # the per-sample rule, one loop (_compiled)
+        out = np.empty((len(inc), 4))
+        slack = min(0.5, _NORM_PRODUCT / max(len(inc), 1))
+        if compiled.compose_chain(compiled.rows_ok(inc), np.array(q0), frame == 'body',
+                                  slack, TIE, out) < 0:
+            return out
+        inc = normalize(inc)                  # (raises for a bad row, as below)
+        if compiled.compose_chain(compiled.rows_ok(inc), np.array(q0), frame == 'body',
+                                  slack, TIE, out) < 0:
+            return out
     c = components(inc)
     with np.errstate(over='ignore'):          # a huge row: normalized below
         n2 = c[0] * c[0] + c[1] * c[1] + c[2] * c[2] + c[3] * c[3]

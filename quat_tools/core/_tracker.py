@@ -12,13 +12,14 @@ import struct
 import numpy as np
 
 from ._algebra import as_array, as_quaternion, as_real, check_frame, check_setting, components
+from ._backend import kernels
 from ._convert import from_matrix
 from ._errors import InvalidInputError, InvalidQuaternionError
 from ._kernels import euler_parameters, hamilton, rotation_matrix, rpy_angles
 from ._rpy import rpy_chain, rpy_chain_step
-from ._samples import (_acceptable, _as_floats, _checked, _cos, _dt, _HIGH, _LONGEST_DT, _LOW,
-                       _PRODUCT_HIGH, _PRODUCT_LOW, _row_norms, _sin, _sqrt, _unit, _unit_rows,
-                       _vector, rotate_floats)
+from ._samples import (_acceptable, _as_floats, _checked, _checked_rows, _cos, _dt, _HIGH,
+                       _LONGEST_DT, _LOW, _PRODUCT, _PRODUCT_HIGH, _PRODUCT_LOW, _row_norms, _sin,
+                       _sqrt, _unit, _unit_rows, _vector, rotate_floats)
 from ._streams import _continuous, _prefix, compose, IDENTITY, TIE
 
 # the outputs whose RPY is not yet resolved are kept as packed doubles, a record of
@@ -376,6 +377,16 @@ class AttitudeTracker:
         qs = as_quaternion(rows, 'rows')
         absolute = np.broadcast_to(np.asarray(absolute, dtype=bool), qs.shape[:1])
         what = 'attitude' if absolute.all() else 'increment' if not absolute.any() else 'row'
+        compiled = kernels(len(qs))
+        if compiled is not None:              # the per-sample rule, one loop (_compiled)
+            direction, divisor = _checked_rows(qs, what, self._norm_tolerance, trusted)
+            direction = np.stack(direction, axis=-1)
+            # increments as _checked gives them, attitudes normalized as _emit does
+            rows = np.where(absolute[:, None], direction / divisor[:, None], direction)
+            out = np.empty((len(qs), 4))
+            if compiled.chain(rows, np.ascontiguousarray(absolute), np.array(self._q),
+                              self._body, TIE, *_PRODUCT, out) < 0:
+                return self._emit_rows(out)
         c = _unit_rows(qs, what, self._norm_tolerance, trusted)
         if absolute.all():
             return self._emit_rows(_continuous(c, self._q))
