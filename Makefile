@@ -21,9 +21,9 @@ all: test
 $(PY):
 	$(PYTHON) -m venv $(VENV)
 
-$(STAMP): setup.py setup.cfg package.xml tools/build_tf2_msgs.py | $(PY)
+$(STAMP): setup.py setup.cfg package.xml tools/build_tf2_msgs.py quat_tools/core/_ckernels.c | $(PY)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[ros,test,bags,fusion,cluster,fast]'
+	$(PY) -m pip install --quiet -e '.[ros,test,bags,fusion,cluster]'
 	$(PY) tools/build_tf2_msgs.py
 	touch $(STAMP)
 

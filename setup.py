@@ -2,7 +2,7 @@
 
 from glob import glob
 
-from setuptools import find_packages, setup
+from setuptools import Extension, find_packages, setup
 
 package_name = 'quat_tools'
 
@@ -19,10 +19,14 @@ ROS_WHEELS = [
 FUSION = ['vqf>=2.1,<3']
 # process --scheduler: one task per bag on a running dask.distributed cluster
 CLUSTER = ['dask[distributed]>=2024.1']
-# the compiled backend of the core's batch kernels (quat_tools.core._backend)
-FAST = ['numba>=0.59']
+# The compiled backend of the core's batch kernels (quat_tools.core._compiled): plain C,
+# loaded with ctypes; optional: without a C compiler the numpy path runs. No fused
+# multiply-add, no fast math: the kernels give numpy's bits.
+KERNELS = Extension('quat_tools.core._ckernels', ['quat_tools/core/_ckernels.c'],
+                    extra_compile_args=['-O3', '-ffp-contract=off', '-fno-fast-math'],
+                    optional=True)
 
-TEST_TOOLS = FUSION + CLUSTER + FAST + [  # the suite tests fused mode, the cluster, both backends
+TEST_TOOLS = FUSION + CLUSTER + [       # the suite tests fused mode and the cluster path too
     'pytest',
     'scipy',
     'hypothesis',
@@ -47,6 +51,7 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'test.*', 'bench', 'bench.*']),
+    ext_modules=[KERNELS],
     package_data={package_name: ['data/*.npz', 'data/*.md', 'data/BROAD_LICENSE']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
@@ -63,11 +68,10 @@ setup(
         'bags': ['rosbags>=0.11,<0.12', 'tqdm', 'matplotlib', 'pyyaml'],
         'fusion': FUSION,
         'cluster': CLUSTER,
-        'fast': FAST,
         # make bench only: the peer libraries timed side by side (bench/bench_peers.py)
         'bench': ['numpy-quaternion>=2024.0', 'quaternionic>=1.0'],
     },
-    zip_safe=True,
+    zip_safe=False,
     maintainer='quat_tools maintainers',
     maintainer_email='maintainers@quat-tools.dev',
     description=(

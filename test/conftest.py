@@ -79,7 +79,7 @@ def make_client(ros_context):
 
 # The core's batch kernels have two backends (quat_tools.core._backend): these modules run
 # under each, the compiled one for every size (rows=0), as scipy runs its suite over each
-# array backend. Either is required: make install installs numba (the fast extra).
+# array backend. Both are required: make install builds the compiled kernels.
 BOTH_BACKENDS = ('test_algebra.py', 'test_block_paths.py', 'test_closed_forms.py',
                  'test_convert.py', 'test_extremes.py', 'test_interp.py', 'test_mean.py',
                  'test_properties.py', 'test_rpy_chain.py', 'test_streams.py',

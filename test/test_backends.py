@@ -1,5 +1,5 @@
 """
-The core's two backends: numpy, and compiled (numba).
+The core's two backends: numpy, and compiled (C, quat_tools.core._ckernels).
 
 The rest of the core's suite runs under both (conftest.BOTH_BACKENDS); here what is
 particular to the choice: which runs,
@@ -105,15 +105,11 @@ def test_the_same_refusal_on_both_backends(call, reason):
     assert messages[0] == messages[1]
 
 
-def test_a_small_call_and_the_tools_help_do_not_import_numba():
+def test_the_compiled_kernels_are_a_library_that_loads_at_once():
+    # no compiler of its own at run time and no heavy import: ctypes loads the extension
     code = ('import sys; from quat_tools import core; import numpy as np; '
-            'core.compose(core.from_axis_angle(np.ones((100, 3)), 0.1)); '
-            'core.to_matrix(np.ones((1000, 4))); '
-            'from quat_tools import attitude_tool; attitude_tool.build_parser(); '
-            "print('numba' in sys.modules, core.backend())")
+            'core.normalize(np.ones((5000, 4))); '
+            "print('quat_tools.core._compiled' in sys.modules, core.backend(), "
+            "'numba' in sys.modules)")
     run = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
-    assert run.stdout.split() == ['False', 'compiled'], run.stderr
-    code = ('import sys; from quat_tools import core; import numpy as np; '
-            "core.normalize(np.ones((5000, 4))); print('numba' in sys.modules)")
-    run = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True)
-    assert run.stdout.strip() == 'True', run.stderr
+    assert run.stdout.split() == ['True', 'compiled', 'False'], run.stderr

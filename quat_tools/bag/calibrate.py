@@ -102,17 +102,11 @@ def read_samples(path, topic, msgtype, window=None, progress=None):
         stamps, values = np.empty(total, dtype=np.int64), np.empty((total, width))
         used, skipped, read = 0, Counter(), 0
         per_connection = Counter()
-        stream = reading.messages(reader, conns)
         try:
-            while True:
-                block = reading.read_block(reader, stream)
-                if not block:
-                    break
+            for block in reading.blocks(reader, conns):
                 read += len(block)
-                per_connection.update(c.id for c, _, _ in block)
-                bag_ns = np.fromiter((t for _, t, _ in block), dtype=np.int64,
-                                     count=len(block))
-                raws = [raw for _, _, raw in block]
+                per_connection.update(block.ids.tolist())
+                bag_ns, raws = block.bag_ns, block.raws
                 keep = np.ones(len(raws), dtype=bool) if window is None else \
                     window.mask(bag_ns)
                 fits, s, v = rows_of(raws)

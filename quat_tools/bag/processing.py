@@ -202,19 +202,17 @@ def run(reader, topics, settings, on_batch, progress=None, required=(), prepare=
     summary = Summary()
     by_topic = {topic: name for name, topic in topics.items()}
     names = {conn.id: by_topic[conn.topic] for conn in chosen}
-    stream = reading.messages(reader, chosen)
     read = Counter()
-    while True:
-        block = reading.read_block(reader, stream)
-        if not block:
-            break
-        conns, times, raws = zip(*block)
-        ids = Counter(c.id for c in conns)
-        read.update(ids)
+    name_of = np.array([''] * (max(names) + 1), dtype=object)
+    for conn_id, name in names.items():
+        name_of[conn_id] = name
+    for block in reading.blocks(reader, chosen):
+        counts = np.bincount(block.ids, minlength=len(name_of))
         for conn in chosen:
-            summary.read[conn.topic] += ids[conn.id]
-        times = np.fromiter(times, dtype=np.int64, count=len(block))
-        run_names = [names[c.id] for c in conns]
+            read[conn.id] += int(counts[conn.id])
+            summary.read[conn.topic] += int(counts[conn.id])
+        times, raws = block.bag_ns, block.raws
+        run_names = name_of[block.ids].tolist()
         batch = feed_many(engine, run_names, raws, times.tolist())
         summary.attitudes += len(batch.index) - int(batch.is_vector.sum())
         on_batch(batch, times, Sources(run_names, raws, settings))

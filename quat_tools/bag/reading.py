@@ -6,6 +6,8 @@ from pathlib import Path
 import sqlite3
 import struct
 
+import numpy as np
+
 from ..inputs import INPUTS, orientation_type_of, readers_of
 
 # an input's own absolute topic (/tf_static), else its name under /
@@ -224,19 +226,118 @@ def messages(reader, connections):
     if reader.compression_mode == 'message':
         decompress = importlib.import_module('rosbags.rosbag2.reader').zstd.decompress
     for storage in storages:
-        mapped = {}
-        for own in storage.connections:
-            conn = next((c for c in connections if c.topic == own.topic
-                         and c.msgtype == own.msgtype
-                         and (not own.digest or not c.digest or own.digest == c.digest)),
-                        None)
-            if conn is not None:
-                mapped[own.id] = conn
+        mapped = _mapped(storage, connections)
         if not mapped:
             continue
         own = [c for c in storage.connections if c.id in mapped]
         for conn, bag_ns, raw in storage.messages(own, None, None):
             yield mapped[conn.id], bag_ns, (decompress(raw) if decompress else raw)
+
+
+class MessageBlock:
+    """
+    Messages read together, in bag order, as ``messages`` yields them one by one.
+
+    ``ids`` (n,) int64 their connections' ids, ``bag_ns`` (n,) int64 their bag times,
+    ``raws`` (n,) their serialized bytes; ``connections`` maps an id to its connection.
+    """
+
+    def __init__(self, ids, bag_ns, raws, connections):
+        self.ids, self.bag_ns, self.raws, self.connections = ids, bag_ns, raws, connections
+
+    def __len__(self):
+        return len(self.raws)
+
+
+# the most rows fetched from a sqlite3 storage at once (fewer for large messages: the
+# byte bound holds to one message)
+_FETCH = 1024
+
+
+def blocks(reader, connections):
+    """
+    Yield the MessageBlocks of the given connections, in bag order, bounded as read_block.
+
+    A bag of sqlite3 files (a folder, uncompressed or message-compressed) is read in bulk:
+    rosbags' own query on rosbags' own connection to each file (so the same rows in the
+    same order), its rows taken a thousand at a time by the database library, with no
+    Python work per message; anything else (MCAP, a bare file, a file-compressed bag)
+    through ``messages``. A damaged bag is BagError, as read_block says.
+    """
+    storages = getattr(reader.storage, 'storages', None)
+    bulk = (storages is not None and reader.compression_mode != 'file'
+            and all(hasattr(s, 'dbconn') and getattr(s, 'dbconn') is not None
+                    for s in storages))
+    if not bulk:
+        stream = messages(reader, connections)
+        while True:
+            block = read_block(reader, stream)
+            if not block:
+                return
+            conns, times, raws = zip(*block)
+            by_id = {c.id: c for c in conns}
+            yield MessageBlock(np.fromiter((c.id for c in conns), dtype=np.int64,
+                                           count=len(block)),
+                               np.fromiter(times, dtype=np.int64, count=len(block)),
+                               list(raws), by_id)
+        return
+    decompress = None
+    if reader.compression_mode == 'message':
+        decompress = importlib.import_module('rosbags.rosbag2.reader').zstd.decompress
+    for storage in storages:
+        mapped = _mapped(storage, connections)
+        if not mapped:
+            continue
+        ids = tuple(mapped)
+        query = ('SELECT topics.id,messages.timestamp,messages.data FROM messages JOIN '
+                 'topics ON messages.topic_id=topics.id WHERE topics.id IN '
+                 f'({",".join("?" for _ in ids)}) ORDER BY timestamp')
+        table = np.zeros(max(ids) + 1, dtype=np.int64)
+        for own, conn in mapped.items():
+            table[own] = conn.id
+        try:
+            cursor = storage.dbconn.cursor().execute(query, ids)
+            average = READ_BYTES              # bytes a message, as read so far
+            while True:
+                rows, size = [], 0
+                while len(rows) < READ_BLOCK and size < READ_BYTES:
+                    # as many as fit in what is left of the byte bound, 1 to _FETCH
+                    count = int(min(_FETCH, READ_BLOCK - len(rows),
+                                    max(1, (READ_BYTES - size) // max(average, 1))))
+                    part = list(islice(cursor, count))
+                    if not part:
+                        break
+                    rows += part
+                    got = sum(map(len, (r[2] for r in part)))
+                    size += got
+                    average = max(1, got // len(part))
+                if not rows:
+                    break
+                own, times, raws = zip(*rows)
+                if decompress is not None:
+                    raws = [decompress(raw) for raw in raws]
+                yield MessageBlock(table[np.fromiter(own, dtype=np.int64, count=len(rows))],
+                                   np.fromiter(times, dtype=np.int64, count=len(rows)),
+                                   list(raws), {c.id: c for c in mapped.values()})
+        except Exception as exc:
+            if isinstance(exc, CORRUPT) or type(exc).__module__.split('.')[0] in (
+                    'apsw', 'rosbags'):
+                raise BagError(f'{reader.path}: corrupt or truncated bag '
+                               f'({reason(exc)})') from None
+            raise
+
+
+def _mapped(storage, connections):
+    """Return {storage connection id: the reader's connection} matched as messages does."""
+    mapped = {}
+    for own in storage.connections:
+        conn = next((c for c in connections if c.topic == own.topic
+                     and c.msgtype == own.msgtype
+                     and (not own.digest or not c.digest or own.digest == c.digest)),
+                    None)
+        if conn is not None:
+            mapped[own.id] = conn
+    return mapped
 
 
 def check_counts(reader, read):

@@ -1,13 +1,13 @@
 """
-Which backend runs the core's batch kernels: numpy, or compiled (numba, the ``fast`` extra).
+Which backend runs the core's batch kernels: numpy, or compiled (C, built with the package).
 
-``QUAT_TOOLS_BACKEND`` chooses: ``numpy`` (never compiled), ``compiled`` (numba required:
-a one-line ImportError naming the extra where it is missing), unset or empty (compiled
-where numba is installed). ``backend()`` says which runs. numba is imported, and its
-kernels loaded from their cache (compiled once, ``cache=True``), only when a batch of at
-least COMPILED_ROWS rows first needs one: a small call, a node taking one message at a
-time, ``attitude_tool --help`` never pay for it. The numpy functions validate every input
-before a kernel runs, so errors, reasons and evidence are the same on both backends.
+``QUAT_TOOLS_BACKEND`` chooses: ``numpy`` (never compiled), ``compiled`` (the compiled
+kernels required: a one-line ImportError where they were not built), unset or empty
+(compiled where built). ``backend()`` says which runs. The kernels are the extension
+``quat_tools.core._ckernels`` (``pip install`` and ``colcon build`` compile it where a C
+compiler is found), loaded with ctypes, in about a millisecond, when a batch of at least
+COMPILED_ROWS rows first needs them. The numpy functions validate every input before a
+kernel runs, so errors, reasons and evidence are the same on both backends.
 """
 
 from contextlib import contextmanager
@@ -15,12 +15,18 @@ import importlib.util
 import os
 
 CHOICES = ('numpy', 'compiled')
-EXTRA = "pip install 'quat_tools[fast]'"
-# the least rows a batch takes the compiled kernels for (below, numpy: the same results,
-# and no numba import for a few rows)
-COMPILED_ROWS = 4096
+MISSING = ('the compiled kernels are not built (quat_tools.core._ckernels): install the '
+           'package with a C compiler present (pip install -e . builds them)')
+# the least rows a batch takes the compiled kernels for (below, a call costs more than
+# the loop it saves; the results are the same)
+COMPILED_ROWS = 64
 
 _state = {'name': None, 'rows': COMPILED_ROWS, 'kernels': None}
+
+
+def built():
+    """Say whether the compiled kernels are built (the extension can be imported)."""
+    return importlib.util.find_spec('quat_tools.core._ckernels') is not None
 
 
 def _chosen():
@@ -28,12 +34,9 @@ def _chosen():
     if choice and choice not in CHOICES:
         raise ImportError(f'QUAT_TOOLS_BACKEND must be one of {list(CHOICES)} or empty, '
                           f'got {choice!r}')
-    available = importlib.util.find_spec('numba') is not None
-    if choice == 'compiled' and not available:
-        raise ImportError(f'QUAT_TOOLS_BACKEND=compiled needs numba: {EXTRA}')
-    if choice == 'numpy' or not available:
-        return 'numpy'
-    return 'compiled'
+    if choice == 'compiled' and not built():
+        raise ImportError(f'QUAT_TOOLS_BACKEND=compiled: {MISSING}')
+    return 'numpy' if choice == 'numpy' or not built() else 'compiled'
 
 
 def backend():
@@ -58,8 +61,8 @@ def use(name, rows=COMPILED_ROWS):
     """Run the block with backend name, compiled from `rows` rows on (tests: rows=0)."""
     if name not in CHOICES:
         raise ValueError(f'a backend is one of {list(CHOICES)}, got {name!r}')
-    if name == 'compiled' and importlib.util.find_spec('numba') is None:
-        raise ImportError(f'the compiled backend needs numba: {EXTRA}')
+    if name == 'compiled' and not built():
+        raise ImportError(MISSING)
     saved = dict(_state)
     _state['name'], _state['rows'] = name, rows
     try:
