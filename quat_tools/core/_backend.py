@@ -25,7 +25,7 @@ _state = {'name': None, 'rows': COMPILED_ROWS, 'kernels': None}
 
 
 def built():
-    """Say whether the compiled kernels are built (the extension can be imported)."""
+    """Say whether the compiled kernels exist: the extension can be imported."""
     return importlib.util.find_spec('quat_tools.core._ckernels') is not None
 
 
