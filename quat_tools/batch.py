@@ -282,7 +282,7 @@ class _Plan:
             steps = [r.fused_steps(i, k, mags) if r.effect == 'fused' else r.steps(i, k)
                      for r, i, k in moving]
             if engine.covariance is not None:             # publish_imu (before accept())
-                kinds, dts, covs = (np.concatenate(column)[order] for column in zip(
+                kinds, dts, covs, rates = (np.concatenate(column)[order] for column in zip(
                     *[r.covariance_steps(i, k) for r, i, k in moving]))
             rows, absolute, trusted = (np.concatenate(column)[order] for column in zip(*steps))
             attitudes, rpy = engine.tracker.extend(rows, absolute, trusted)
@@ -292,7 +292,7 @@ class _Plan:
             if engine.covariance is not None:
                 if fused:                                 # then the only moving input
                     bias = engine.fusion.row_bias
-                cov = engine.covariance.rows(kinds, dts, covs, attitudes)
+                cov = engine.covariance.rows(kinds, dts, covs, attitudes, rates)
             # a zero stamp is no stamp: the output takes the clock (the bag time offline)
             out_stamps = np.where(stamps != 0, stamps, self.times[at])
             pieces.append(_batch(at, out_stamps, attitudes, rpy, rate_bias=bias,
@@ -429,20 +429,25 @@ class _Rows:
         Return messages i..k-1 (all plain) as Covariance.rows takes them: (kinds, dts, covs).
 
         kinds: 0 absolute, 1 increment, 2 rate, 3 fused; dts (m,) s of the rates and fused
-        samples; covs (m, 3, 3) the absolute attitudes' covariances in the output's base.
+        samples; covs (m, 3, 3) the absolute attitudes' covariances in the output's base;
+        rates (m,) the fused samples' rate norms (the body's gyro), else 0.
         """
         m = k - i
         engine = self.engine
         code = {'attitude': 0, 'increment': 1, 'rate': 2, 'fused': 3}[self.effect]
         dts = np.zeros(m)
         covs = np.zeros((m, 3, 3))
+        rates = np.zeros(m)
         if code >= 2:
             dts = self.dt[i:k].copy()
             dts[0] = self._dt_to_reference(i)
         elif code == 0:
             given = INPUTS[self.name].covariance_rows(self.raws[i:k], engine.settings)
             covs = engine.frames.base_covariance(given, engine.covariance.default)
-        return np.full(m, code), dts, covs
+        if code == 3:
+            x, y, z = (np.ascontiguousarray(self.block.values[i:k, j]) for j in range(3))
+            rates = np.sqrt(x * x + y * y + z * z)
+        return np.full(m, code), dts, covs, rates
 
     def fused_steps(self, i, k, mags):
         """

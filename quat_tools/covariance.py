@@ -25,10 +25,14 @@ side by side: one message (``absolute``, ``rate``, ``fused``, ``value``) and row
   absolute input (at start, after a reset) C is zero: the integrated attitude is relative
   to where it started.
 - An increment carries no uncertainty of its own: P is kept.
-- imu_mode fused: the filter's steady state as measured on BROAD (BENCHMARKS.md):
-  inclination (about the horizontal axes) ``FUSED_INCLINATION`` = 1 degree; heading with
-  the magnetometer ``FUSED_HEADING`` = 3 degrees; without it the heading is relative and
-  grows as the gyro's from the filter's start (or the last absolute input).
+- imu_mode fused: a model of the filter's error fitted to BROAD's ground truth
+  (BENCHMARKS.md): about the horizontal axes ``FUSED_INCLINATION`` (0.24 degrees) and
+  ``FUSED_INCLINATION_RATE`` (0.09 degrees per rad/s) of the body's rotation rate, low-passed
+  over ``FUSED_RATE_TAU`` (3 s, the accelerometer's correction time), in quadrature: the
+  inclination error of the fused filter grows with how fast the body turns, not with how
+  hard it accelerates (measured); heading with the magnetometer ``FUSED_HEADING`` = 3.2
+  degrees; without it the heading is relative and grows as the gyro's from the filter's
+  start (or the last absolute input).
 - Every value has ``FLOOR`` on the diagonal, so that it is positive definite and never
   zero (REP 145: zero means unknown).
 """
@@ -40,8 +44,10 @@ import numpy as np
 from . import core
 
 FLOOR = 1e-12                                # rad^2
-FUSED_INCLINATION = math.radians(1.0)        # rad, 1 sigma
-FUSED_HEADING = math.radians(3.0)            # rad, 1 sigma, with the magnetometer
+FUSED_INCLINATION = math.radians(0.24)       # rad, 1 sigma, of a body at rest
+FUSED_INCLINATION_RATE = math.radians(0.09)  # rad, 1 sigma, per rad/s of the rate's low-pass
+FUSED_RATE_TAU = 3.0                         # s, the low-pass of the rate norm
+FUSED_HEADING = math.radians(3.2)            # rad, 1 sigma, with the magnetometer
 _EYE = np.eye(3)
 
 
@@ -74,6 +80,7 @@ class Covariance:
         self._b = np.zeros((3, 3))          # int A du (gyro_bias_random_walk only)
         self._c = np.zeros((3, 3))          # int A A^T du
         self.fused_now = False
+        self.spin = None                    # the low-pass of the fused rate norm (rad/s)
 
     @property
     def a(self):
@@ -121,16 +128,25 @@ class Covariance:
         a, b = self.a, self._b
         return self.walk * (self.time * (a @ a.T) - a @ b.T - b @ a.T + self._c)
 
-    def fused(self, dt):
-        """Take a sample of imu_mode fused, dt s after the one before (None: the first)."""
+    def fused(self, dt, rate=0.0):
+        """
+        Take a sample of imu_mode fused, dt s after the one before (None: the first).
+
+        rate: the norm of its angular velocity (rad/s), low-passed over FUSED_RATE_TAU by
+        its dt (``y += (1 - exp(-dt / tau)) (rate - y)``; the first sample starts it).
+        """
         if dt is not None:
             self.time += dt
+        if dt is None or self.spin is None:
+            self.spin = rate
+        else:
+            self.spin += -math.expm1(-dt / FUSED_RATE_TAU) * (rate - self.spin)
         self.fused_now = True
 
     def value(self):
         """Return the covariance now, 9 floats row-major."""
         if self.fused_now:
-            return tuple(_fused(self.base[2, 2], self.time, self).tolist())
+            return tuple(_fused(self.base[2, 2], self.time, self, self.spin).tolist())
         a0, a1, a2, a3, a4, a5, a6, a7, a8 = self._a
         s = self.bias
         # S^2 A A^T, symmetric
@@ -148,13 +164,13 @@ class Covariance:
 
     # -- rows --------------------------------------------------------------------------
 
-    def rows(self, kind, dts, covs, attitudes):
+    def rows(self, kind, dts, covs, attitudes, rates=None):
         """
         Return the covariance after each of N rows, (N, 9), as the methods one by one.
 
         kind (N,) codes: 0 an absolute attitude (its covariance in covs (N, 3, 3)), 1 an
         increment, 2 a gyro step of dts[k] s, 3 a fused sample of dts[k] s (NaN: the first);
-        attitudes (N, 4) the attitude after each row.
+        attitudes (N, 4) the attitude after each row; rates (N,) the fused rows' rate norms.
         """
         n = len(kind)
         absolute = kind == 0
@@ -178,12 +194,37 @@ class Covariance:
         # the fused model from a fused row on, through the increments after it
         last = np.maximum.accumulate(np.where(kind != 1, np.arange(n), -1))
         fused = np.where(last >= 0, kind[np.maximum(last, 0)] == 3, self.fused_now)
+        lowpass = self._rate_rows(kind == 3, dts, rates)
         if fused.any():
-            p[fused] = _fused(base[fused, 2, 2], time[fused], self).reshape(-1, 3, 3)
+            p[fused] = _fused(base[fused, 2, 2], time[fused], self,
+                              lowpass[fused]).reshape(-1, 3, 3)
         # the state after the last row
         self.time, self._a, self.base = float(time[-1]), a[-1].ravel().tolist(), base[-1].copy()
         self.fused_now = bool(fused[-1])
         return p.reshape(n, 9)
+
+    def _rate_rows(self, fused, dts, rates):
+        """
+        Return the rate's low-pass after each row (N,), as fused() one row at a time.
+
+        Over the fused rows (the others hold it), ``y_k = y_{k-1} + g_k (x_k - y_{k-1})``
+        with ``g_k = 1 - exp(-dt_k / tau)``, one row at a time: a recurrence, run here in
+        Python floats as fused() runs it (the same operations, so the same values; a run
+        of rows costs about 0.3 us a row).
+        """
+        y = self.spin
+        out = np.empty(len(fused))
+        tau = FUSED_RATE_TAU
+        x = [0.0] * len(fused) if rates is None else np.asarray(rates).tolist()
+        for k, (on, dt) in enumerate(zip(fused.tolist(), np.asarray(dts).tolist())):
+            if on:
+                if not math.isfinite(dt) or y is None:
+                    y = x[k]
+                else:
+                    y += -math.expm1(-dt / tau) * (x[k] - y)
+            out[k] = math.nan if y is None else y
+        self.spin = y
+        return out
 
     def _walk_rows(self, r, step, a, time, inside, start):
         """
@@ -211,7 +252,7 @@ class Covariance:
                             + c)
 
 
-def _fused(heading_base, time, cov):
+def _fused(heading_base, time, cov, rate):
     """Return the fused model's covariance(s) (..., 9): diag(incl^2, incl^2, heading^2)."""
     heading_base, time = np.asarray(heading_base), np.asarray(time)
     if cov.heading is not None:
@@ -220,6 +261,7 @@ def _fused(heading_base, time, cov):
         heading = (heading_base + cov.noise * time + cov.bias * time * time
                    + cov.walk * time ** 3 / 3.0)
     out = np.zeros(time.shape + (9,))
-    out[..., 0] = out[..., 4] = FUSED_INCLINATION ** 2 + FLOOR
+    spread = FUSED_INCLINATION_RATE * np.nan_to_num(np.asarray(rate, dtype=np.float64))
+    out[..., 0] = out[..., 4] = FUSED_INCLINATION ** 2 + spread * spread + FLOOR
     out[..., 8] = heading + FLOOR
     return out

@@ -31,6 +31,7 @@ never imports batch).
 
 from collections import Counter, deque
 from dataclasses import dataclass, field
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -836,7 +837,8 @@ class AttitudeEngine:
         q = self.fusion.update(value[:3], value[3:], dt, t)
         self.imu.accept(t)
         if self.covariance is not None:
-            self.covariance.fused(dt)
+            x, y, z = value[:3]
+            self.covariance.fused(dt, math.sqrt(x * x + y * y + z * z))
         self.tracker.set_attitude(q if self.frames.identity else self.frames.tared_one(q),
                                   assume_unit=True)
 

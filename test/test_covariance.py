@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 from quat_tools import conversions as conv, core
 from quat_tools.batch import feed_many
-from quat_tools.covariance import FLOOR, FUSED_HEADING, FUSED_INCLINATION
+from quat_tools.covariance import (FLOOR, FUSED_HEADING, FUSED_INCLINATION,
+                                   FUSED_INCLINATION_RATE, FUSED_RATE_TAU)
 from quat_tools.engine import AttitudeEngine, Rejected
 from quat_tools.parameters import Settings
 from scipy.spatial.transform import Rotation
@@ -166,6 +167,49 @@ def test_the_fused_model(magnetometer):
     heading = (FUSED_HEADING ** 2 if magnetometer else 0.001 ** 2 * t + 0.002 ** 2 * t * t) \
         + FLOOR
     np.testing.assert_allclose(one[-1], np.diag([incl, incl, heading]).ravel(), rtol=1e-12)
+
+
+def test_the_fused_inclination_grows_with_the_rotation_rate_on_both_paths():
+    # a level body turning about z at 2 rad/s for 30 s, jittered stamps: the inclination
+    # variance is FUSED_INCLINATION^2 + (FUSED_INCLINATION_RATE * y)^2, y the rate norm's
+    # low-pass over FUSED_RATE_TAU (10 time constants: y = 2 to exp(-10)); at rest, the floor
+    rng = np.random.default_rng(8)
+    steps = rng.integers(5_000_000, 15_000_001, 3000)
+    stamps = (SEC + np.concatenate([[0], np.cumsum(steps)])).tolist()
+    rate = [2.0 if t - stamps[0] < 30 * SEC else 0.0 for t in stamps]
+    raws = [imu_raw(t, (0.0, 0.0, w)) for t, w in zip(stamps, rate)]
+    settings = Settings(publish_imu=True, imu_mode='fused')
+    one = covariances_one_by_one(settings, ['imu'] * len(raws), raws, stamps)
+    rows = covariances_in_rows(settings, ['imu'] * len(raws), raws, stamps)
+    np.testing.assert_allclose(one, rows, rtol=1e-12, atol=1e-18)
+    turning = int(np.searchsorted(stamps, stamps[0] + 30 * SEC)) - 1
+    want = FUSED_INCLINATION ** 2 + (FUSED_INCLINATION_RATE * 2.0) ** 2 + FLOOR
+    assert one[turning, 0] == pytest.approx(want, rel=1e-4) and one[turning, 4] == one[
+        turning, 0]
+    # after it stops: the low-pass decays with its time constant from the first still row
+    still = stamps[turning + 1:]
+    y = 2.0 * np.exp(-(np.array(still) - stamps[turning]) * 1e-9 / FUSED_RATE_TAU)
+    np.testing.assert_allclose(one[turning + 1:, 0], FUSED_INCLINATION ** 2 + (
+        FUSED_INCLINATION_RATE * y) ** 2 + FLOOR, rtol=1e-9)
+
+
+def test_the_fused_covariance_is_near_its_degrees_of_freedom_on_the_excerpt(tmp_path):
+    # against BROAD's optical truth, through the real commands: the NEES of the
+    # inclination (6D, 2 DoF) within [1, 4], of the total (9D, 3 DoF) within [1.5, 6]
+    from helpers import tool
+    from quat_tools import sample_data
+    bag = sample_data.write_bag(tmp_path / 'bag')
+    for magnetometer, dof, low, high in (('false', 2, 1.0, 4.0), ('true', 3, 1.5, 6.0)):
+        out = tmp_path / f'est_{magnetometer}'
+        run = tool('process', bag, out, '-p', 'imu_mode:=fused', '-p', 'publish_imu:=true',
+                   '-p', f'use_magnetometer:={magnetometer}')
+        assert run.returncode == 0, run.stderr
+        run = tool('compare', out, bag, '--ref-topic', '/ground_truth', '--nees', '--json',
+                   tmp_path / 'c.json', '--force', *(['--align-heading'] if dof == 2 else []))
+        assert run.returncode == 0, run.stderr
+        import json
+        got = json.loads((tmp_path / 'c.json').read_text())
+        assert got['nees_dof'] == dof and low <= got['nees_mean'] <= high, got
 
 
 def test_the_imu_output_publishes_it_and_without_publish_imu_nothing_is_computed():
