@@ -13,11 +13,23 @@ SEC = 10**9
 
 
 def call(client, node, service, srv_type=Trigger, request=None):
+    """
+    Call a service of the node; ask again where no response comes within 10 s.
+
+    On a loaded machine a response can be lost once, written before the server has
+    matched the client's reply reader (seen in a fresh-clone run: the node answered, the
+    client never saw it); asking again is what a user's retry does.
+    """
     cli = client.node.create_client(srv_type, f'{node.namespace}/attitude_node/{service}')
     client.spin_until(cli.service_is_ready, what=service)
-    future = cli.call_async(request or srv_type.Request())
-    client.spin_until(future.done, what=f'{service} response')
-    return future.result()
+    for _ in range(3):
+        future = cli.call_async(request or srv_type.Request())
+        try:
+            client.spin_until(future.done, timeout=10, what=f'{service} response')
+        except AssertionError:
+            continue
+        return future.result()
+    raise AssertionError(f'no response from {service} to three requests\n{node.log}')
 
 
 def rpy(q):
