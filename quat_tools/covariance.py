@@ -28,7 +28,8 @@ side by side: one message (``absolute``, ``rate``, ``fused``, ``value``) and row
 - imu_mode fused: a model of the filter's error fitted to BROAD's ground truth
   (BENCHMARKS.md): about the horizontal axes ``FUSED_INCLINATION`` (0.24 degrees) and
   ``FUSED_INCLINATION_RATE`` (0.09 degrees per rad/s) of the body's rotation rate, low-passed
-  over ``FUSED_RATE_TAU`` (3 s, the accelerometer's correction time), in quadrature: the
+  over ``FUSED_RATE_TAU`` (3 s, the accelerometer's correction time), in quadrature (that
+  term at most a half turn, pi: no angle error is more): the
   inclination error of the fused filter grows with how fast the body turns, not with how
   hard it accelerates (measured); heading with the magnetometer ``FUSED_HEADING`` = 3.2
   degrees; without it the heading is relative and grows as the gyro's from the filter's
@@ -252,6 +253,19 @@ class Covariance:
                             + c)
 
 
+def inclination_variance(rate):
+    """
+    Return the fused model's inclination variance of the rate's low-pass (rad/s), rad^2.
+
+    ``FUSED_INCLINATION^2 + s^2 + FLOOR``, s = FUSED_INCLINATION_RATE * rate at most pi: no
+    angle error exceeds a half turn (and a rate the filter still accepts, up to its
+    refusal bound, gives that, not an overflow to inf).
+    """
+    spread = np.minimum(FUSED_INCLINATION_RATE * np.nan_to_num(
+        np.asarray(rate, dtype=np.float64)), math.pi)
+    return FUSED_INCLINATION ** 2 + spread * spread + FLOOR
+
+
 def _fused(heading_base, time, cov, rate):
     """Return the fused model's covariance(s) (..., 9): diag(incl^2, incl^2, heading^2)."""
     heading_base, time = np.asarray(heading_base), np.asarray(time)
@@ -261,7 +275,6 @@ def _fused(heading_base, time, cov, rate):
         heading = (heading_base + cov.noise * time + cov.bias * time * time
                    + cov.walk * time ** 3 / 3.0)
     out = np.zeros(time.shape + (9,))
-    spread = FUSED_INCLINATION_RATE * np.nan_to_num(np.asarray(rate, dtype=np.float64))
-    out[..., 0] = out[..., 4] = FUSED_INCLINATION ** 2 + spread * spread + FLOOR
+    out[..., 0] = out[..., 4] = inclination_variance(rate)
     out[..., 8] = heading + FLOOR
     return out

@@ -87,6 +87,40 @@ def test_extend_with_attitudes_among_increments_is_the_per_sample_path():
     np.testing.assert_array_equal(got, want)
 
 
+@pytest.mark.parametrize('sizes', [[90], [30, 30, 30], [1, 63, 1, 25], [64, 26]])
+def test_the_sequential_rules_do_not_depend_on_how_a_run_is_cut(sizes):
+    # a bag read in blocks (its files, its read bound) gives the same bits as one call:
+    # on the compiled backend, blocks of any size take the per-sample loop (a block
+    # below COMPILED_ROWS taking the lanes once gave a split bag other output)
+    with _backend.use('compiled'):            # as a run has it: COMPILED_ROWS
+        cut_runs(sizes)
+
+
+def cut_runs(sizes):
+    rng = np.random.default_rng(4)
+    rows = core.from_axis_angle(rng.normal(size=(90, 3)), rng.uniform(0.0, 3.0, 90))
+    absolute = np.arange(90) % 7 == 0
+    one = core.AttitudeTracker()
+    want = [one.set_attitude(tuple(r)) if a else one.apply_increment(tuple(r))
+            for r, a in zip(rows.tolist(), absolute.tolist())]
+    tracker, got, lo = core.AttitudeTracker(), [], 0
+    for n in sizes:
+        got.append(tracker.extend(rows[lo:lo + n], absolute[lo:lo + n])[0])
+        lo += n
+    np.testing.assert_array_equal(np.concatenate(got), want)
+    tracker, got, lo = core.AttitudeTracker(), [], 0
+    for n in sizes:
+        got.append(tracker.extend(rows[lo:lo + n], False)[0])
+        lo += n
+    one = core.AttitudeTracker()
+    np.testing.assert_array_equal(np.concatenate(got),
+                                  [one.apply_increment(tuple(r)) for r in rows.tolist()])
+    for n in sizes:                            # compose: one rule at every size too
+        with _backend.use('compiled', rows=0):
+            want = core.compose(rows[:n])
+        np.testing.assert_array_equal(core.compose(rows[:n]), want)
+
+
 @pytest.mark.parametrize('call, reason', [
     (lambda q: core.normalize(q), 'non_finite'),
     (lambda q: core.to_matrix(q), 'non_finite'),

@@ -18,6 +18,7 @@ from helpers import tool
 import numpy as np
 import pytest
 from quat_tools import core
+from quat_tools.bag import reading
 from rosbags.rosbag2 import StoragePlugin, Writer
 from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 from ruamel.yaml import YAML
@@ -140,6 +141,25 @@ def test_a_split_bag_is_read_across_its_files(tmp_path, storage, reference):
     assert storage_files(tmp_path / 'out')[0].endswith(EXT[storage])   # its storage
     info = tool('info', bag)
     assert info.returncode == 0 and f'{storage}, 3 files' in info.stdout
+
+
+@pytest.mark.parametrize('storage', list(EXT))
+def test_a_split_bag_is_read_in_the_blocks_of_one_file(tmp_path, storage, monkeypatch):
+    # blocks end at the read bound, not where a file ends: the batch rules see the same
+    # runs (the numpy lanes round by where a run is cut)
+    monkeypatch.setattr(reading, 'READ_BLOCK', 50)
+    cuts = []
+    for bag in (write(tmp_path / 'one', records(), storage),
+                split(tmp_path / 'split', records(), storage)):
+        reader = reading.open_reader(bag)
+        try:
+            found = list(reading.blocks(reader, reader.connections))
+        finally:
+            reader.close()
+        cuts.append([(len(b), b.bag_ns[0], [b.connections[i].topic for i in b.ids])
+                     for b in found])
+    assert [n for n, _, _ in cuts[0]] == [50, 50, 21]
+    assert cuts[0] == cuts[1]
 
 
 @pytest.mark.parametrize('compression', ['file', 'message'])

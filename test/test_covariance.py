@@ -7,6 +7,7 @@ node's path (feed + OutputPolicy) against process's (feed_many) throughout.
 """
 
 import math
+import warnings
 
 from bag_factory import orientation_msg, STORE
 import numpy as np
@@ -191,6 +192,30 @@ def test_the_fused_inclination_grows_with_the_rotation_rate_on_both_paths():
     y = 2.0 * np.exp(-(np.array(still) - stamps[turning]) * 1e-9 / FUSED_RATE_TAU)
     np.testing.assert_allclose(one[turning + 1:, 0], FUSED_INCLINATION ** 2 + (
         FUSED_INCLINATION_RATE * y) ** 2 + FLOOR, rtol=1e-9)
+
+
+@pytest.mark.parametrize('rate', [1e6, 1e60, 1e140])
+def test_the_fused_inclination_of_an_absurd_rate_is_a_half_turn_on_both_paths(rate):
+    # the inclination's 1 sigma is at most pi (no angle error is more), and a rate the
+    # filter still accepts gives that bound, not an overflow to inf (a drawn mangled bag
+    # once made it warn and publish inf)
+    stamps = [SEC + k * 10**7 for k in range(200)]
+    raws = [imu_raw(t, (0.0, 0.0, rate if k >= 100 else 0.0)) for k, t in enumerate(stamps)]
+    settings = Settings(publish_imu=True, imu_mode='fused')
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        one = covariances_one_by_one(settings, ['imu'] * len(raws), raws, stamps)
+        rows = covariances_in_rows(settings, ['imu'] * len(raws), raws, stamps)
+    np.testing.assert_allclose(one, rows, rtol=1e-12, atol=1e-18)
+    bound = FUSED_INCLINATION ** 2 + math.pi ** 2 + FLOOR
+    assert one[-1, 0] == one[-1, 4] == pytest.approx(bound, rel=1e-12)
+    assert np.isfinite(one).all() and one[:, 0].max() <= bound
+    # the bound is not reached before the spread is a half turn
+    y = np.linspace(0.0, 2.0 * math.pi / FUSED_INCLINATION_RATE, 9)
+    from quat_tools.covariance import inclination_variance
+    want = FUSED_INCLINATION ** 2 + np.minimum(FUSED_INCLINATION_RATE * y, math.pi) ** 2 + FLOOR
+    np.testing.assert_array_equal(inclination_variance(y), want)
+    assert inclination_variance(math.pi / FUSED_INCLINATION_RATE * (1 - 1e-9)) < bound
 
 
 def test_the_fused_covariance_is_near_its_degrees_of_freedom_on_the_excerpt(tmp_path):

@@ -281,9 +281,18 @@ def blocks(reader, connections):
                                np.fromiter(times, dtype=np.int64, count=len(block)),
                                list(raws), by_id)
         return
-    decompress = None
-    if reader.compression_mode == 'message':
-        decompress = importlib.import_module('rosbags.rosbag2.reader').zstd.decompress
+    try:
+        yield from _bulk_blocks(reader, storages, connections)
+    except Exception as exc:
+        if isinstance(exc, CORRUPT) or type(exc).__module__.split('.')[0] in (
+                'apsw', 'rosbags'):
+            raise BagError(f'{reader.path}: corrupt or truncated bag '
+                           f'({reason(exc)})') from None
+        raise
+
+
+def _cursors(storages, connections):
+    """Yield (cursor, table, mapped) of each sqlite3 file holding the connections, lazily."""
     for storage in storages:
         mapped = _mapped(storage, connections)
         if not mapped:
@@ -292,39 +301,48 @@ def blocks(reader, connections):
         query = ('SELECT topics.id,messages.timestamp,messages.data FROM messages JOIN '
                  'topics ON messages.topic_id=topics.id WHERE topics.id IN '
                  f'({",".join("?" for _ in ids)}) ORDER BY timestamp')
-        table = np.zeros(max(ids) + 1, dtype=np.int64)
+        table = np.zeros(max(ids) + 1, dtype=np.int64)     # the file's ids: the reader's
         for own, conn in mapped.items():
             table[own] = conn.id
-        try:
-            cursor = storage.dbconn.cursor().execute(query, ids)
-            average = READ_BYTES              # bytes a message, as read so far
-            while True:
-                rows, size = [], 0
-                while len(rows) < READ_BLOCK and size < READ_BYTES:
-                    # as many as fit in what is left of the byte bound, 1 to _FETCH
-                    count = int(min(_FETCH, READ_BLOCK - len(rows),
-                                    max(1, (READ_BYTES - size) // max(average, 1))))
-                    part = list(islice(cursor, count))
-                    if not part:
-                        break
-                    rows += part
-                    got = sum(map(len, (r[2] for r in part)))
-                    size += got
-                    average = max(1, got // len(part))
-                if not rows:
-                    break
-                own, times, raws = zip(*rows)
-                if decompress is not None:
-                    raws = [decompress(raw) for raw in raws]
-                yield MessageBlock(table[np.fromiter(own, dtype=np.int64, count=len(rows))],
-                                   np.fromiter(times, dtype=np.int64, count=len(rows)),
-                                   list(raws), {c.id: c for c in mapped.values()})
-        except Exception as exc:
-            if isinstance(exc, CORRUPT) or type(exc).__module__.split('.')[0] in (
-                    'apsw', 'rosbags'):
-                raise BagError(f'{reader.path}: corrupt or truncated bag '
-                               f'({reason(exc)})') from None
-            raise
+        yield storage.dbconn.cursor().execute(query, ids), table, mapped
+
+
+def _bulk_blocks(reader, storages, connections):
+    """
+    Yield the MessageBlocks of sqlite3 files, filled across the files' boundaries.
+
+    A block ends at the read bound only, never where a file ends, so a bag split into
+    files gives the blocks (and so the output) of the same bag in one file.
+    """
+    decompress = None
+    if reader.compression_mode == 'message':
+        decompress = importlib.import_module('rosbags.rosbag2.reader').zstd.decompress
+    files = _cursors(storages, connections)
+    current = next(files, None)
+    by_id = {}
+    average = READ_BYTES                      # bytes a message, as read so far
+    while current is not None:
+        ids, times, raws, size = [], [], [], 0
+        while current is not None and len(raws) < READ_BLOCK and size < READ_BYTES:
+            cursor, table, mapped = current
+            # as many as fit in what is left of the byte bound, 1 to _FETCH
+            count = int(min(_FETCH, READ_BLOCK - len(raws),
+                            max(1, (READ_BYTES - size) // max(average, 1))))
+            part = list(islice(cursor, count))
+            if not part:
+                current = next(files, None)
+                continue
+            by_id.update((c.id, c) for c in mapped.values())
+            own, stamps, data = zip(*part)
+            ids.append(table[np.fromiter(own, dtype=np.int64, count=len(part))])
+            times.append(np.fromiter(stamps, dtype=np.int64, count=len(part)))
+            got = sum(map(len, data))
+            raws += [decompress(raw) for raw in data] if decompress is not None else data
+            size += got
+            average = max(1, got // len(part))
+        if not raws:
+            return
+        yield MessageBlock(np.concatenate(ids), np.concatenate(times), raws, dict(by_id))
 
 
 def _mapped(storage, connections):

@@ -17,8 +17,11 @@ import os
 CHOICES = ('numpy', 'compiled')
 MISSING = ('the compiled kernels are not built (quat_tools.core._ckernels): install the '
            'package with a C compiler present (pip install -e . builds them)')
-# the least rows a batch takes the compiled kernels for (below, a call costs more than
-# the loop it saves; the results are the same)
+# the least rows a batch of an elementwise kernel takes the compiled kernels for (below,
+# a call costs more than the loop it saves; the results are the same bit for bit). The
+# sequential rules (compose, extend) take them at every size: their numpy lanes round
+# otherwise, and a run cut into blocks (a bag's files, its read bound) must give the
+# same bits however it is cut.
 COMPILED_ROWS = 64
 
 _state = {'name': None, 'rows': COMPILED_ROWS, 'kernels': None}
@@ -46,9 +49,15 @@ def backend():
     return _state['name']
 
 
-def kernels(rows):
-    """Return the compiled kernels' module for a batch of rows, or None (numpy)."""
-    if rows < _state['rows'] or backend() != 'compiled':
+def kernels(rows, sequential=False):
+    """
+    Return the compiled kernels' module for a batch of rows, or None (numpy).
+
+    sequential: the batch is a sequential rule's (compose, extend), which takes them for
+    any rows at all (see COMPILED_ROWS).
+    """
+    least = min(1, _state['rows']) if sequential else _state['rows']
+    if rows < least or backend() != 'compiled':
         return None
     if _state['kernels'] is None:
         from . import _compiled

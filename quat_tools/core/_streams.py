@@ -284,7 +284,7 @@ def compose(increments, start=None, frame='body'):
     if len(q0) != 4:
         raise InvalidQuaternionError(f'start: expected shape (4,), got {np.shape(start)}',
                                      'wrong_shape')
-    compiled = kernels(len(inc))
+    compiled = kernels(len(inc), sequential=True)
     if compiled is not None:                  # the per-sample rule, one loop (_compiled)
         out = np.empty((len(inc), 4))
         slack = min(0.5, _NORM_PRODUCT / max(len(inc), 1))

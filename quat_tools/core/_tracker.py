@@ -377,7 +377,7 @@ class AttitudeTracker:
         qs = as_quaternion(rows, 'rows')
         absolute = np.broadcast_to(np.asarray(absolute, dtype=bool), qs.shape[:1])
         what = 'attitude' if absolute.all() else 'increment' if not absolute.any() else 'row'
-        compiled = kernels(len(qs))
+        compiled = kernels(len(qs), sequential=True)
         if compiled is not None:              # the per-sample rule, one loop (_compiled)
             direction, divisor = _checked_rows(qs, what, self._norm_tolerance, trusted)
             direction = np.stack(direction, axis=-1)
