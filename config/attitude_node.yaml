@@ -23,6 +23,7 @@
     fusion_acc_disturbance: 1.0    # m/s^2, counted disturbed
     fusion_max_acc: 160.0          # m/s^2, larger is rejected
     fusion_mag_rejection: true
+    fusion_mag_offset_tracking: true # a magnet on the robot: learnt while it turns
     imu_max_dt: 1.0                # s; a longer gyro gap is rejected and restarts dt
     time_jump_threshold: 1.0       # s; a larger jump back in a topic's stamps resets
     rpy_restart_angle: 1.5707963267948966 # rad (90 deg); a larger step of the attitude restarts the RPY branch

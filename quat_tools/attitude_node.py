@@ -542,6 +542,8 @@ class AttitudeNode(LifecycleNodeMixin, Node):
         if fusion is not None:
             values += [(f'fusion {key}', n) for key, n in fusion.counts.items()]
             values.append(('fusion gyro bias (rad/s)', [round(b, 6) for b in fusion.bias]))
+            if fusion.iron is not None:
+                values += [(f'fusion {key}', v) for key, v in fusion.iron.status()]
         values += [('state', self._state_name()),
                    ('gyro bias capture', self._capture_status),
                    ('tare', list(self._engine.tare_quaternion)),

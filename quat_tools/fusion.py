@@ -28,6 +28,11 @@ What this module adds to VQF:
   very sample;
 - ``adopt``: an attitude from another input (an orientation, a matrix, an increment)
   becomes the filter's state, which then goes on correcting it;
+- with ``fusion_mag_offset_tracking``, a hard-iron offset that appears while the robot
+  runs (a magnet on the body) is tracked from the field's turning with the gyro
+  (quat_tools.hard_iron) and taken from each field sample while it is trusted: the
+  heading goes on from the corrected field where VQF would hold it on the gyro and then
+  adopt the disturbed field as its reference;
 - counts of what the filter saw (samples at rest, accelerations away from gravity,
   magnetic disturbances), for diagnostics.
 """
@@ -35,6 +40,8 @@ What this module adds to VQF:
 import math
 
 import numpy as np
+
+from .hard_iron import HardIronTracker
 
 # standard gravity (m/s^2): a specific force of this norm is the accelerometer at rest
 STANDARD_GRAVITY = 9.80665
@@ -99,6 +106,10 @@ class Fusion:
         self._turn = -self.declination if self.use_magnetometer else 0.0
         self.counts = {'rest': 0, 'acceleration disturbed': 0, 'magnetic disturbed': 0,
                        'magnetic used': 0}
+        self.iron = None               # the hard-iron offset's tracker (body frame, uT)
+        if self.use_magnetometer and settings.fusion_mag_offset_tracking:
+            self.iron = HardIronTracker()
+            self.counts['magnetic offset applied'] = 0
         self._runs = None              # record(): what each filter run was given
         self._replay = None            # replay(): the attitudes to give, in order
         self.reset()
@@ -111,6 +122,8 @@ class Fusion:
         self._waiting = []             # (stamp, field) ahead of the imu samples
         self._scale = 1.0              # dt / period of the last sample
         self._g, self._a = np.zeros(3), np.zeros(3)     # the filter's input buffers
+        if self.iron is not None:
+            self.iron.clear()
 
     @property
     def bias(self):
@@ -145,6 +158,12 @@ class Fusion:
         self._correct(field)
 
     def _correct(self, field):
+        if self.iron is not None:
+            used = self.iron.update(self._last * 1e-9, tuple(self._filter.getQuat6D().tolist()),
+                                    tuple(field))
+            if self.iron.trusted:
+                field = (field[0] - used[0], field[1] - used[1], field[2] - used[2])
+                self.counts['magnetic offset applied'] += 1
         self._filter.updateMag(np.array(field, dtype=np.float64))
         if self._runs is not None:
             self._runs[-1]['mag'][-1][-1] = field  # after the last sample recorded
@@ -213,6 +232,8 @@ class Fusion:
         state['accQuat'] = np.array([1.0, 0.0, 0.0, 0.0])
         state['delta'] = 0.0
         self._filter.state = state
+        if self.iron is not None:       # the attitude jumped: no pair across it
+            self.iron.restart()
 
     # -- rows --------------------------------------------------------------------------
 
@@ -295,6 +316,8 @@ class Fusion:
         g = np.ascontiguousarray(gyro[k:] * scale[:, None])
         a = np.ascontiguousarray(acc[k:])
         m = np.ascontiguousarray(mags[k:])
+        if self.iron is not None and self._replay is None and self.use_magnetometer:
+            m = self._iron_rows(g, a, m, stamps[k:])
         self._keep(g, a, m)
         if self._replay is not None:
             out[k:] = self._replayed_rows(n - k)
@@ -362,6 +385,31 @@ class Fusion:
         self._replayed = 0
 
     # -- internals ---------------------------------------------------------------------
+
+    def _iron_rows(self, g, a, m, stamps):
+        """
+        Return the fields of rows less the hard-iron offset, as _correct takes each.
+
+        The tracker needs the 6D attitude after each row with a field: a copy of the
+        filter runs the rows without the fields first (VQF's 6D attitude does not depend
+        on them), the same operations on the same state as the filter's own run.
+        """
+        given = np.flatnonzero(m.any(axis=1))
+        if not len(given):
+            return m
+        twin = _vqf().VQF(self._period, **self.params)
+        twin.state = self._filter.state
+        q6 = twin.updateBatch(g, a)['quat6D']
+        # the time of each row as _last holds it after the row (a zero stamp keeps it)
+        rows = np.where(stamps != 0, np.arange(len(stamps)), -1)
+        np.maximum.accumulate(rows, out=rows)
+        held = np.where(rows >= 0, stamps[np.maximum(rows, 0)], self._last or 0)
+        used, trusted = self.iron.update_rows(held[given] * 1e-9, q6[given], m[given])
+        if trusted.any():
+            m = m.copy()
+            m[given[trusted]] -= used[trusted]
+            self.counts['magnetic offset applied'] += int(trusted.sum())
+        return m
 
     def _replayed_rows(self, n):
         k = self._replayed

@@ -247,6 +247,11 @@ PARAMETERS = (
     Parameter('fusion_mag_rejection', True, 'bool',
               "imu_mode fused: detect magnetic disturbances (the field's norm or dip off "
               'its reference) and hold the heading on the gyro meanwhile', ENGINE),
+    Parameter('fusion_mag_offset_tracking', True, 'bool',
+              'imu_mode fused with use_magnetometer: track a hard-iron offset that appears '
+              'while the robot runs (a magnet on the body) from the turning of the field '
+              'with the gyro, and take it from the field while the estimate is trusted',
+              ENGINE, comment='a magnet on the robot: learnt while it turns'),
     Parameter('imu_max_dt', 1.0, 'double',
               'largest gyro integration step in s; a larger gap is rejected (and restarts '
               'dt)', ENGINE, bounds=Range(0.0, 3600.0, low_open=True),

@@ -57,6 +57,7 @@ def yaw_stream(n, step=0.01):
 def test_a_publisher_that_dies_and_comes_back(start_node, make_client):
     node = start_node()
     c = make_client(node.namespace, inputs=[], outputs=['attitude'])
+    c.wait_for_node()                   # its subscription matched before anything is sent
     first = publisher(node.namespace, 100, 10 * SEC)
     finish(first, c)
     c.wait_for('attitude', 100)
@@ -75,6 +76,9 @@ def test_two_publishers_on_one_topic(start_node, make_client):
     # checks below hold for every interleaving, against the node's own counts.
     node = start_node({'time_jump_threshold': 10.0})
     c = make_client(node.namespace, inputs=[], outputs=['attitude'])
+    # its subscription matched before anything is sent (on a loaded machine, a fresh-clone
+    # CI run once matched it after 200 attitudes had gone out)
+    c.wait_for_node()
     diagnostics = []
     c.node.create_subscription(DiagnosticArray, '/diagnostics', diagnostics.append, 10)
     # interleaved stamps from two sources: whatever arrives late is stale, and counted

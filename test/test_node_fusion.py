@@ -94,5 +94,10 @@ def test_the_fused_stream_live_is_the_one_process_writes(short_bag, start_node, 
     values = values()
     assert int(values['fusion rest']) > 0
     assert (int(values['fusion magnetic used']) > 0) == magnetometer
+    # the hard-iron tracker with the magnetometer: the excerpt has no magnet, none applied
+    assert ('fusion magnetic offset state' in values) == magnetometer
+    if magnetometer:
+        assert values['fusion magnetic offset applied'] == '0'
+        assert values['fusion magnetic offset state'].startswith('not applied')
     assert int(values['magnetic_field ignored']) == (0 if magnetometer else len(offline))
     assert node.stop() == 0, node.log

@@ -1,0 +1,323 @@
+"""
+The hard-iron offset tracked online (quat_tools.hard_iron; fusion_mag_offset_tracking).
+
+Synthetic turning bodies with a known offset that comes and goes (scipy's Rotation as the
+oracle of the attitudes), the decision rules at their exact boundaries, the 3x3 helpers
+against numpy, and in the fused filter: the node's path against process's path bit for
+bit with the offset applied, and nothing changed where no offset is trusted.
+"""
+
+import math
+
+from helpers import tool
+import numpy as np
+import pytest
+from quat_tools import hard_iron, sample_data
+from quat_tools.batch import feed_many
+from quat_tools.engine import AttitudeEngine, Ignored
+from quat_tools.hard_iron import (CHANGE, EXCITE, HardIronTracker, LEAST, ROBUST, STEP,
+                                  WINDOW)
+from quat_tools.parameters import Settings
+from scipy.spatial.transform import Rotation
+
+EARTH = np.array([0.0, 19.0, -40.0])          # uT, in the base frame
+HZ = 100.0
+
+
+def tumble(seconds, seed=0):
+    """Return (times s, attitudes Rotation) of a body turning about axes that wander."""
+    rng = np.random.default_rng(seed)
+    n = int(seconds * HZ)
+    axis = np.cumsum(rng.normal(0.0, 0.05, (n, 3)), axis=0) + [1.0, 0.5, 0.2]
+    rate = 1.5 * axis / np.linalg.norm(axis, axis=1)[:, None]
+    steps = Rotation.from_rotvec(rate / HZ)
+    q = [Rotation.identity()]
+    for s in steps[1:]:
+        q.append(q[-1] * s)
+    return np.arange(n) / HZ, Rotation.concatenate(q)
+
+
+def wxyz(r):
+    x, y, z, w = r.as_quat()
+    return (float(w), float(x), float(y), float(z))
+
+
+def run(times, attitudes, offset_at, noise=0.0, seed=1, earth=EARTH):
+    """Feed a tracker fields R^T h + b(t) (+ noise); return it and its offsets by sample."""
+    rng = np.random.default_rng(seed)
+    tracker = HardIronTracker()
+    out = []
+    for t, r in zip(times, attitudes):
+        m = r.inv().apply(earth) + offset_at(t) + rng.normal(0.0, noise, 3)
+        out.append((tracker.update(float(t), wxyz(r), tuple(m.tolist())), tracker.trusted,
+                    tracker.offset))
+    return tracker, out
+
+
+def test_an_offset_that_comes_and_goes_is_found_applied_and_dropped():
+    times, attitudes = tumble(60.0)
+    b = np.array([12.0, -6.0, 25.0])
+    tracker, out = run(times, attitudes, lambda t: b if 20.0 <= t < 40.0 else 0.0,
+                       noise=0.3)
+    trusted = np.array([o[1] for o in out])
+    offsets = np.array([o[2] for o in out])
+    used = np.array([o[0] for o in out])
+    # before the magnet: an estimate near 0, never applied (below LEAST)
+    assert not trusted[times < 20.0].any()
+    assert np.abs(offsets[(times > 5.0) & (times < 20.0)]).max() < 0.5
+    # on: trusted within 8 s of turning at 1.5 rad/s (the information of TAU builds up),
+    # within 0.3 uT of the truth, and applied
+    on = (times >= 28.0) & (times < 40.0)
+    assert trusted[on].all()
+    assert np.abs(offsets[on] - b).max() < 0.3
+    np.testing.assert_array_equal(used[on], offsets[on])
+    # off: dropped within RECENT + WINDOW, the change counted, then not applied again
+    assert not trusted[times >= 40.0 + 1.5].any()
+    assert (used[times >= 41.5] == 0.0).all()
+    assert tracker.changes >= 1
+
+
+def test_at_rest_nothing_is_learnt_whatever_the_offset():
+    times = np.arange(int(30 * HZ)) / HZ
+    r = Rotation.from_euler('xyz', [0.3, -0.2, 1.0])
+    tracker, out = run(times, [r] * len(times), lambda t: np.array([30.0, 0.0, 0.0]),
+                       noise=0.3)
+    assert not any(o[1] for o in out) and tracker.least_information == 0.0
+
+
+def test_a_turn_about_one_axis_does_not_determine_the_offset_along_it():
+    # a level body turning about z fixes b's x and y; its z stays unknown: never trusted
+    # (the information has no z: nothing is solved, the field goes as it is)
+    times = np.arange(int(40 * HZ)) / HZ
+    attitudes = Rotation.from_rotvec(np.outer(0.8 * times, [0.0, 0.0, 1.0]))
+    tracker, out = run(times, attitudes, lambda t: np.array([20.0, 10.0, 5.0]))
+    assert not any(o[1] for o in out) and all(o[0] == (0.0, 0.0, 0.0) for o in out)
+    assert abs(tracker.least_information) < 1e-9
+    assert tracker._h[0] > 0.1 and tracker._h[1] > 0.1        # x and y are seen
+
+
+def test_a_field_that_does_not_turn_with_the_body_is_not_taken_for_an_offset():
+    # a field that changes on its own (noise of 8 uT RMS: far beyond ROBUST) never fits
+    times, attitudes = tumble(40.0, seed=3)
+    tracker, out = run(times, attitudes, lambda t: np.array([15.0, 15.0, 0.0]), noise=8.0)
+    assert not any(o[1] for o in out)
+    assert tracker.residual >= ROBUST
+
+
+@pytest.mark.parametrize('scale, applied', [(1.0 + 1e-6, True), (1.0 - 1e-6, False)])
+def test_an_offset_just_above_least_is_applied_and_just_below_is_not(scale, applied):
+    # noiseless: the estimate is the offset to ~1e-9 uT (the exact bound: the rule's test)
+    times, attitudes = tumble(20.0, seed=4)
+    b = np.array([3.0, 4.0, 0.0]) / 5.0 * LEAST * scale
+    tracker, out = run(times, attitudes, lambda t: b)
+    assert np.linalg.norm(np.subtract(tracker.offset, b)) < 1e-7 * LEAST
+    assert tracker.trusted == applied
+
+
+def decide(tracker, info, residual, offset, trusted):
+    tracker.least_information, tracker.residual = info, residual
+    tracker.offset, tracker.trusted = offset, trusted
+    return tracker._decide()
+
+
+@pytest.mark.parametrize('info, residual, offset, before, want', [
+    (EXCITE, 0.0, (LEAST, 0.0, 0.0), False, True),           # EXCITE, LEAST inclusive
+    (math.nextafter(EXCITE, 0.0), 0.0, (LEAST, 0.0, 0.0), False, False),
+    (0.0, 0.0, (LEAST, 0.0, 0.0), True, True),               # kept at rest
+    (EXCITE, ROBUST, (LEAST, 0.0, 0.0), False, False),       # ROBUST exclusive
+    (EXCITE, math.nextafter(ROBUST, 0.0), (LEAST, 0.0, 0.0), True, True),
+    (EXCITE, ROBUST, (LEAST, 0.0, 0.0), True, False),        # a misfit drops it
+    (EXCITE, 0.0, (math.nextafter(LEAST, 0.0), 0.0, 0.0), True, False),
+])
+def test_the_trust_rule_at_its_boundaries(info, residual, offset, before, want):
+    assert decide(HardIronTracker(), info, residual, offset, before) == want
+
+
+@pytest.mark.parametrize('recent, trusted, info, want', [
+    (CHANGE, True, 0.0, False),                              # CHANGE exclusive
+    (math.nextafter(CHANGE, math.inf), True, 0.0, True),
+    (math.nextafter(CHANGE, math.inf), False, EXCITE, True),  # an established estimate
+    (math.nextafter(CHANGE, math.inf), False, math.nextafter(EXCITE, 0.0), False),
+])
+def test_the_change_rule_at_its_boundaries(recent, trusted, info, want):
+    tracker = HardIronTracker()
+    tracker.recent_residual, tracker.trusted, tracker.least_information = recent, trusted, info
+    assert tracker._changed() == want
+
+
+def test_samples_closer_than_step_keep_the_estimate_and_pairs_are_window_apart():
+    tracker = HardIronTracker()
+    q = (1.0, 0.0, 0.0, 0.0)
+    assert tracker.due(0.0)
+    tracker.update(0.0, q, (1.0, 2.0, 3.0))
+    assert not tracker.due(math.nextafter(STEP, 0.0)) and tracker.due(STEP)
+    for k in range(1, 60):
+        tracker.update(k * STEP, q, (1.0, 2.0, 3.0))
+    # every pair is at least WINDOW apart: the first at the update WINDOW after the start
+    assert tracker._weight > 0.0
+    late = HardIronTracker()
+    for k in range(int(WINDOW / STEP)):
+        late.update(k * STEP, q, (1.0, 2.0, 3.0))
+    assert late._weight == 0.0
+    late.update(WINDOW, q, (1.0, 2.0, 3.0))
+    assert late._weight > 0.0
+
+
+@pytest.mark.parametrize('size, weight', [
+    (ROBUST / 2, 1.0), (ROBUST, 1.0), (4.0 * ROBUST, 0.25), (100.0 * ROBUST, 0.01)])
+def test_a_pair_beyond_robust_counts_as_robust_over_its_residual(size, weight):
+    # a quarter turn about z from then to now; no offset yet, so the residual is y itself
+    tracker = HardIronTracker()
+    quarter = (math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4))
+    span = 0.02
+    tracker._add((0.0, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0)), (WINDOW, quarter, (size, 0.0, 0.0)),
+                 span)
+    # M = R_k^T R_j, a quarter turn back about z; (I - M)^T y = y - M^T y = (size, -size, 0)
+    np.testing.assert_allclose(tracker._g, [span * weight * size, -span * weight * size, 0.0],
+                               rtol=1e-12, atol=1e-12 * size)
+    np.testing.assert_allclose(tracker._h[:3], [span * weight * 2.0, span * weight * 2.0, 0.0],
+                               rtol=1e-12, atol=1e-15)
+    assert tracker._weight == span                 # the RMS counts every pair by its time
+
+
+def test_time_that_goes_back_starts_the_pairs_again():
+    tracker = HardIronTracker()
+    q = (1.0, 0.0, 0.0, 0.0)
+    for k in range(40):
+        tracker.update(k * STEP, q, (1.0, 2.0, 3.0))
+    assert tracker._past
+    assert tracker.due(0.1)                       # back in time: due, and restarted
+    assert tracker._past == [] and tracker._last is None
+
+
+def test_the_3x3_helpers_against_numpy():
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        a = rng.normal(size=(3, 3)) * rng.choice([1e-3, 1.0, 1e3])
+        h = a @ a.T + np.eye(3) * rng.uniform(0.0, 1.0)
+        packed = (h[0, 0], h[1, 1], h[2, 2], h[0, 1], h[0, 2], h[1, 2])
+        assert hard_iron._least_eigenvalue(packed) == pytest.approx(
+            np.linalg.eigvalsh(h)[0], rel=1e-6, abs=1e-9 * np.abs(h).max())
+        g = rng.normal(size=3)
+        np.testing.assert_allclose(hard_iron._solve(packed, tuple(g)), np.linalg.solve(h, g),
+                                   rtol=1e-6)
+    assert hard_iron._least_eigenvalue((2.0, 3.0, 1.0, 0.0, 0.0, 0.0)) == 1.0
+    assert hard_iron._solve((0.0,) * 6, (1.0, 0.0, 0.0)) is None
+    m = hard_iron._relative(wxyz(Rotation.from_rotvec([0.3, 0.0, 0.0])),
+                            wxyz(Rotation.from_rotvec([0.0, 0.4, 0.1])))
+    want = (Rotation.from_rotvec([0.3, 0.0, 0.0]).inv()
+            * Rotation.from_rotvec([0.0, 0.4, 0.1])).as_matrix()
+    np.testing.assert_allclose(m, want, atol=1e-15)
+
+
+# -- in the fused filter -----------------------------------------------------------------
+
+@pytest.fixture(scope='module')
+def magnet_excerpt():
+    """Give the BROAD excerpt (90 s of trial 02) with a body-fixed offset from 45 to 70 s."""
+    data = dict(sample_data.load())
+    t = np.arange(len(data['imu_mag'])) / float(data['sampling_rate'])
+    on = (t >= 45.0) & (t < 70.0)
+    data['imu_mag'] = data['imu_mag'] + np.where(on[:, None], [0.0, 5.0, 25.0], 0.0)
+    return data
+
+
+def excerpt_messages(data, n=None):
+    stamps, imu = sample_data.imu_rows(data)
+    _, mag = sample_data.magnetic_rows(data)
+    n = n or len(stamps)
+    names, raws, times = [], [], []
+    for k in range(n):
+        names += ['imu', 'magnetic_field']
+        raws += [imu[k].tobytes(), mag[k].tobytes()]
+        times += [int(stamps[k])] * 2
+    return names, raws, times
+
+
+FUSED9 = {'imu_mode': 'fused', 'use_magnetometer': True}
+
+
+def test_the_node_s_path_and_process_s_path_agree_with_an_offset_applied(magnet_excerpt):
+    # to 1e-12, as without the tracker (test_fusion): VQF's one sample and its batch
+    names, raws, times = excerpt_messages(magnet_excerpt)
+    one, many = AttitudeEngine(Settings(**FUSED9)), AttitudeEngine(Settings(**FUSED9))
+    outs = []
+    for name, raw, t in zip(names, raws, times):
+        try:
+            o = one.feed(name, raw, lambda t=t: t)
+        except Ignored:
+            o = None
+        if o is not None:
+            outs.append(o.attitude)
+    batch = feed_many(many, names, raws, times)
+    np.testing.assert_allclose(outs, batch.attitude, rtol=0, atol=1e-12)
+    assert one.fusion.counts == many.fusion.counts
+    applied = one.fusion.counts['magnetic offset applied']
+    assert 10 * 285 < applied < 25 * 285               # seconds of the 25 s with a magnet
+    np.testing.assert_allclose(one.fusion.iron.offset, many.fusion.iron.offset, rtol=0,
+                               atol=1e-9)
+    # in pieces of any length, the same
+    pieces = AttitudeEngine(Settings(**FUSED9))
+    got = [feed_many(pieces, names[a:a + 5001], raws[a:a + 5001], times[a:a + 5001]).attitude
+           for a in range(0, len(names), 5001)]
+    np.testing.assert_allclose(np.concatenate(got), batch.attitude, rtol=0, atol=1e-12)
+
+
+def test_the_offset_found_in_the_filter_is_the_magnet_s(magnet_excerpt):
+    engine = AttitudeEngine(Settings(**FUSED9))
+    names, raws, times = excerpt_messages(magnet_excerpt)
+    seen = []
+    cut = len(names) * 68 // 90                       # 68 s: the magnet still on
+    feed_many(engine, names[:cut], raws[:cut], times[:cut])
+    seen.append((engine.fusion.iron.trusted, engine.fusion.iron.offset))
+    feed_many(engine, names[cut:], raws[cut:], times[cut:])
+    trusted, offset = seen[0]
+    assert trusted
+    # the excerpt's own field is not a perfect rigid rotation: within 1 uT
+    assert np.abs(np.subtract(offset, [0.0, 5.0, 25.0])).max() < 1.0
+    assert not engine.fusion.iron.trusted and engine.fusion.iron.changes >= 1
+
+
+def test_without_an_offset_the_stream_is_the_one_without_tracking():
+    data = sample_data.load()
+    names, raws, times = excerpt_messages(data)
+    on = feed_many(AttitudeEngine(Settings(**FUSED9)), names, raws, times).attitude
+    off = feed_many(AttitudeEngine(Settings(**FUSED9, fusion_mag_offset_tracking=False)),
+                    names, raws, times).attitude
+    np.testing.assert_array_equal(on, off)
+
+
+def test_tracking_off_or_without_the_magnetometer_there_is_no_tracker():
+    assert AttitudeEngine(Settings(**FUSED9, fusion_mag_offset_tracking=False)).fusion.iron \
+        is None
+    assert AttitudeEngine(Settings(imu_mode='fused')).fusion.iron is None
+    assert 'magnetic offset applied' not in AttitudeEngine(
+        Settings(imu_mode='fused')).fusion.counts
+
+
+def test_process_says_what_it_applied(tmp_path, magnet_excerpt):
+    bag = sample_data.write_bag(tmp_path / 'bag', data=magnet_excerpt)
+    run = tool('process', bag, tmp_path / 'out', '-p', 'imu_mode:=fused', '-p',
+               'use_magnetometer:=true')
+    assert run.returncode == 0, run.stderr
+    assert 'magnetic offset applied' in run.stdout
+
+
+def test_the_status_says_why_an_estimate_is_not_applied():
+    tracker = HardIronTracker()
+    values = dict(tracker.status())
+    assert values['magnetic offset (T)'] == [0.0, 0.0, 0.0]
+    assert values['magnetic offset state'] == ('not applied: the turning seen does not '
+                                               'determine it yet')
+    times, attitudes = tumble(30.0)
+    tracker, _ = run(times, attitudes, lambda t: np.array([12.0, -6.0, 25.0]))
+    values = dict(tracker.status())
+    assert values['magnetic offset state'] == 'applied'
+    np.testing.assert_allclose(values['magnetic offset (T)'], [12e-6, -6e-6, 25e-6],
+                               atol=1e-9)
+    tracker, _ = run(times, attitudes, lambda t: np.array([3.0, 0.0, 0.0]))
+    assert dict(tracker.status())['magnetic offset state'] == 'not applied: below 8 uT'
+    tracker, _ = run(times, attitudes, lambda t: 0.0, noise=8.0)
+    state = dict(tracker.status())['magnetic offset state']
+    assert state in ('not applied: the field does not turn with the body',
+                     'not applied: the turning seen does not determine it yet')
