@@ -316,7 +316,7 @@ def test_the_status_says_why_an_estimate_is_not_applied():
     np.testing.assert_allclose(values['magnetic offset (T)'], [12e-6, -6e-6, 25e-6],
                                atol=1e-9)
     tracker, _ = run(times, attitudes, lambda t: np.array([3.0, 0.0, 0.0]))
-    assert dict(tracker.status())['magnetic offset state'] == 'not applied: below 8 uT'
+    assert dict(tracker.status())['magnetic offset state'] == 'not applied: below 12 uT'
     tracker, _ = run(times, attitudes, lambda t: 0.0, noise=8.0)
     state = dict(tracker.status())['magnetic offset state']
     assert state in ('not applied: the field does not turn with the body',
