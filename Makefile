@@ -52,6 +52,7 @@ bench: $(STAMP) $(VENV)/.bench-stamp
 	$(PY) bench/bench_peers.py
 	ROS_DOMAIN_ID=74 $(PY) bench/bench_node.py
 	$(PY) bench/bench_bags.py
+	$(PY) bench/bench_storage.py
 	ROS_DOMAIN_ID=77 $(PY) bench/bench_fusion.py
 
 soak: $(STAMP)

@@ -79,7 +79,7 @@ def reason(exc):
 
 # Errors that reading or decoding a damaged bag can raise, inside rosbags or beneath it.
 CORRUPT = (sqlite3.Error, struct.error, ValueError, KeyError, IndexError, EOFError, OSError,
-           AssertionError, TypeError)
+           OverflowError, AssertionError, TypeError)
 
 
 def input_connections(reader, topics, required=(), settings=None):
@@ -261,14 +261,25 @@ def blocks(reader, connections):
     A bag of sqlite3 files (a folder, uncompressed or message-compressed) is read in bulk:
     rosbags' own query on rosbags' own connection to each file (so the same rows in the
     same order), its rows taken a thousand at a time by the database library, with no
-    Python work per message; anything else (MCAP, a bare file, a file-compressed bag)
-    through ``messages``. A damaged bag is BagError, as read_block says.
+    Python work per message; a bag of MCAP files likewise, chunk by chunk (bag.mcap_bulk);
+    anything else (a bare file, a file-compressed bag) through ``messages``. A damaged bag
+    is BagError, as read_block says.
     """
     storages = getattr(reader.storage, 'storages', None)
-    bulk = (storages is not None and reader.compression_mode != 'file'
-            and all(hasattr(s, 'dbconn') and getattr(s, 'dbconn') is not None
-                    for s in storages))
-    if not bulk:
+    bulk = storages is not None and reader.compression_mode != 'file'
+    sqlite = bulk and all(getattr(s, 'dbconn', None) is not None for s in storages)
+    mcap = bulk and not sqlite and all(type(s).__name__ == 'McapReader' for s in storages)
+    if mcap:
+        try:
+            yield from _mcap_blocks(reader, storages, connections)
+        except Exception as exc:
+            if isinstance(exc, CORRUPT) or type(exc).__name__ == 'Damaged' or (
+                    type(exc).__module__.split('.')[0] == 'rosbags'):
+                raise BagError(f'{reader.path}: corrupt or truncated bag '
+                               f'({reason(exc)})') from None
+            raise
+        return
+    if not sqlite:
         stream = messages(reader, connections)
         while True:
             block = read_block(reader, stream)
@@ -342,6 +353,45 @@ def _bulk_blocks(reader, storages, connections):
             average = max(1, got // len(part))
         if not raws:
             return
+        yield MessageBlock(np.concatenate(ids), np.concatenate(times), raws, dict(by_id))
+
+
+def _mcap_blocks(reader, storages, connections):
+    """
+    Yield the MessageBlocks of MCAP files read in bulk (bag.mcap_bulk), file after file.
+
+    The blocks are cut as read_block cuts the stream of ``messages`` (READ_BLOCK messages,
+    or up to the one that reaches READ_BYTES), so they are the same blocks.
+    """
+    from . import mcap_bulk
+    decompress = None
+    if reader.compression_mode == 'message':
+        decompress = importlib.import_module('rosbags.rosbag2.reader').zstd.decompress
+    by_id = {}
+    ids, times, raws, size = [], [], [], 0
+    for storage in storages:
+        mapped = _mapped(storage, connections)
+        if not mapped:
+            continue
+        by_id.update((c.id, c) for c in mapped.values())
+        for part_ids, part_times, part_raws in mcap_bulk.segments(storage, mapped, decompress):
+            start = 0
+            while start < len(part_raws):
+                # this segment's messages up to the block's count or byte bound
+                room = READ_BLOCK - len(raws)
+                lengths = np.fromiter(map(len, part_raws[start:start + room]), dtype=np.int64)
+                reached = np.flatnonzero(np.cumsum(lengths) + size >= READ_BYTES)
+                take = int(reached[0]) + 1 if len(reached) else len(lengths)
+                ids.append(part_ids[start:start + take])
+                times.append(part_times[start:start + take])
+                raws += part_raws[start:start + take]
+                size += int(lengths[:take].sum())
+                start += take
+                if len(raws) == READ_BLOCK or size >= READ_BYTES:
+                    yield MessageBlock(np.concatenate(ids), np.concatenate(times), raws,
+                                       dict(by_id))
+                    ids, times, raws, size = [], [], [], 0
+    if raws:
         yield MessageBlock(np.concatenate(ids), np.concatenate(times), raws, dict(by_id))
 
 
