@@ -11,7 +11,11 @@ of its heading cancels over the pair). That is linear in b:
     (I - M) b = m_k - M m_j                                  (one pair)
 
 which the body's turning determines (a turn about axis n fixes the components of b across
-n); at rest nothing can be learnt. The pairs, WINDOW apart, taken every STEP, are
+n); at rest nothing can be learnt. A body that turns about one axis only (a ground robot
+about its vertical) never determines b along that axis: where the information across it
+is below PLANE of the most, b is solved and used in the plane across it only (the field's
+component along the axis is left as it is: for a level robot turning about the vertical
+it is vertical and does not touch the heading). The pairs, WINDOW apart, taken every STEP, are
 accumulated by time with an exponential forgetting of TAU (so an offset that appears,
 changes or disappears is followed within a few TAU of turning), each weighted down where
 its residual against the current estimate is beyond ROBUST (the pairs across the moment a
@@ -19,10 +23,10 @@ magnet comes or goes, a field that is not a rigid rotation). ``(I - M)^T (I - M)
 M - M^T`` for a rotation M.
 
 The estimate is used (the heading taken from the field less b) while it is trusted: the
-turning seen determines every component (the least eigenvalue of the accumulated
-information at least EXCITE), the accumulated residual RMS is below ROBUST (a field that
-turns rigidly with the body: a body-fixed magnet, not a magnet nearby that the body moves
-past), and b is at least LEAST (smaller offsets are the sensor's own and its calibration's:
+turning seen determines every component solved for (the least eigenvalue of the
+accumulated information, in the plane where it is one, at least EXCITE), the accumulated
+residual RMS is below ROBUST (a field that turns rigidly with the body: a body-fixed
+magnet, not a magnet nearby that the body moves past), and b is at least LEAST (smaller offsets are the sensor's own and its calibration's:
 the field is then given as it is). Otherwise the field goes to the filter as it is, and the
 filter's own disturbance rejection holds the heading on the gyro while its norm or dip is
 off. Stationary magnets are not body-fixed: their field does not fit, and nothing changes.
@@ -42,6 +46,7 @@ TAU = 5.0               # s, the forgetting of the accumulated pairs
 ROBUST = 5.0            # uT, the residual beyond which a pair is weighted down
 EXCITE = 0.1            # s, the least eigenvalue of the accumulated information to trust b
 LEAST = 12.0            # uT, the least offset applied (a quarter of the earth's field)
+PLANE = 0.01            # the least information below this share of the most: a plane
 RECENT = 1.0            # s, the horizon of the residual that tells a change
 CHANGE = 2.0 * ROBUST   # uT, the recent residual RMS beyond which the offset changed
 _LONGEST = 1.0          # s, the most time one pair stands for (after a gap in the samples)
@@ -75,7 +80,8 @@ class HardIronTracker:
         self._g = [0.0, 0.0, 0.0]
         self._squares = self._weight = 0.0        # residuals, over TAU
         self._recent = self._recent_weight = 0.0  # residuals, over RECENT
-        self.least_information = 0.0
+        self.least_information = 0.0     # of the least determined axis solved for
+        self.axes = 3                    # the axes solved for: 3, or 2 (a plane)
         self.residual = self.recent_residual = 0.0
         self.trusted = False
         self.used = (0.0, 0.0, 0.0)
@@ -156,17 +162,24 @@ class HardIronTracker:
             self._forget()
             self._since = now[0]
             return
-        self.least_information = _least_eigenvalue(hh)
+        low, middle, high = _eigenvalues(hh)
+        self.axes = 2 if _planar(low, high) else 3
+        self.least_information = middle if self.axes == 2 else low
         if self.least_information > 0.0:
-            solved = _solve(hh, gg)
+            solved = _solve(hh, gg) if self.axes == 3 else _solve_plane(hh, gg)
             if solved is not None:
                 self.offset = solved
         self.trusted = self._decide()
         self.used = self.offset if self.trusted else (0.0, 0.0, 0.0)
 
     def _changed(self):
-        """Say whether the recent pairs contradict an established estimate (it changed)."""
-        return ((self.trusted or self.least_information >= EXCITE)
+        """
+        Say whether the recent pairs contradict an established estimate (it changed).
+
+        Established: applied, or determined in all three axes (a plane's estimate is
+        determined from fewer pairs, and one that was never applied needs no change).
+        """
+        return ((self.trusted or (self.axes == 3 and self.least_information >= EXCITE))
                 and self.recent_residual > CHANGE)
 
     def _decide(self):
@@ -193,6 +206,7 @@ class HardIronTracker:
             state = f'not applied: below {LEAST:g} uT'
         return [('magnetic offset (T)', [round(v * 1e-6, 9) for v in self.offset]),
                 ('magnetic offset state', state),
+                ('magnetic offset axes', self.axes),
                 ('magnetic offset changes', self.changes)]
 
     def update_rows(self, times, q6, fields):
@@ -225,13 +239,23 @@ def _relative(qk, qj):
             (s * (x * z - w * y), s * (y * z + w * x), 1.0 - s * (x * x + y * y)))
 
 
+def _planar(low, high):
+    """Say whether the information is that of a plane: the least below PLANE of the most."""
+    return low < PLANE * high
+
+
 def _least_eigenvalue(h):
     """Return the least eigenvalue of a symmetric 3x3 (xx, yy, zz, xy, xz, yz)."""
+    return _eigenvalues(h)[0]
+
+
+def _eigenvalues(h):
+    """Return the eigenvalues of a symmetric 3x3 (as _least_eigenvalue), least first."""
     a, b, c, d, e, f = h
     p1 = d * d + e * e + f * f
     q = (a + b + c) / 3.0
     if p1 == 0.0:
-        return min(a, b, c)
+        return tuple(sorted((a, b, c)))
     p2 = (a - q) ** 2 + (b - q) ** 2 + (c - q) ** 2 + 2.0 * p1
     p = math.sqrt(p2 / 6.0)
     # B = (H - q I) / p; r = det(B) / 2, in [-1, 1] up to rounding
@@ -239,7 +263,20 @@ def _least_eigenvalue(h):
     det = (ba * (bb * bc - bf * bf) - bd * (bd * bc - bf * be) + be * (bd * bf - bb * be))
     r = max(-1.0, min(1.0, det / 2.0))
     phi = math.acos(r) / 3.0
-    return q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+    high = q + 2.0 * p * math.cos(phi)
+    low = q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+    return low, 3.0 * q - high - low, high
+
+
+def _solve_plane(h, g):
+    """Return the least-squares b of H b = g in the plane of H's two largest axes, or None."""
+    a, b, c, d, e, f = h
+    values, vectors = np.linalg.eigh(np.array([[a, d, e], [d, b, f], [e, f, c]]))
+    if not values[1] > 0.0 or not np.isfinite(values).all():
+        return None
+    top = vectors[:, 1:]
+    solved = top @ ((top.T @ np.asarray(g, dtype=np.float64)) / values[1:])
+    return tuple(solved.tolist())
 
 
 def _solve(h, g):

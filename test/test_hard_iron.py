@@ -85,15 +85,44 @@ def test_at_rest_nothing_is_learnt_whatever_the_offset():
     assert not any(o[1] for o in out) and tracker.least_information == 0.0
 
 
-def test_a_turn_about_one_axis_does_not_determine_the_offset_along_it():
-    # a level body turning about z fixes b's x and y; its z stays unknown: never trusted
-    # (the information has no z: nothing is solved, the field goes as it is)
+def test_a_turn_about_one_axis_gives_the_offset_across_it_only():
+    # a level body turning about z fixes b's x and y; its z stays unknown: b is solved in
+    # the plane (x, y) and applied there, its z left in the field
     times = np.arange(int(40 * HZ)) / HZ
     attitudes = Rotation.from_rotvec(np.outer(0.8 * times, [0.0, 0.0, 1.0]))
     tracker, out = run(times, attitudes, lambda t: np.array([20.0, 10.0, 5.0]))
-    assert not any(o[1] for o in out) and all(o[0] == (0.0, 0.0, 0.0) for o in out)
-    assert abs(tracker.least_information) < 1e-9
-    assert tracker._h[0] > 0.1 and tracker._h[1] > 0.1        # x and y are seen
+    assert abs(hard_iron._eigenvalues(tracker._h)[0]) < 1e-9         # nothing along z
+    assert tracker.axes == 2 and tracker.trusted
+    assert tracker.least_information >= EXCITE             # the plane's least
+    np.testing.assert_allclose(tracker.offset, [20.0, 10.0, 0.0], atol=1e-6)
+    assert out[-1][0] == tracker.offset
+    first = next(k for k, o in enumerate(out) if o[1]) / HZ
+    assert WINDOW < first < 3.0                            # once the plane is determined
+    assert tracker.changes == 0
+
+
+@pytest.mark.parametrize('low, planar', [
+    (hard_iron.PLANE * 3.0, False), (math.nextafter(hard_iron.PLANE * 3.0, 0.0), True)])
+def test_a_plane_is_below_plane_of_the_most_information(low, planar):
+    assert hard_iron._planar(low, 3.0) == planar
+
+
+def test_the_plane_s_solution_is_the_least_squares_one_across_the_axis():
+    rng = np.random.default_rng(8)
+    for _ in range(100):
+        axes = Rotation.random(random_state=int(rng.integers(1 << 30))).as_matrix()
+        values = np.array([rng.uniform(0.0, 1e-4), rng.uniform(0.5, 2.0),
+                           rng.uniform(2.0, 5.0)])
+        h = axes @ np.diag(values) @ axes.T
+        g = rng.normal(size=3)
+        packed = (h[0, 0], h[1, 1], h[2, 2], h[0, 1], h[0, 2], h[1, 2])
+        plane = axes[:, 1:]
+        want = plane @ ((plane.T @ g) / values[1:])
+        np.testing.assert_allclose(hard_iron._solve_plane(packed, tuple(g)), want,
+                                   rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(hard_iron._eigenvalues(packed), values, rtol=1e-6,
+                                   atol=1e-9)
+    assert hard_iron._solve_plane((0.0,) * 6, (1.0, 0.0, 0.0)) is None
 
 
 def test_a_field_that_does_not_turn_with_the_body_is_not_taken_for_an_offset():
@@ -133,15 +162,18 @@ def test_the_trust_rule_at_its_boundaries(info, residual, offset, before, want):
     assert decide(HardIronTracker(), info, residual, offset, before) == want
 
 
-@pytest.mark.parametrize('recent, trusted, info, want', [
-    (CHANGE, True, 0.0, False),                              # CHANGE exclusive
-    (math.nextafter(CHANGE, math.inf), True, 0.0, True),
-    (math.nextafter(CHANGE, math.inf), False, EXCITE, True),  # an established estimate
-    (math.nextafter(CHANGE, math.inf), False, math.nextafter(EXCITE, 0.0), False),
+@pytest.mark.parametrize('recent, trusted, info, axes, want', [
+    (CHANGE, True, 0.0, 3, False),                              # CHANGE exclusive
+    (math.nextafter(CHANGE, math.inf), True, 0.0, 3, True),
+    (math.nextafter(CHANGE, math.inf), False, EXCITE, 3, True),  # an established estimate
+    (math.nextafter(CHANGE, math.inf), False, math.nextafter(EXCITE, 0.0), 3, False),
+    (math.nextafter(CHANGE, math.inf), False, EXCITE, 2, False),  # a plane's, never applied
+    (math.nextafter(CHANGE, math.inf), True, EXCITE, 2, True),
 ])
-def test_the_change_rule_at_its_boundaries(recent, trusted, info, want):
+def test_the_change_rule_at_its_boundaries(recent, trusted, info, axes, want):
     tracker = HardIronTracker()
     tracker.recent_residual, tracker.trusted, tracker.least_information = recent, trusted, info
+    tracker.axes = axes
     assert tracker._changed() == want
 
 
@@ -278,6 +310,44 @@ def test_the_offset_found_in_the_filter_is_the_magnet_s(magnet_excerpt):
     assert not engine.fusion.iron.trusted and engine.fusion.iron.changes >= 1
 
 
+def planar_robot(seconds=160.0, on_at=30.0, offset=(20.0, 10.0, 5.0)):
+    """Return (data, truth (n, 4) w x y z) of a level robot turning back and forth about z."""
+    rng = np.random.default_rng(2)
+    t = np.arange(int(seconds * HZ)) / HZ
+    rate = np.where(t < 5.0, 0.0, 0.6 * np.where(np.sin(2 * np.pi * (t - 5.0) / 20.0) >= 0,
+                                                 1.0, -1.0))
+    r = Rotation.from_euler('z', np.concatenate([[0.0], np.cumsum(rate[1:] / HZ)])[:, None])
+    n = len(t)
+    data = {'imu_gyr': np.column_stack([np.zeros(n), np.zeros(n), rate])
+            + rng.normal(0.0, 0.002, (n, 3)),
+            'imu_acc': r.inv().apply([0.0, 0.0, 9.81]) + rng.normal(0.0, 0.02, (n, 3)),
+            'imu_mag': r.inv().apply(EARTH) + np.where((t >= on_at)[:, None], offset, 0.0)
+            + rng.normal(0.0, 0.3, (n, 3)),
+            'sampling_rate': HZ}
+    return t, data, r
+
+
+def test_a_ground_robot_turning_about_its_vertical_keeps_its_heading_with_a_magnet():
+    # motors start at 30 s: 22 uT across the vertical, more than the earth's horizontal
+    # 19 uT. VQF alone holds the heading on the gyro, then takes the disturbed field for
+    # the earth's; tracked in the plane, the offset is taken from the field
+    t, data, truth = planar_robot()
+    names, raws, times = excerpt_messages(data)
+    errors = {}
+    for tracking in (True, False):
+        engine = AttitudeEngine(Settings(**FUSED9, fusion_mag_offset_tracking=tracking))
+        q = feed_many(engine, names, raws, times).attitude
+        error = np.degrees((Rotation.from_quat(np.asarray(q)[:, [1, 2, 3, 0]])
+                            * truth.inv()).magnitude())
+        errors[tracking] = error[t >= 90.0]
+        if tracking:
+            assert engine.fusion.iron.axes == 2 and engine.fusion.iron.trusted
+            np.testing.assert_allclose(engine.fusion.iron.offset, [20.0, 10.0, 0.0],
+                                       atol=0.2)
+    assert errors[True].max() < 1.0
+    assert errors[False].max() > 5.0
+
+
 def test_without_an_offset_the_stream_is_the_one_without_tracking():
     data = sample_data.load()
     names, raws, times = excerpt_messages(data)
@@ -313,6 +383,7 @@ def test_the_status_says_why_an_estimate_is_not_applied():
     tracker, _ = run(times, attitudes, lambda t: np.array([12.0, -6.0, 25.0]))
     values = dict(tracker.status())
     assert values['magnetic offset state'] == 'applied'
+    assert values['magnetic offset axes'] == 3
     np.testing.assert_allclose(values['magnetic offset (T)'], [12e-6, -6e-6, 25e-6],
                                atol=1e-9)
     tracker, _ = run(times, attitudes, lambda t: np.array([3.0, 0.0, 0.0]))
