@@ -26,10 +26,11 @@ The estimate is used (the heading taken from the field less b) while it is trust
 turning seen determines every component solved for (the least eigenvalue of the
 accumulated information, in the plane where it is one, at least EXCITE), the accumulated
 residual RMS is below ROBUST (a field that turns rigidly with the body: a body-fixed
-magnet, not a magnet nearby that the body moves past), and b is at least LEAST (smaller offsets are the sensor's own and its calibration's:
-the field is then given as it is). Otherwise the field goes to the filter as it is, and the
-filter's own disturbance rejection holds the heading on the gyro while its norm or dip is
-off. Stationary magnets are not body-fixed: their field does not fit, and nothing changes.
+magnet, not a magnet nearby that the body moves past), and b is at least LEAST (smaller
+offsets are the sensor's own and its calibration's: the field is then given as it is).
+Otherwise the field goes to the filter as it is, and the filter's own disturbance
+rejection holds the heading on the gyro while its norm or dip is off. Stationary magnets
+are not body-fixed: their field does not fit, and nothing changes.
 
 One parameter set, chosen on BROAD's given trials (doc/node.md: the figures); microtesla.
 The rule is one sample at a time (``update``), and the node and the batch path both call
