@@ -348,6 +348,23 @@ def test_a_ground_robot_turning_about_its_vertical_keeps_its_heading_with_a_magn
     assert errors[False].max() > 5.0
 
 
+def test_a_magnet_on_from_the_start_is_found_and_the_heading_comes_right():
+    # the first heading is the disturbed field's (nothing can know better yet); once the
+    # offset is learnt and taken away, the filter's own rejection of the changed field
+    # and its acceptance of the earth's bring the heading to the truth
+    t, data, truth = planar_robot(seconds=120.0, on_at=0.0)
+    names, raws, times = excerpt_messages(data)
+    late = {}
+    for tracking in (True, False):
+        engine = AttitudeEngine(Settings(**FUSED9, fusion_mag_offset_tracking=tracking))
+        q = feed_many(engine, names, raws, times).attitude
+        error = np.degrees((Rotation.from_quat(np.asarray(q)[:, [1, 2, 3, 0]])
+                            * truth.inv()).magnitude())
+        assert error[t < 5.0].max() > 20.0              # the disturbed field's heading
+        late[tracking] = error[t >= 60.0].max()
+    assert late[True] < 1.0 and late[False] > 3.0
+
+
 def test_without_an_offset_the_stream_is_the_one_without_tracking():
     data = sample_data.load()
     names, raws, times = excerpt_messages(data)
