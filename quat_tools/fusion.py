@@ -158,15 +158,18 @@ class Fusion:
         self._correct(field)
 
     def _correct(self, field):
+        used = _ZERO3
         if self.iron is not None:
-            used = self.iron.update(self._last * 1e-9, tuple(self._filter.getQuat6D().tolist()),
-                                    tuple(field))
+            offset = self.iron.update(self._last * 1e-9,
+                                      tuple(self._filter.getQuat6D().tolist()), tuple(field))
             if self.iron.trusted:
+                used = offset
                 field = (field[0] - used[0], field[1] - used[1], field[2] - used[2])
                 self.counts['magnetic offset applied'] += 1
         self._filter.updateMag(np.array(field, dtype=np.float64))
         if self._runs is not None:
             self._runs[-1]['mag'][-1][-1] = field  # after the last sample recorded
+            self._runs[-1]['iron'][-1][-1] = used
         self._count_mag(1, int(self._rejecting and self._filter.getMagDistDetected()))
 
     def refusal(self, gyro, dt):
@@ -317,8 +320,10 @@ class Fusion:
         a = np.ascontiguousarray(acc[k:])
         m = np.ascontiguousarray(mags[k:])
         if self.iron is not None and self._replay is None and self.use_magnetometer:
-            m = self._iron_rows(g, a, m, stamps[k:])
-        self._keep(g, a, m)
+            m, applied = self._iron_rows(g, a, m, stamps[k:])
+            self._keep(g, a, m, applied)
+        else:
+            self._keep(g, a, m)
         if self._replay is not None:
             out[k:] = self._replayed_rows(n - k)
             self.row_bias[k:] = self.bias
@@ -367,8 +372,12 @@ class Fusion:
         for run in self._runs:
             gyro, acc, mag = (np.ascontiguousarray(np.concatenate(run[key]))
                               for key in ('gyro', 'acc', 'mag'))
+            period = run['period'] or _FIRST_PERIOD
+            if self.iron is not None and self.use_magnetometer:
+                mag = self._iron_both_ways(vqf, gyro, acc, mag, np.concatenate(run['iron']),
+                                           period)
             result = vqf.offlineVQF(gyro, acc, mag if self.use_magnetometer else None,
-                                    run['period'] or _FIRST_PERIOD, self.params)
+                                    period, self.params)
             if self.use_magnetometer:
                 q = _turned_rows(result['quat9D'], np.full(len(gyro), self._turn))
             else:
@@ -378,6 +387,27 @@ class Fusion:
                 q = _turned_rows(q, np.full(len(q), -yaw))
             out.append(q)
         return np.concatenate(out) if out else np.empty((0, 4))
+
+    def _iron_both_ways(self, vqf, gyro, acc, mag, forward, period):
+        """
+        Return a run's fields less the hard-iron offset known from both directions of time.
+
+        The live tracker's offsets (forward) know a magnet only some seconds after it came;
+        a tracker run backward over the run (on the raw fields, with offline VQF's 6D
+        attitude) knows it until some seconds before it went. Each field takes the mean
+        of the two where both are trusted, the one that is where one is, none elsewhere.
+        """
+        given = np.flatnonzero(mag.any(axis=1))
+        if not len(given):
+            return mag
+        raw = mag + forward
+        q6 = vqf.offlineVQF(gyro, acc, None, period, self.params)['quat6D']
+        back = HardIronTracker()
+        times = (len(gyro) - 1 - given[::-1]) * period     # time running backward
+        used, trusted = back.update_rows(times, q6[given[::-1]], raw[given[::-1]])
+        backward = np.zeros_like(mag)
+        backward[given[::-1][trusted]] = used[trusted]
+        return raw - both_ways(forward, backward)
 
     def replay(self, attitudes):
         """Give these attitudes (N, 4), in order, instead of filtering (see smoothed())."""
@@ -394,9 +424,10 @@ class Fusion:
         filter runs the rows without the fields first (VQF's 6D attitude does not depend
         on them), the same operations on the same state as the filter's own run.
         """
+        applied = np.zeros_like(m)
         given = np.flatnonzero(m.any(axis=1))
         if not len(given):
-            return m
+            return m, applied
         twin = _vqf().VQF(self._period, **self.params)
         twin.state = self._filter.state
         q6 = twin.updateBatch(g, a)['quat6D']
@@ -407,17 +438,18 @@ class Fusion:
         used, trusted = self.iron.update_rows(held[given] * 1e-9, q6[given], m[given])
         if trusted.any():
             m = m.copy()
+            applied[given[trusted]] = used[trusted]
             m[given[trusted]] -= used[trusted]
             self.counts['magnetic offset applied'] += int(trusted.sum())
-        return m
+        return m, applied
 
     def _replayed_rows(self, n):
         k = self._replayed
         self._replayed = k + n
         return self._replay[k:k + n]
 
-    def _keep(self, gyro, acc, mag=None):
-        """Record rows given to the filter (gyro as scaled), in the current run."""
+    def _keep(self, gyro, acc, mag=None, iron=None):
+        """Record rows given to the filter (gyro as scaled, fields less iron), in the run."""
         if self._runs is not None:
             gyro = np.array(gyro, dtype=np.float64).reshape(-1, 3)
             run = self._runs[-1]
@@ -425,6 +457,8 @@ class Fusion:
             run['acc'].append(np.array(acc, dtype=np.float64).reshape(-1, 3))
             run['mag'].append(np.zeros_like(gyro) if mag is None
                               else np.array(mag, dtype=np.float64).reshape(-1, 3))
+            run['iron'].append(np.zeros_like(gyro) if iron is None
+                               else np.array(iron, dtype=np.float64).reshape(-1, 3))
 
     def _first(self, acc):
         """Start a filter on its first sample: level from gravity (fields follow it)."""
@@ -433,7 +467,7 @@ class Fusion:
         f = self._filter
         a = np.array(acc, dtype=np.float64)
         if self._runs is not None:
-            self._runs.append({'gyro': [], 'acc': [], 'mag': [], 'period': None})
+            self._runs.append({'gyro': [], 'acc': [], 'mag': [], 'iron': [], 'period': None})
         self._keep(_ZERO3, a)
         if self._replay is not None:
             return tuple(self._replayed_rows(1)[0].tolist())
@@ -480,6 +514,20 @@ def _turned(q, angle):
     c, s = math.cos(angle / 2.0), math.sin(angle / 2.0)
     w, x, y, z = q
     return (c * w - s * z, c * x - s * y, c * y + s * x, c * z + s * w)
+
+
+def both_ways(forward, backward):
+    """
+    Return the offsets (n, 3) of fields from a forward and a backward tracker's (n, 3).
+
+    A row of zeros is a tracker that trusted none there; the mean where both trusted one,
+    the one where one did, zeros where neither.
+    """
+    ahead, behind = forward.any(axis=1), backward.any(axis=1)
+    offset = np.where(ahead[:, None], forward, backward)
+    both = ahead & behind
+    offset[both] = 0.5 * (forward[both] + backward[both])
+    return offset
 
 
 def _turned_rows(q, angles):

@@ -15,6 +15,7 @@ import pytest
 from quat_tools import hard_iron, sample_data
 from quat_tools.batch import feed_many
 from quat_tools.engine import AttitudeEngine, Ignored
+from quat_tools.fusion import both_ways
 from quat_tools.hard_iron import (CHANGE, EXCITE, HardIronTracker, LEAST, ROBUST, STEP,
                                   WINDOW)
 from quat_tools.parameters import Settings
@@ -363,6 +364,43 @@ def test_a_magnet_on_from_the_start_is_found_and_the_heading_comes_right():
         assert error[t < 5.0].max() > 20.0              # the disturbed field's heading
         late[tracking] = error[t >= 60.0].max()
     assert late[True] < 1.0 and late[False] > 3.0
+
+
+def test_smooth_knows_a_magnet_from_both_directions_of_time():
+    # live, the magnet on from the start misleads the first heading; offline, a tracker
+    # run backward knows it from the end of the run back to its start
+    t, data, truth = planar_robot(seconds=120.0, on_at=0.0)
+    names, raws, times = excerpt_messages(data)
+    errors = {}
+    for tracking in (True, False):
+        engine = AttitudeEngine(Settings(**FUSED9, fusion_mag_offset_tracking=tracking))
+        engine.fusion.record()
+        live = feed_many(engine, names, raws, times).attitude
+        for name, q in (('live', live), ('smooth', engine.fusion.smoothed())):
+            errors[name, tracking] = np.degrees((Rotation.from_quat(
+                np.asarray(q)[:, [1, 2, 3, 0]]) * truth.inv()).magnitude())
+    assert errors['live', True][t < 5.0].max() > 20.0
+    assert errors['smooth', True].max() < 0.5
+    assert errors['smooth', False].max() > 3.0
+
+
+def test_both_ways_takes_the_mean_where_both_trust_one_the_one_where_one_does():
+    forward = np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [0.0, 0.0, 0.0], [10.0, 2.0, 0.0]])
+    backward = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 12.0, 0.0],
+                         [14.0, 4.0, -2.0]])
+    np.testing.assert_array_equal(both_ways(forward, backward), [
+        [0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [0.0, 12.0, 0.0], [12.0, 3.0, -1.0]])
+
+
+def test_smooth_without_a_magnet_is_the_smooth_without_tracking():
+    names, raws, times = excerpt_messages(sample_data.load())
+    smooth = []
+    for tracking in (True, False):
+        engine = AttitudeEngine(Settings(**FUSED9, fusion_mag_offset_tracking=tracking))
+        engine.fusion.record()
+        feed_many(engine, names, raws, times)
+        smooth.append(engine.fusion.smoothed())
+    np.testing.assert_array_equal(smooth[0], smooth[1])
 
 
 def test_without_an_offset_the_stream_is_the_one_without_tracking():
