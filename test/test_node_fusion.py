@@ -32,13 +32,13 @@ def short_bag(tmp_path_factory):
     return folder, cut
 
 
-def replay_into_node(start_node, make_client, bag, ns, params):
+def replay_into_node(start_node, make_client, bag, ns, params, rate='0'):
     node = start_node(params, namespace=ns)
     client = make_client(ns, inputs=[], outputs=['attitude'])
     diagnostics = []
     client.node.create_subscription(DiagnosticArray, '/diagnostics', diagnostics.append, 10)
     client.wait_for_node()
-    proc = subprocess.Popen([TOOL, 'replay', str(bag), '--rate', '0', '--wait-subscribers',
+    proc = subprocess.Popen([TOOL, 'replay', str(bag), '--rate', rate, '--wait-subscribers',
                              '30'], env=ros_env(), stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     client.spin_until(lambda: proc.poll() is not None, 120, 'the replay to finish')
@@ -100,4 +100,50 @@ def test_the_fused_stream_live_is_the_one_process_writes(short_bag, start_node, 
         assert values['fusion magnetic offset applied'] == '0'
         assert values['fusion magnetic offset state'].startswith('not applied')
     assert int(values['magnetic_field ignored']) == (0 if magnetometer else len(offline))
+    assert node.stop() == 0, node.log
+
+
+def test_a_magnet_on_a_ground_robot_live_is_found_as_process_finds_it(
+        tmp_path, start_node, make_client):
+    # the simulated robot of test_hard_iron (turning about its vertical, a magnet from
+    # 10 s): over real DDS the node applies the offset in the plane, as process does.
+    # Replayed at 5x (500 messages/s each topic), not as fast as it goes: a backlog of
+    # seconds hands the node fields after imu samples a turn later, which bends any
+    # magnetometer fusion (measured in the engine, fields 200 samples late: 29 degrees
+    # off at the end; 2 to 10 samples late: as on time)
+    from test_hard_iron import planar_robot
+    _, data, _ = planar_robot(seconds=50.0, on_at=10.0)
+    ns = unique_namespace('magnet')
+    bag = sample_data.write_bag(tmp_path / 'bag', data, truth=False, imu_topic=f'{ns}/imu',
+                                mag_topic=f'{ns}/magnetic_field')
+    run = subprocess.run([TOOL, 'process', str(bag), str(tmp_path / 'out'), '--imu-topic',
+                          f'{ns}/imu', '--magnetic-field-topic', f'{ns}/magnetic_field',
+                          '-p', 'imu_mode:=fused', '-p', 'use_magnetometer:=true'],
+                         capture_output=True, text=True, timeout=300, env=ros_env())
+    assert run.returncode == 0, run.stderr
+    applied = int(run.stdout.split('magnetic offset applied')[1].split()[0].strip(':,'))
+    assert applied > 30 * 100                       # most of the 40 s with the magnet
+    offline = [m for _, m in read_bag(tmp_path / 'out')['/attitude']]
+    node, client, diagnostics = replay_into_node(
+        start_node, make_client, bag, ns, {'imu_mode': 'fused', 'use_magnetometer': 'true'},
+        rate='5')
+    live = client.wait_for('attitude', len(offline), timeout=60)
+    q_live = np.array([q_of(m) for m in live])
+    q_offline = np.array([q_of(m) for m in offline])
+    angle = np.degrees(2 * np.arccos(np.minimum(np.abs((q_live * q_offline).sum(axis=1)),
+                                                1.0)))
+    assert angle[-100:].max() < 1.0 and np.sqrt(np.mean(angle ** 2)) < 1.0
+
+    def values():
+        for msg in reversed(diagnostics):
+            for status in msg.status:
+                if ns in status.name:
+                    return {kv.key: kv.value for kv in status.values}
+        return {}
+    client.spin_until(lambda: values().get('magnetic_field received') == str(len(offline)),
+                      10, 'diagnostics counting every magnetometer message')
+    values = values()
+    assert values['fusion magnetic offset state'] == 'applied'
+    assert values['fusion magnetic offset axes'] == '2'
+    assert int(values['fusion magnetic offset applied']) > 30 * 100
     assert node.stop() == 0, node.log
