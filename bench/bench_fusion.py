@@ -77,28 +77,13 @@ def broad_rmse(q, data):
     return tuple(math.degrees(math.sqrt(np.mean(e * e))) for e in (total, heading, incl))
 
 
-def messages(data, magnetometer=True):
-    """Return (names, raws, times) of a trial as a driver publishes it (IMU, then field)."""
-    stamps, imu = sample_data.imu_rows(data)
-    names, raws, times = [], [], []
-    if magnetometer:
-        _, mag = sample_data.magnetic_rows(data)
-        for k in range(len(stamps)):
-            names += ['imu', 'magnetic_field']
-            raws += [imu[k].tobytes(), mag[k].tobytes()]
-            times += [int(stamps[k])] * 2
-    else:
-        names, raws, times = ['imu'] * len(stamps), [r.tobytes() for r in imu], stamps.tolist()
-    return names, raws, times
-
-
 def ours(data, magnetometer, smooth=False, **params):
     """Return the attitudes of quat_tools' engine over a trial (batch path)."""
     engine = AttitudeEngine(Settings(imu_mode='fused', use_magnetometer=magnetometer,
                                      **params))
     if smooth:
         engine.fusion.record()
-    batch = feed_many(engine, *messages(data, magnetometer))
+    batch = feed_many(engine, *sample_data.messages(data, magnetometer))
     return engine.fusion.smoothed() if smooth else batch.attitude
 
 
@@ -108,7 +93,7 @@ def gyro_only(data, rest_bias=False):
         n = int(25 * data['sampling_rate'])
         bias = data['imu_gyr'][:n].mean(axis=0).tolist()
     engine = AttitudeEngine(Settings(gyro_bias=bias))
-    return feed_many(engine, *messages(data, False)).attitude
+    return feed_many(engine, *sample_data.messages(data, False)).attitude
 
 
 def vqf_runs(data):

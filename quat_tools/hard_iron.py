@@ -245,13 +245,8 @@ def _planar(low, high):
     return low < PLANE * high
 
 
-def _least_eigenvalue(h):
-    """Return the least eigenvalue of a symmetric 3x3 (xx, yy, zz, xy, xz, yz)."""
-    return _eigenvalues(h)[0]
-
-
 def _eigenvalues(h):
-    """Return the eigenvalues of a symmetric 3x3 (as _least_eigenvalue), least first."""
+    """Return the eigenvalues of a symmetric 3x3 (xx, yy, zz, xy, xz, yz), least first."""
     a, b, c, d, e, f = h
     p1 = d * d + e * e + f * f
     q = (a + b + c) / 3.0
@@ -281,7 +276,7 @@ def _solve_plane(h, g):
 
 
 def _solve(h, g):
-    """Return the solution of H b = g (H symmetric 3x3 as _least_eigenvalue), or None."""
+    """Return the solution of H b = g (H symmetric 3x3 as _eigenvalues), or None."""
     a, b, c, d, e, f = h
     # the adjugate of [[a, d, e], [d, b, f], [e, f, c]]
     c00, c01, c02 = b * c - f * f, e * f - d * c, d * f - b * e

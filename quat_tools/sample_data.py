@@ -51,6 +51,27 @@ def magnetic_rows(data, frame_id='imu_link', start_ns=START_NS):
     return stamps, conv.encode_magnetic_field_rows(stamps, frame_id, data['imu_mag'] * 1e-6)
 
 
+def messages(data, magnetometer=True, n=None):
+    """
+    Return (names, raws, times) of the first n samples as a driver publishes them.
+
+    names are the engine's input names ('imu', and 'magnetic_field' after each imu
+    message with the magnetometer), raws the CDR bytes, times the stamps (ns), for
+    ``AttitudeEngine.feed`` and ``batch.feed_many``; n None: every sample.
+    """
+    stamps, imu = imu_rows(data)
+    n = len(stamps) if n is None else n
+    if not magnetometer:
+        return ['imu'] * n, [r.tobytes() for r in imu[:n]], stamps[:n].tolist()
+    _, mag = magnetic_rows(data)
+    names, raws, times = [], [], []
+    for k in range(n):
+        names += ['imu', 'magnetic_field']
+        raws += [imu[k].tobytes(), mag[k].tobytes()]
+        times += [int(stamps[k])] * 2
+    return names, raws, times
+
+
 def truth_rows(data, frame_id='world', start_ns=START_NS):
     """Return (stamps, rows) of the ground truth as QuaternionStamped (no NaN samples)."""
     stamps = stamps_ns(data, start_ns)

@@ -33,6 +33,20 @@ def stamp_ns(msg):
     return msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
 
 
+def fed_one_by_one(engine, names, raws, times):
+    """Feed every message with engine.feed (the node's path); return the outputs given."""
+    from quat_tools.engine import Ignored
+    outs = []
+    for name, raw, t in zip(names, raws, times):
+        try:
+            o = engine.feed(name, raw, lambda t=t: t)
+        except Ignored:
+            continue
+        if o is not None:
+            outs.append(o)
+    return outs
+
+
 def tool(*args, timeout=300):
     """Run the real attitude_tool console script; return the CompletedProcess."""
     return subprocess.run([TOOL, *map(str, args)], capture_output=True, text=True,

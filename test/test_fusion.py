@@ -10,11 +10,12 @@ per-message path against the batch path (what the node does against what process
 import math
 import re
 
+from helpers import fed_one_by_one
 import numpy as np
 import pytest
 from quat_tools import conversions as conv, sample_data
 from quat_tools.batch import feed_many
-from quat_tools.engine import AttitudeEngine, Ignored, Rejected
+from quat_tools.engine import AttitudeEngine, Rejected
 from quat_tools.fusion import STANDARD_GRAVITY
 from quat_tools.parameters import ParameterError, Settings
 from scipy.spatial.transform import Rotation
@@ -161,18 +162,6 @@ def broad_errors(q, data):
     return tuple(math.degrees(math.sqrt(np.mean(e * e))) for e in (total, heading, incl))
 
 
-def excerpt_run(config, data, n=None):
-    n = n or len(data['imu_gyr'])
-    stamps, imu = sample_data.imu_rows(data)
-    _, mag = sample_data.magnetic_rows(data)
-    names, raws, times = [], [], []
-    for k in range(n):
-        names += ['imu', 'magnetic_field']
-        raws += [imu[k].tobytes(), mag[k].tobytes()]
-        times += [int(stamps[k])] * 2
-    return names, raws, times
-
-
 @pytest.fixture(scope='module')
 def excerpt():
     return sample_data.load()
@@ -183,7 +172,7 @@ def test_the_excerpt_is_as_accurate_as_vqf_itself(excerpt, magnetometer):
     """No worse than the reference filter with its defaults, on BROAD's definitions."""
     import vqf
     config = dict(FUSED, use_magnetometer=magnetometer)
-    names, raws, times = excerpt_run(config, excerpt)
+    names, raws, times = sample_data.messages(excerpt)
     batch = feed_many(AttitudeEngine(Settings(**config)), names, raws, times)
     assert len(batch.attitude) == len(excerpt['imu_gyr'])
     ours = broad_errors(batch.attitude, excerpt)
@@ -206,16 +195,9 @@ def test_the_excerpt_is_as_accurate_as_vqf_itself(excerpt, magnetometer):
          gyro_bias=[0.01, -0.02, 0.0], input_convention='ned_frd')])
 def test_feed_one_by_one_equals_feed_many(excerpt, config):
     """The node's path and process's path: the same outputs to 1e-12, counts alike."""
-    names, raws, times = excerpt_run(config, excerpt, n=4000)
+    names, raws, times = sample_data.messages(excerpt, n=4000)
     one, many = AttitudeEngine(Settings(**config)), AttitudeEngine(Settings(**config))
-    outs = []
-    for name, raw, t in zip(names, raws, times):
-        try:
-            o = one.feed(name, raw, lambda t=t: t)
-        except Ignored:
-            o = None
-        if o is not None:
-            outs.append(o)
+    outs = fed_one_by_one(one, names, raws, times)
     batch = feed_many(many, names, raws, times)
     assert len(outs) == len(batch.attitude) == 4000
     np.testing.assert_allclose([o.attitude for o in outs], batch.attitude, rtol=0, atol=1e-12)

@@ -9,12 +9,12 @@ bit with the offset applied, and nothing changed where no offset is trusted.
 
 import math
 
-from helpers import tool
+from helpers import fed_one_by_one, tool
 import numpy as np
 import pytest
 from quat_tools import hard_iron, sample_data
 from quat_tools.batch import feed_many
-from quat_tools.engine import AttitudeEngine, Ignored
+from quat_tools.engine import AttitudeEngine
 from quat_tools.fusion import both_ways
 from quat_tools.hard_iron import (CHANGE, EXCITE, HardIronTracker, LEAST, ROBUST, STEP,
                                   WINDOW)
@@ -229,12 +229,12 @@ def test_the_3x3_helpers_against_numpy():
         a = rng.normal(size=(3, 3)) * rng.choice([1e-3, 1.0, 1e3])
         h = a @ a.T + np.eye(3) * rng.uniform(0.0, 1.0)
         packed = (h[0, 0], h[1, 1], h[2, 2], h[0, 1], h[0, 2], h[1, 2])
-        assert hard_iron._least_eigenvalue(packed) == pytest.approx(
+        assert hard_iron._eigenvalues(packed)[0] == pytest.approx(
             np.linalg.eigvalsh(h)[0], rel=1e-6, abs=1e-9 * np.abs(h).max())
         g = rng.normal(size=3)
         np.testing.assert_allclose(hard_iron._solve(packed, tuple(g)), np.linalg.solve(h, g),
                                    rtol=1e-6)
-    assert hard_iron._least_eigenvalue((2.0, 3.0, 1.0, 0.0, 0.0, 0.0)) == 1.0
+    assert hard_iron._eigenvalues((2.0, 3.0, 1.0, 0.0, 0.0, 0.0))[0] == 1.0
     assert hard_iron._solve((0.0,) * 6, (1.0, 0.0, 0.0)) is None
     m = hard_iron._relative(wxyz(Rotation.from_rotvec([0.3, 0.0, 0.0])),
                             wxyz(Rotation.from_rotvec([0.0, 0.4, 0.1])))
@@ -255,33 +255,14 @@ def magnet_excerpt():
     return data
 
 
-def excerpt_messages(data, n=None):
-    stamps, imu = sample_data.imu_rows(data)
-    _, mag = sample_data.magnetic_rows(data)
-    n = n or len(stamps)
-    names, raws, times = [], [], []
-    for k in range(n):
-        names += ['imu', 'magnetic_field']
-        raws += [imu[k].tobytes(), mag[k].tobytes()]
-        times += [int(stamps[k])] * 2
-    return names, raws, times
-
-
 FUSED9 = {'imu_mode': 'fused', 'use_magnetometer': True}
 
 
 def test_the_node_s_path_and_process_s_path_agree_with_an_offset_applied(magnet_excerpt):
     # to 1e-12, as without the tracker (test_fusion): VQF's one sample and its batch
-    names, raws, times = excerpt_messages(magnet_excerpt)
+    names, raws, times = sample_data.messages(magnet_excerpt)
     one, many = AttitudeEngine(Settings(**FUSED9)), AttitudeEngine(Settings(**FUSED9))
-    outs = []
-    for name, raw, t in zip(names, raws, times):
-        try:
-            o = one.feed(name, raw, lambda t=t: t)
-        except Ignored:
-            o = None
-        if o is not None:
-            outs.append(o.attitude)
+    outs = [o.attitude for o in fed_one_by_one(one, names, raws, times)]
     batch = feed_many(many, names, raws, times)
     np.testing.assert_allclose(outs, batch.attitude, rtol=0, atol=1e-12)
     assert one.fusion.counts == many.fusion.counts
@@ -298,7 +279,7 @@ def test_the_node_s_path_and_process_s_path_agree_with_an_offset_applied(magnet_
 
 def test_the_offset_found_in_the_filter_is_the_magnet_s(magnet_excerpt):
     engine = AttitudeEngine(Settings(**FUSED9))
-    names, raws, times = excerpt_messages(magnet_excerpt)
+    names, raws, times = sample_data.messages(magnet_excerpt)
     seen = []
     cut = len(names) * 68 // 90                       # 68 s: the magnet still on
     feed_many(engine, names[:cut], raws[:cut], times[:cut])
@@ -309,6 +290,12 @@ def test_the_offset_found_in_the_filter_is_the_magnet_s(magnet_excerpt):
     # the excerpt's own field is not a perfect rigid rotation: within 1 uT
     assert np.abs(np.subtract(offset, [0.0, 5.0, 25.0])).max() < 1.0
     assert not engine.fusion.iron.trusted and engine.fusion.iron.changes >= 1
+
+
+def errors_deg(q, truth):
+    """Return the angle (degrees) between attitudes q (n, 4) w x y z and truth (Rotation)."""
+    return np.degrees((Rotation.from_quat(np.asarray(q)[:, [1, 2, 3, 0]])
+                       * truth.inv()).magnitude())
 
 
 def planar_robot(seconds=160.0, on_at=30.0, offset=(20.0, 10.0, 5.0)):
@@ -333,13 +320,11 @@ def test_a_ground_robot_turning_about_its_vertical_keeps_its_heading_with_a_magn
     # 19 uT. VQF alone holds the heading on the gyro, then takes the disturbed field for
     # the earth's; tracked in the plane, the offset is taken from the field
     t, data, truth = planar_robot()
-    names, raws, times = excerpt_messages(data)
+    names, raws, times = sample_data.messages(data)
     errors = {}
     for tracking in (True, False):
         engine = AttitudeEngine(Settings(**FUSED9, fusion_mag_offset_tracking=tracking))
-        q = feed_many(engine, names, raws, times).attitude
-        error = np.degrees((Rotation.from_quat(np.asarray(q)[:, [1, 2, 3, 0]])
-                            * truth.inv()).magnitude())
+        error = errors_deg(feed_many(engine, names, raws, times).attitude, truth)
         errors[tracking] = error[t >= 90.0]
         if tracking:
             assert engine.fusion.iron.axes == 2 and engine.fusion.iron.trusted
@@ -354,13 +339,11 @@ def test_a_magnet_on_from_the_start_is_found_and_the_heading_comes_right():
     # offset is learnt and taken away, the filter's own rejection of the changed field
     # and its acceptance of the earth's bring the heading to the truth
     t, data, truth = planar_robot(seconds=120.0, on_at=0.0)
-    names, raws, times = excerpt_messages(data)
+    names, raws, times = sample_data.messages(data)
     late = {}
     for tracking in (True, False):
         engine = AttitudeEngine(Settings(**FUSED9, fusion_mag_offset_tracking=tracking))
-        q = feed_many(engine, names, raws, times).attitude
-        error = np.degrees((Rotation.from_quat(np.asarray(q)[:, [1, 2, 3, 0]])
-                            * truth.inv()).magnitude())
+        error = errors_deg(feed_many(engine, names, raws, times).attitude, truth)
         assert error[t < 5.0].max() > 20.0              # the disturbed field's heading
         late[tracking] = error[t >= 60.0].max()
     assert late[True] < 1.0 and late[False] > 3.0
@@ -370,15 +353,14 @@ def test_smooth_knows_a_magnet_from_both_directions_of_time():
     # live, the magnet on from the start misleads the first heading; offline, a tracker
     # run backward knows it from the end of the run back to its start
     t, data, truth = planar_robot(seconds=120.0, on_at=0.0)
-    names, raws, times = excerpt_messages(data)
+    names, raws, times = sample_data.messages(data)
     errors = {}
     for tracking in (True, False):
         engine = AttitudeEngine(Settings(**FUSED9, fusion_mag_offset_tracking=tracking))
         engine.fusion.record()
         live = feed_many(engine, names, raws, times).attitude
         for name, q in (('live', live), ('smooth', engine.fusion.smoothed())):
-            errors[name, tracking] = np.degrees((Rotation.from_quat(
-                np.asarray(q)[:, [1, 2, 3, 0]]) * truth.inv()).magnitude())
+            errors[name, tracking] = errors_deg(q, truth)
     assert errors['live', True][t < 5.0].max() > 20.0
     assert errors['smooth', True].max() < 0.5
     assert errors['smooth', False].max() > 3.0
@@ -393,7 +375,7 @@ def test_both_ways_takes_the_mean_where_both_trust_one_the_one_where_one_does():
 
 
 def test_smooth_without_a_magnet_is_the_smooth_without_tracking():
-    names, raws, times = excerpt_messages(sample_data.load())
+    names, raws, times = sample_data.messages(sample_data.load())
     smooth = []
     for tracking in (True, False):
         engine = AttitudeEngine(Settings(**FUSED9, fusion_mag_offset_tracking=tracking))
@@ -405,7 +387,7 @@ def test_smooth_without_a_magnet_is_the_smooth_without_tracking():
 
 def test_without_an_offset_the_stream_is_the_one_without_tracking():
     data = sample_data.load()
-    names, raws, times = excerpt_messages(data)
+    names, raws, times = sample_data.messages(data)
     on = feed_many(AttitudeEngine(Settings(**FUSED9)), names, raws, times).attitude
     off = feed_many(AttitudeEngine(Settings(**FUSED9, fusion_mag_offset_tracking=False)),
                     names, raws, times).attitude

@@ -97,6 +97,15 @@ def rewritten(path, compression, chunk_size, index=True, crc=True, flush_after=(
     return path
 
 
+def chunks_of(bag):
+    """Return the chunk index entries rosbags reads from a bag's (first) MCAP file."""
+    reader = reading.open_reader(bag)
+    try:
+        return list(reader.storage.storages[0].chunks)
+    finally:
+        reader.close()
+
+
 def generic(reader, connections):
     """Return the blocks that rosbags' generator gives, as [(id, bag_ns, bytes)] lists."""
     stream = reading.messages(reader, connections)
@@ -153,10 +162,8 @@ def test_many_small_chunks_of_the_mcap_library_give_rosbags_blocks(tmp_path, cas
                                                                    compression, bounds):
     bag = rewritten(rosbags_bag(tmp_path / 'bag', records(**CASES[case])), compression,
                     chunk_size=2000)
-    reader = reading.open_reader(bag)
-    chunks = list(reader.storage.storages[0].chunks)
+    chunks = chunks_of(bag)
     starts = [c.message_start_time for c in chunks]
-    reader.close()
     assert len(chunks) > 20
     if case == 'out of order':             # chunks whose time ranges overlap
         assert any(b.message_start_time <= a.message_end_time
@@ -181,9 +188,7 @@ def test_a_later_chunk_that_starts_earlier_keeps_rosbags_order(tmp_path):
                ('/orientation', SEC, orientation[1][2]), ('/vector', 5 * SEC, vector[0][2])]
     bag = rewritten(rosbags_bag(tmp_path / 'bag', crafted), CompressionType.NONE,
                     chunk_size=10**6, flush_after={0})
-    reader = reading.open_reader(bag)
-    chunks = list(reader.storage.storages[0].chunks)
-    reader.close()
+    chunks = chunks_of(bag)
     assert [(c.message_start_time, c.message_end_time) for c in chunks] == [
         (5 * SEC, 5 * SEC), (SEC, 5 * SEC)]
     want, got = both(bag)
@@ -201,7 +206,7 @@ def test_a_block_ends_at_the_message_that_reaches_the_byte_bound(tmp_path, monke
 
 
 def test_a_message_record_shorter_than_its_fields_is_an_error(tmp_path):
-    bag, file, start, size = chunk_bag(tmp_path)
+    bag, file, start, size = chunk_records(tmp_path)
     data = bytearray(file.read_bytes())
     at = start
     while data[at] != mcap_bulk.MESSAGE:
@@ -222,9 +227,7 @@ def test_a_message_record_shorter_than_its_fields_is_an_error(tmp_path):
 def test_a_file_without_a_chunk_index_is_read_by_rosbags(tmp_path):
     bag = rewritten(rosbags_bag(tmp_path / 'bag', records()), CompressionType.ZSTD,
                     chunk_size=2000, index=False)
-    reader = reading.open_reader(bag)
-    assert not reader.storage.storages[0].chunks
-    reader.close()
+    assert not chunks_of(bag)
     want, got = both(bag)
     assert sum(map(len, want)) == 534 and got == want
 
@@ -255,14 +258,16 @@ def test_split_and_message_compressed_bags(tmp_path, bounds):
 COUNTED = 80                  # the messages of chunk_bag's file
 
 
-def chunk_bag(tmp_path):
-    """Return (bag, its file, the offset of the first chunk's records) of one zero-CRC chunk."""
-    bag = rewritten(rosbags_bag(tmp_path / 'bag', records(n=60)), CompressionType.NONE,
-                    chunk_size=10**6, crc=False)
-    file = next(bag.glob('*.mcap'))
-    reader = reading.open_reader(bag)
-    chunk = reader.storage.storages[0].chunks[0]
-    reader.close()
+def chunk_bag(tmp_path, compression=CompressionType.NONE, crc=False):
+    """Return (bag, its file, its one chunk) of 60 samples (a zero CRC by default)."""
+    bag = rewritten(rosbags_bag(tmp_path / 'bag', records(n=60)), compression,
+                    chunk_size=10**6, crc=crc)
+    return bag, next(bag.glob('*.mcap')), chunks_of(bag)[0]
+
+
+def chunk_records(tmp_path):
+    """Return (bag, its file, the offset and size of its one chunk's records), no CRC."""
+    bag, file, chunk = chunk_bag(tmp_path)
     start = chunk.chunk_start_offset + 9 + 40 + len(chunk.compression)
     return bag, file, start, chunk.uncompressed_size
 
@@ -305,7 +310,7 @@ def outcome(path):
 
 
 def test_damaged_records_are_one_line_errors_as_rosbags_s(tmp_path):
-    bag, file, start, size = chunk_bag(tmp_path)
+    bag, file, start, size = chunk_records(tmp_path)
     clean = file.read_bytes()
     # every record's length field: too short, past the end, huge
     positions, at = [], 0
@@ -333,7 +338,7 @@ def test_damaged_records_are_one_line_errors_as_rosbags_s(tmp_path):
 
 
 def test_flipped_bytes_in_a_chunk_never_raise_anything_but_bagerror(tmp_path):
-    bag, file, start, size = chunk_bag(tmp_path)
+    bag, file, start, size = chunk_records(tmp_path)
     clean = file.read_bytes()
     rng = np.random.default_rng(11)
     kinds = set()
@@ -347,12 +352,7 @@ def test_flipped_bytes_in_a_chunk_never_raise_anything_but_bagerror(tmp_path):
 
 
 def test_a_crc_that_does_not_match_is_one_line_and_exit_2(tmp_path):
-    bag = rewritten(rosbags_bag(tmp_path / 'bag', records(n=60)), CompressionType.LZ4,
-                    chunk_size=10**6, crc=True)
-    file = next(bag.glob('*.mcap'))
-    reader = reading.open_reader(bag)
-    chunk = reader.storage.storages[0].chunks[0]
-    reader.close()
+    bag, file, chunk = chunk_bag(tmp_path, CompressionType.LZ4, crc=True)
     data = bytearray(file.read_bytes())
     data[chunk.chunk_start_offset + 9 + 24] ^= 0xFF              # the chunk's CRC
     file.write_bytes(bytes(data))

@@ -47,6 +47,22 @@ def replay_into_node(start_node, make_client, bag, ns, params, rate='0'):
     return node, client, diagnostics
 
 
+def angles_deg(live, offline):
+    """Return the angle (degrees) between two lists of QuaternionStamped, pair by pair."""
+    a = np.array([q_of(m) for m in live])
+    b = np.array([q_of(m) for m in offline])
+    return np.degrees(2 * np.arccos(np.minimum(np.abs((a * b).sum(axis=1)), 1.0)))
+
+
+def latest_values(diagnostics, ns):
+    """Return {key: value} of the newest diagnostics status of the node in ns ({}: none)."""
+    for msg in reversed(diagnostics):
+        for status in msg.status:
+            if ns in status.name:
+                return {kv.key: kv.value for kv in status.values}
+    return {}
+
+
 @pytest.mark.parametrize('magnetometer', [False, True])
 def test_the_fused_stream_live_is_the_one_process_writes(short_bag, start_node, make_client,
                                                          magnetometer):
@@ -75,23 +91,16 @@ def test_the_fused_stream_live_is_the_one_process_writes(short_bag, start_node, 
         # the same stream where the two topics arrived in the bag's order; where DDS
         # delivered a field before its imu sample (or the other way round) while the
         # heading was converging, the two differ for a while, and then agree again
-        angle = np.degrees(2 * np.arccos(np.minimum(np.abs((q_live * q_offline).sum(
-            axis=1)), 1.0)))
+        angle = angles_deg(live, offline)
         rate = float(data['sampling_rate'])
         assert angle[-int(rate):].max() < 1.0 and np.sqrt(np.mean(angle ** 2)) < 1.0
 
-    def values():
-        for msg in reversed(diagnostics):
-            for status in msg.status:
-                if ns in status.name:
-                    return {kv.key: kv.value for kv in status.values}
-        return {}
     # the executor takes each topic's backlog in an order of its own: wait for both
-    client.spin_until(lambda: (values().get('imu accepted'),
-                               values().get('magnetic_field received'))
+    client.spin_until(lambda: (latest_values(diagnostics, ns).get('imu accepted'),
+                               latest_values(diagnostics, ns).get('magnetic_field received'))
                       == (str(len(offline)), str(len(offline))), 10,
                       'diagnostics counting every imu and magnetometer message')
-    values = values()
+    values = latest_values(diagnostics, ns)
     assert int(values['fusion rest']) > 0
     assert (int(values['fusion magnetic used']) > 0) == magnetometer
     # the hard-iron tracker with the magnetometer: the excerpt has no magnet, none applied
@@ -128,21 +137,12 @@ def test_a_magnet_on_a_ground_robot_live_is_found_as_process_finds_it(
         start_node, make_client, bag, ns, {'imu_mode': 'fused', 'use_magnetometer': 'true'},
         rate='5')
     live = client.wait_for('attitude', len(offline), timeout=60)
-    q_live = np.array([q_of(m) for m in live])
-    q_offline = np.array([q_of(m) for m in offline])
-    angle = np.degrees(2 * np.arccos(np.minimum(np.abs((q_live * q_offline).sum(axis=1)),
-                                                1.0)))
+    angle = angles_deg(live, offline)
     assert angle[-100:].max() < 1.0 and np.sqrt(np.mean(angle ** 2)) < 1.0
 
-    def values():
-        for msg in reversed(diagnostics):
-            for status in msg.status:
-                if ns in status.name:
-                    return {kv.key: kv.value for kv in status.values}
-        return {}
-    client.spin_until(lambda: values().get('magnetic_field received') == str(len(offline)),
-                      10, 'diagnostics counting every magnetometer message')
-    values = values()
+    client.spin_until(lambda: latest_values(diagnostics, ns).get('magnetic_field received')
+                      == str(len(offline)), 10, 'diagnostics counting every magnetometer message')
+    values = latest_values(diagnostics, ns)
     assert values['fusion magnetic offset state'] == 'applied'
     assert values['fusion magnetic offset axes'] == '2'
     assert int(values['fusion magnetic offset applied']) > 30 * 100
